@@ -1,0 +1,99 @@
+"""The in-process loop: controller and plant joined by exactly the values CAN would carry.
+
+Per control period k: the plant's feedback (encoder counts, measured current quantised to the
+frame's resolution) goes to the controller; its current command, quantised to the command
+frame's resolution, drives the plant for one control period. Triggers due by the period's
+start are applied first. Lockstep over a bus must reproduce this trace sample for sample.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+from hil.trace import CHANNELS, INDEX
+from lvvactl.controller import cascade
+from lvvactl.controller.cascade import CtrlConsts
+from plant import model
+from plant.model import PlantConsts
+
+CURRENT_LSB_A = 0.001  # the feedback/command frames' current resolution (see the DBC)
+
+_C = {name: INDEX[name] for name in CHANNELS}
+T_, X_, V_, I_, IB0, IB1, U_, ICMD, XREF, VREF, MODE_, FLAGS_ = (
+    _C[n] for n in ("t", "x", "v", "i", "i_b0", "i_b1", "u", "i_cmd", "x_ref", "v_ref", "mode",
+                    "flags"))
+PDIF, FMAG, COUNTS, SEATV, SEATN, CCLIP, VCLIP = (
+    _C[n] for n in ("p_dif", "f_mag", "counts", "seat_v", "seatings", "current_clips",
+                    "voltage_clips"))
+EIN = _C["e_in"]  # the energy channels follow in model.E_* order, then e_kin, e_mag
+
+
+@njit(cache=True)
+def quantise(value: float, lsb: float) -> float:
+    return np.round(value / lsb) * lsb
+
+
+@njit(cache=True)
+def _record(row: np.ndarray, s: np.ndarray, e: np.ndarray, cnt: np.ndarray, c: PlantConsts,
+            cs: np.ndarray, i_cmd: float, t: float) -> None:
+    row[T_] = t
+    row[X_] = s[model.X]
+    row[V_] = s[model.V]
+    row[I_] = model.total_current(s, c)
+    row[IB0] = s[model.I0]
+    row[IB1] = s[model.I0 + 1] if c.nb > 1 else 0.0
+    row[U_] = s[model.U_APPLIED]
+    row[ICMD] = i_cmd
+    row[XREF] = cs[cascade.X_REF]
+    row[VREF] = cs[cascade.V_REF]
+    row[MODE_] = cs[cascade.MODE]
+    row[FLAGS_] = cs[cascade.FLAGS]
+    row[PDIF] = s[model.P_DIF]
+    row[FMAG] = s[model.F_MAG]
+    row[COUNTS] = model.read_encoder(s, c)
+    row[SEATV] = s[model.SEAT_V]
+    row[SEATN] = cnt[model.SEATINGS]
+    row[CCLIP] = cnt[model.CURRENT_CLIPS]
+    row[VCLIP] = cnt[model.VOLTAGE_CLIPS]
+    row[EIN] = e[model.E_IN]
+    row[EIN + 1] = e[model.E_DRIVE]
+    row[EIN + 2] = e[model.E_COIL0]
+    row[EIN + 3] = e[model.E_COIL0 + 1]
+    row[EIN + 4] = e[model.E_EMF]
+    row[EIN + 5] = e[model.W_MAG]
+    row[EIN + 6] = e[model.W_FRICTION]
+    row[EIN + 7] = e[model.W_GAS]
+    row[EIN + 8] = e[model.W_CONTACT]
+    row[EIN + 9] = e[model.W_EXTRA]
+    kin, mag = model.stored_energy(s, c)
+    row[EIN + 10] = kin
+    row[EIN + 11] = mag
+
+
+@njit(cache=True)
+def run_loop(pc: PlantConsts, cc: CtrlConsts, ps: np.ndarray, pe: np.ndarray,
+             pcnt: np.ndarray, cs: np.ndarray, n_ticks: int, periods_per_tick: int,
+             trig_tick: np.ndarray, trig_action: np.ndarray, trig_lift: np.ndarray,
+             trig_rise: np.ndarray, trig_hold: np.ndarray, out: np.ndarray,
+             record_every: int, lsb: float) -> int:
+    """Run n_ticks control periods; returns the number of rows written to `out`."""
+    scratch = np.zeros(2 * model.MAX_BRANCHES)
+    n_trig = trig_tick.shape[0]
+    k_trig = 0
+    row = 0
+    period = 0
+    for tick in range(n_ticks):
+        while k_trig < n_trig and trig_tick[k_trig] <= tick:
+            cascade.trigger(cs, cc, trig_action[k_trig], trig_lift[k_trig], trig_rise[k_trig],
+                            trig_hold[k_trig])
+            k_trig += 1
+        counts = model.read_encoder(ps, pc)
+        i_cmd = quantise(cascade.step(cs, cc, counts, True), lsb)
+        for _ in range(periods_per_tick):
+            if period % record_every == 0 and row < out.shape[0]:
+                _record(out[row], ps, pe, pcnt, pc, cs, i_cmd, period * pc.dt_current)
+                row += 1
+            model.plant_current_period(ps, pe, pcnt, pc, i_cmd, scratch)
+            period += 1
+    return row

@@ -1,0 +1,100 @@
+"""Scenarios: which valves, their plant and gains, the gas load and the trigger sequence."""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Literal
+
+from lvvactl.errors import ConfigError
+from lvvactl.schema import bounded, load_record, read_yaml
+from plant.gas import GasLoad
+
+PACKAGE_DIR = Path(__file__).resolve().parent / "scenarios"
+
+
+@dataclass(frozen=True)
+class Event:
+    """One trigger: open (lift, rise, hold; hold > 0 closes by itself) or close (rise)."""
+
+    time_s: float = bounded(ge=0.0)
+    valve: str = ""
+    action: Literal["open", "close"] = "open"
+    lift_m: float = bounded(0.0, ge=0.0)
+    rise_time_s: float = bounded(0.01, gt=0.0)
+    hold_s: float = bounded(0.0, ge=0.0)
+
+
+@dataclass(frozen=True)
+class Valve:
+    name: str
+    node: int = bounded(ge=1, le=127)
+    plant: str = ""
+    gains: str = ""
+    gas: GasLoad = field(default_factory=GasLoad)
+    plant_overrides: dict[str, str] = field(default_factory=dict)
+
+
+@dataclass(frozen=True)
+class Sequence:
+    """Events of one cycle, repeated `cycles` times every `period_s`."""
+
+    period_s: float = bounded(gt=0.0)
+    cycles: int = bounded(1, ge=1, le=100000)
+    events: list[Event] = field(default_factory=list)
+
+
+@dataclass(frozen=True)
+class Scenario:
+    name: str
+    description: str
+    valves: list[Valve]
+    sequence: Sequence
+    duration_s: float = bounded(gt=0.0, le=3600.0)
+    record_every: int = bounded(1, ge=1, doc="record one current period in N")
+    sources: dict[str, str] = field(default_factory=dict)
+    path: str = ""
+
+    def valve(self, name: str) -> Valve:
+        for v in self.valves:
+            if v.name == name:
+                return v
+        raise KeyError(name)
+
+    def events_for(self, valve: str) -> list[Event]:
+        """All events of one valve over every cycle, in time order."""
+        seq = self.sequence
+        out = [dataclasses.replace(ev, time_s=ev.time_s + k * seq.period_s)
+               for k in range(seq.cycles) for ev in seq.events if ev.valve == valve]
+        return sorted(out, key=lambda ev: ev.time_s)
+
+
+def scenario_file(name_or_path: str | Path) -> Path:
+    p = Path(name_or_path)
+    if not p.exists() and (PACKAGE_DIR / f"{p.name}.yaml").exists():
+        return PACKAGE_DIR / f"{p.name}.yaml"
+    if not p.exists() and (PACKAGE_DIR / p.name).exists():
+        return PACKAGE_DIR / p.name
+    return p
+
+
+def load_scenario(name_or_path: str | Path) -> Scenario:
+    path = scenario_file(name_or_path)
+    data = read_yaml(path)
+    sc = load_record(Scenario, {**data, "path": str(path)}, str(path))
+    names = [v.name for v in sc.valves]
+    if not names:
+        raise ConfigError(f"{path}: valves", "at least one valve is needed")
+    if len(set(names)) != len(names):
+        raise ConfigError(f"{path}: valves", "valve names must be unique")
+    for n, ev in enumerate(sc.sequence.events):
+        if ev.valve not in names:
+            raise ConfigError(f"{path}: sequence.events[{n}].valve",
+                              f"'{ev.valve}' is not a valve of this scenario ({', '.join(names)})")
+        if ev.action == "open" and ev.lift_m <= 0.0:
+            raise ConfigError(f"{path}: sequence.events[{n}].lift_m", "an open needs a lift > 0")
+        if ev.time_s >= sc.sequence.period_s:
+            raise ConfigError(f"{path}: sequence.events[{n}].time_s",
+                              "must lie within one sequence period")
+    return sc

@@ -1,0 +1,74 @@
+"""A run's record: fixed channels sampled once per current-loop period, preallocated.
+
+Memory is exactly samples × channels × 8 bytes (the trace never grows while a run goes on);
+`record_every` decimates for long runs. Energies are cumulative, so any window's energy is a
+difference of two samples.
+"""
+
+from __future__ import annotations
+
+import csv
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+CHANNELS = (
+    "t", "x", "v", "i", "i_b0", "i_b1", "u", "i_cmd", "x_ref", "v_ref", "mode", "flags",
+    "p_dif", "f_mag", "counts", "seat_v", "seatings", "current_clips", "voltage_clips",
+    "e_in", "e_drive", "e_coil0", "e_coil1", "e_emf", "w_mag", "w_friction", "w_gas",
+    "w_contact", "w_extra", "e_kin", "e_mag",
+)
+INDEX = {name: k for k, name in enumerate(CHANNELS)}
+UNITS = {
+    "t": "s", "x": "m", "v": "m/s", "i": "A", "i_b0": "A", "i_b1": "A", "u": "V", "i_cmd": "A",
+    "x_ref": "m", "v_ref": "m/s", "mode": "-", "flags": "-", "p_dif": "Pa", "f_mag": "N",
+    "counts": "count", "seat_v": "m/s", "seatings": "-", "current_clips": "-", "voltage_clips": "-",
+}
+
+
+@dataclass
+class Trace:
+    """Samples of one valve's run; columns are named by CHANNELS."""
+
+    data: np.ndarray
+    meta: dict = field(default_factory=dict)
+
+    def __getitem__(self, name: str) -> np.ndarray:
+        return self.data[:, INDEX[name]]
+
+    def __len__(self) -> int:
+        return self.data.shape[0]
+
+    @property
+    def dt(self) -> float:
+        return float(self["t"][1] - self["t"][0]) if len(self) > 1 else 0.0
+
+    def window(self, t0: float, t1: float) -> Trace:
+        t = self["t"]
+        k0, k1 = np.searchsorted(t, [t0, t1])
+        return Trace(self.data[k0:k1], self.meta)
+
+
+def save_traces(traces: dict[str, Trace], path: str | Path) -> Path:
+    """NPZ (one array a valve) or CSV (valves stacked, with a `valve` column) by suffix."""
+    p = Path(path)
+    p.parent.mkdir(parents=True, exist_ok=True)
+    if p.suffix == ".csv":
+        with p.open("w", newline="") as fh:
+            w = csv.writer(fh)
+            w.writerow(["valve", *(f"{c}_{UNITS[c]}" if c in UNITS else f"{c}_J"
+                                   for c in CHANNELS)])
+            for name, tr in traces.items():
+                for row in tr.data:
+                    w.writerow([name, *(f"{v:.9g}" for v in row)])
+    else:
+        np.savez_compressed(p, channels=np.array(CHANNELS),
+                            **{name: tr.data for name, tr in traces.items()})
+    return p
+
+
+def load_traces(path: str | Path) -> dict[str, Trace]:
+    with np.load(path) as z:
+        names = [k for k in z.files if k != "channels"]
+        return {k: Trace(z[k]) for k in names}

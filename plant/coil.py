@@ -1,0 +1,89 @@
+"""Coil circuit: eq. (4) for one coil, eq. (5) for branches in parallel behind the drive.
+
+Each branch j obeys  L_j di_j/dt = U - R0·Σi - R_j·i_j - E_j  with E_j = kb_j·s(x)·ẋ, and
+pushes with F_j = kf_j·s(x)·i_j, where s(x) is the position-dependent force-constant scale
+(paper Fig. 7; flat unless a parameter file tabulates it). The linear part is discretised
+exactly (matrix exponential, inputs held over a step), so the step is not bound by the
+electrical time constant.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numba import njit
+from scipy.linalg import expm
+
+from lvvactl.schema import bounded
+from plant.tables import lookup
+
+
+@dataclass(frozen=True)
+class CoilBranch:
+    """One VCM coil (paper Table 1)."""
+
+    resistance_ohm: float = bounded(gt=0.0, doc="coil DC resistance")
+    inductance_H: float = bounded(gt=0.0, doc="coil inductance")
+    force_constant_N_per_A: float = bounded(gt=0.0)
+    back_emf_V_s_per_m: float = bounded(gt=0.0)
+
+
+@dataclass(frozen=True)
+class ForceConstantProfile:
+    """Force-constant scale s(x) against position, piecewise linear, held flat outside."""
+
+    position_m: list[float] = bounded([])
+    scale: list[float] = bounded([])
+
+
+def profile_arrays(profile: ForceConstantProfile) -> tuple[np.ndarray, np.ndarray]:
+    """The table as arrays; an empty table means a flat scale of 1."""
+    if not profile.position_m:
+        return np.array([0.0, 1.0]), np.array([1.0, 1.0])
+    return np.asarray(profile.position_m, float), np.asarray(profile.scale, float)
+
+
+@njit(cache=True, inline="always")
+def kf_scale(x: float, table_x: np.ndarray, table_s: np.ndarray) -> float:
+    """s(x): force-constant (and back-EMF) scale at position x."""
+    return lookup(x, table_x, table_s)
+
+
+def circuit_matrices(branches: list[CoilBranch], drive_resistance_ohm: float
+                     ) -> tuple[np.ndarray, np.ndarray]:
+    """Continuous model di/dt = A·i + B·[U, E_1..E_n] of the branches behind R0."""
+    n = len(branches)
+    L = np.diag([b.inductance_H for b in branches])
+    R = np.diag([b.resistance_ohm for b in branches]) + drive_resistance_ohm * np.ones((n, n))
+    Linv = np.linalg.inv(L)
+    A = -Linv @ R
+    B = Linv @ np.hstack([np.ones((n, 1)), -np.eye(n)])
+    return A, B
+
+
+def discretise(A: np.ndarray, B: np.ndarray, h: float) -> tuple[np.ndarray, np.ndarray]:
+    """Exact zero-order-hold discretisation: i[k+1] = Φ·i[k] + Γ·u[k]."""
+    n, m = B.shape
+    M = np.zeros((n + m, n + m))
+    M[:n, :n] = A * h
+    M[:n, n:] = B * h
+    E = expm(M)
+    return np.ascontiguousarray(E[:n, :n]), np.ascontiguousarray(E[:n, n:])
+
+
+def emf_gain(gamma: np.ndarray, back_emf: np.ndarray) -> np.ndarray:
+    """Γ_E·kb: how the shared velocity term s(x)·ẋ enters each branch's update."""
+    return gamma[:, 1:] @ back_emf
+
+
+@njit(cache=True, inline="always")
+def coil_step(s: np.ndarray, first: int, n: int, u_drive: float, speed_term: float,
+              phi: np.ndarray, gamma: np.ndarray, g_emf: np.ndarray, out: np.ndarray) -> None:
+    """New branch currents (in `out`) from those at s[first:first+n], the drive voltage and
+    the velocity term s(x)·ẋ, all held over the step."""
+    for r in range(n):
+        acc = gamma[r, 0] * u_drive + g_emf[r] * speed_term
+        for c in range(n):
+            acc += phi[r, c] * s[first + c]
+        out[r] = acc

@@ -1,0 +1,73 @@
+# Intake valve set of the LEG's LVVA: two poppet valves on one rod, moved by two VCMs wired in
+# parallel on one drive (eq. 5). Plain numbers are from the paper (sources.paper); every other
+# value says where it comes from.
+name: intake
+description: Two poppet valves on one rod, two voice coil motors in parallel on one ACJ-055-18.
+sources:
+  paper: >-
+    M. Li, U. Ngwaka, D. Wu et al., "Performance evaluation of linear variable valve actuation
+    for a linear engine generator": Table 1 (coils, masses), eq. (5)-(11), section 3 (drive).
+  reference_sheet: ../shared/lvva-reference.md (numbers as extracted for this project)
+mechanics:
+  moving_mass_kg: 0.837
+  stop_position_m:
+    value: 0.0075
+    assumed: not in the paper; placed beyond the largest intake stroke tested (6.77 mm)
+  contact_stiffness_N_per_m:
+    value: 2.0e+6
+    assumed: not in the paper; stiff enough that 15 A of force dents the seat by < 0.4 mm
+  contact_damping_N_s_per_m:
+    value: 1000.0
+    assumed: not in the paper; about 0.4 of critical damping for this mass and stiffness
+valve_area_m2:
+  value: 7.60e-4
+  source: derived, simulated gas force at opening / pressure difference = 134.57 N / 1.77 bar
+coils:
+  - resistance_ohm: 5.5
+    inductance_H: 4.3e-3
+    force_constant_N_per_A: 41.2
+    back_emf_V_s_per_m: 41.2
+  - resistance_ohm: 5.5
+    inductance_H: 4.3e-3
+    force_constant_N_per_A: 41.2
+    back_emf_V_s_per_m: 41.2
+force_constant_profile:
+  # Paper Fig. 7 shows a flat middle and lower ends but tabulates nothing: flat is assumed.
+  position_m: []
+  scale: []
+drive:
+  resistance_ohm:
+    value: 0.2
+    assumed: the paper gives 0.075-0.4 ohm (FETs plus sense resistor); middle of the range
+  supply_V: 60.0
+  current_limit_A: 15.0
+  current_loop_hz:
+    value: 15000.0
+    assumed: commonly quoted for the Copley family, not confirmed from the datasheet
+  current_kp_V_per_A:
+    value: 13.51
+    source: lvvactl tune, current loop at 1 kHz bandwidth by pole-zero cancellation (Kp = wc*L/2)
+  current_ki_V_per_A_s:
+    value: 18535.0
+    source: lvvactl tune, current loop at 1 kHz bandwidth (Ki = wc*(R/2 + R0))
+friction:
+  static_N: 0.3
+  dynamic_N: 0.25
+  stribeck_a1: 12.0
+  stribeck_a2_m_per_s2: 0.1
+  seal_coefficient: 0.05            # steel on PTFE (the rod's U-seals are PTFE)
+  rod_diameter_m:
+    value: 0.008
+    assumed: D_B not given in the paper; a typical valve-stem diameter
+  seal_contact_length_m:
+    value: 0.002
+    assumed: w_p not given in the paper; a typical U-seal lip contact length
+extra_forces: {}                    # none known: effects found by `lvvactl validate` go here
+encoder:
+  resolution_m:
+    value: 1.0e-6
+    assumed: Compact Veratus resolution not given in the paper
+numerics:
+  step_s:
+    value: 3.3333333333333335e-05
+    source: tests/plant/test_convergence.py (energy per cycle within 0.5 % of a 1 us reference)

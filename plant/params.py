@@ -1,0 +1,98 @@
+"""A plant parameter set: the parts' records together, loaded from one YAML file."""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from lvvactl.errors import ConfigError
+from lvvactl.schema import Provenance, bounded, load_record, read_yaml
+from plant.coil import CoilBranch, ForceConstantProfile
+from plant.drive import Drive
+from plant.effects import ExtraForces
+from plant.encoder import Encoder
+from plant.friction import Friction
+from plant.mechanics import Mechanics
+
+PACKAGE_DIR = Path(__file__).resolve().parent
+
+
+@dataclass(frozen=True)
+class Numerics:
+    """Integration step; chosen by the convergence test (tests/plant/test_convergence.py)."""
+
+    step_s: float = bounded(gt=0.0, le=1e-3)
+
+
+@dataclass(frozen=True)
+class PlantParams:
+    name: str
+    description: str
+    sources: dict[str, str]
+    mechanics: Mechanics
+    valve_area_m2: float = bounded(gt=0.0, lt=0.01, doc="effective area A = F/p")
+    coils: list[CoilBranch]
+    drive: Drive
+    friction: Friction
+    force_constant_profile: ForceConstantProfile = field(default_factory=ForceConstantProfile)
+    extra_forces: ExtraForces = field(default_factory=ExtraForces)
+    encoder: Encoder = field(default_factory=lambda: Encoder(1e-6))
+    numerics: Numerics = field(default_factory=lambda: Numerics(1.0 / 60000.0))
+    provenance: Provenance = field(default_factory=Provenance, compare=False, repr=False)
+
+    @property
+    def current_period_s(self) -> float:
+        return 1.0 / self.drive.current_loop_hz
+
+    @property
+    def steps_per_current_period(self) -> int:
+        return round(self.current_period_s / self.numerics.step_s)
+
+
+def plant_file(name_or_path: str | Path) -> Path:
+    """`intake`/`exhaust` name a shipped set; anything else is a path."""
+    p = Path(name_or_path)
+    if p.suffix == "" and (PACKAGE_DIR / f"{p.name}.yaml").exists() and not p.exists():
+        return PACKAGE_DIR / f"{p.name}.yaml"
+    return p
+
+
+def load_plant(name_or_path: str | Path, overrides: dict | None = None) -> PlantParams:
+    """Load and check a plant parameter file (one-line ConfigError on any fault)."""
+    path = plant_file(name_or_path)
+    data = read_yaml(path)
+    if overrides:
+        data = _merge(data, overrides)
+    prov = Provenance()
+    params = load_record(PlantParams, data, str(path), prov)
+    params = dataclasses.replace(params, provenance=prov)
+    check_plant(params, str(path))
+    return params
+
+
+def check_plant(p: PlantParams, where: str) -> None:
+    """Cross-field checks the per-field bounds cannot express."""
+    if not 1 <= len(p.coils) <= 4:
+        raise ConfigError(f"{where}: coils", f"need 1 to 4 coil branches, got {len(p.coils)}")
+    prof = p.force_constant_profile
+    if len(prof.position_m) != len(prof.scale):
+        raise ConfigError(f"{where}: force_constant_profile",
+                          "position_m and scale differ in length")
+    if any(b <= a for a, b in zip(prof.position_m, prof.position_m[1:], strict=False)):
+        raise ConfigError(f"{where}: force_constant_profile.position_m", "must increase")
+    if any(s <= 0 for s in prof.scale):
+        raise ConfigError(f"{where}: force_constant_profile.scale", "must be > 0")
+    ratio = p.current_period_s / p.numerics.step_s
+    if abs(ratio - round(ratio)) > 1e-6 or round(ratio) < 1:
+        raise ConfigError(f"{where}: numerics.step_s", f"must divide the current-loop period "
+                          f"{p.current_period_s:.6g} s into whole steps (ratio {ratio:.4g})")
+    if p.friction.dynamic_N > p.friction.static_N:
+        raise ConfigError(f"{where}: friction.dynamic_N", "must not exceed friction.static_N")
+
+
+def _merge(base: dict, extra: dict) -> dict:
+    out = dict(base)
+    for k, v in extra.items():
+        out[k] = _merge(out[k], v) if isinstance(v, dict) and isinstance(out.get(k), dict) else v
+    return out

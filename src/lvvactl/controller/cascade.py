@@ -1,0 +1,199 @@
+"""The controller tick: trajectory -> position loop (+Vff) -> velocity PI (+Aff) -> current.
+
+One call per control period, in this order:
+  1. feedback: encoder counts -> position; age check (stale feedback latches a fault);
+  2. velocity estimate from count differences, low-passed;
+  3. mode logic: auto-close after the hold, landing, faults;
+  4. reference (x, ẋ, ẍ) from the trajectory;
+  5. position loop: v_cmd = Vff·ẋ_ref + Pp·(x_ref − x); following-error check;
+  6. velocity loop: i_cmd = PI(v_cmd − v) + Aff·ẍ_ref, clamped at the I²t-limited current;
+  7. on the seat the loops rest and a small holding current presses the valve down.
+The controller sees only counts and the measured current, exactly what the feedback frame
+carries; it never imports the plant.
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import numpy as np
+from numba import njit
+
+from lvvactl.controller import faults
+from lvvactl.controller.gains import ControllerGains
+from lvvactl.controller.pid import lowpass_alpha, pi_step
+from lvvactl.controller.trajectory import evaluate
+
+SEATED, OPENING, OPEN, CLOSING, FAULT = range(5)
+MODE_NAMES = ("seated", "opening", "open", "closing", "fault")
+
+# State slots.
+(MODE, TICK, X_EST, X_PREV, V_EST, INTEG, I2T, TJ_X0, TJ_X1, TJ_T0, TJ_T, CLOSE_AT,
+ CLOSE_RISE, FLAGS, X_REF, V_REF, A_REF, FOLLOW, I_CMD, FB_AGE, PRIMED) = range(21)
+STATE_SIZE = 21
+
+OPEN_ACTION, CLOSE_ACTION = 1, 2
+NEVER = 1e300
+
+
+class CtrlConsts(NamedTuple):
+    dt: float
+    pos_gain: float
+    vel_gain: float
+    vel_int_gain: float
+    vel_ff: float
+    acc_ff: float
+    vel_alpha: float
+    i_peak: float
+    i_cont: float
+    i2t_budget: float
+    follow_limit: float
+    pos_limit: float
+    i_hold: float
+    seat_band: float
+    landing_depth: float
+    fb_timeout_ticks: int
+    fault_close_time: float
+    enc_res: float
+    cruise_fraction: float
+    jerk_fraction: float
+
+
+def compile_consts(g: ControllerGains, encoder_resolution_m: float) -> CtrlConsts:
+    dt = 1.0 / g.control_rate_hz
+    return CtrlConsts(
+        dt=dt, pos_gain=g.pos_gain_1_per_s, vel_gain=g.vel_gain_A_s_per_m,
+        vel_int_gain=g.vel_integrator_gain_A_per_m, vel_ff=g.vel_ff,
+        acc_ff=g.acc_ff_A_s2_per_m, vel_alpha=lowpass_alpha(g.vel_filter_hz, dt),
+        i_peak=g.current_limit_A, i_cont=g.continuous_current_A,
+        i2t_budget=(g.current_limit_A**2 - g.continuous_current_A**2) * g.peak_current_time_s,
+        follow_limit=g.following_error_limit_m, pos_limit=g.position_limit_m,
+        i_hold=g.holding_current_A, seat_band=g.seat_band_m, landing_depth=g.landing_depth_m,
+        fb_timeout_ticks=max(1, round(g.feedback_timeout_s / dt)),
+        fault_close_time=g.fault_close_time_s, enc_res=encoder_resolution_m,
+        cruise_fraction=g.cruise_fraction, jerk_fraction=g.jerk_fraction,
+    )
+
+
+def new_state() -> np.ndarray:
+    s = np.zeros(STATE_SIZE)
+    s[CLOSE_AT] = NEVER
+    return s
+
+
+@njit(cache=True)
+def _plan(s: np.ndarray, x1: float, t0: float, duration: float) -> None:
+    s[TJ_X0] = s[X_REF]
+    s[TJ_X1] = x1
+    s[TJ_T0] = t0
+    s[TJ_T] = duration
+
+
+@njit(cache=True)
+def trigger(s: np.ndarray, c: CtrlConsts, action: int, lift: float, rise: float,
+            hold: float) -> bool:
+    """Apply a LEG trigger now; returns False (and flags) if it is refused."""
+    t = s[TICK] * c.dt
+    if s[MODE] == FAULT:
+        return False
+    if action == OPEN_ACTION:
+        if not (0.0 < lift <= c.pos_limit) or rise <= 0.0 or hold < 0.0:
+            s[FLAGS] = int(s[FLAGS]) | faults.TRIGGER_REJECTED
+            return False
+        if s[MODE] == SEATED:
+            s[X_REF] = max(s[X_EST], 0.0)
+            s[INTEG] = 0.0
+        _plan(s, lift, t, rise)
+        s[MODE] = OPENING
+        s[CLOSE_RISE] = rise
+        s[CLOSE_AT] = t + rise + hold if hold > 0.0 else NEVER
+        return True
+    if action == CLOSE_ACTION:
+        if s[MODE] == SEATED:
+            return True
+        if rise <= 0.0:
+            s[FLAGS] = int(s[FLAGS]) | faults.TRIGGER_REJECTED
+            return False
+        _plan(s, -c.landing_depth, t, rise)
+        s[MODE] = CLOSING
+        s[CLOSE_AT] = NEVER
+        return True
+    s[FLAGS] = int(s[FLAGS]) | faults.TRIGGER_REJECTED
+    return False
+
+
+@njit(cache=True)
+def _latch(s: np.ndarray, c: CtrlConsts, flag: int, t: float) -> None:
+    s[FLAGS] = int(s[FLAGS]) | flag
+    if s[MODE] != FAULT:
+        s[MODE] = FAULT
+        s[X_REF] = s[X_EST]
+        _plan(s, -c.landing_depth, t, c.fault_close_time)
+
+
+@njit(cache=True)
+def step(s: np.ndarray, c: CtrlConsts, counts: int, fresh: bool) -> float:
+    """One control period; returns the current command [A]."""
+    t = s[TICK] * c.dt
+    s[TICK] += 1.0
+    # 1. feedback and its age
+    s[FB_AGE] = 0.0 if fresh else s[FB_AGE] + 1.0
+    if s[FB_AGE] >= c.fb_timeout_ticks:
+        s[FLAGS] = int(s[FLAGS]) | faults.FEEDBACK_LOST
+        s[MODE] = FAULT
+        s[I_CMD] = 0.0
+        return 0.0
+    x = counts * c.enc_res
+    # 2. velocity from count differences (the first sample only primes the difference)
+    if s[PRIMED] == 0.0:
+        s[X_PREV] = x
+        s[PRIMED] = 1.0
+    s[V_EST] += c.vel_alpha * ((x - s[X_PREV]) / c.dt - s[V_EST])
+    s[X_PREV] = x
+    s[X_EST] = x
+    # 3. mode logic
+    mode = int(s[MODE])
+    if mode == OPENING and t >= s[TJ_T0] + s[TJ_T]:
+        s[MODE] = mode = OPEN
+    if mode in (OPENING, OPEN) and t >= s[CLOSE_AT]:
+        _plan(s, -c.landing_depth, t, s[CLOSE_RISE])
+        s[MODE] = mode = CLOSING
+        s[CLOSE_AT] = NEVER
+    if mode in (CLOSING, FAULT) and t >= s[TJ_T0] + s[TJ_T] and x <= c.seat_band:
+        if mode == CLOSING:
+            s[MODE] = mode = SEATED
+        s[INTEG] = 0.0
+        s[X_REF] = 0.0
+        s[V_REF] = 0.0
+        s[A_REF] = 0.0
+        s[FOLLOW] = 0.0
+        s[I_CMD] = -c.i_hold
+        return -c.i_hold
+    if mode == SEATED:
+        s[I_CMD] = -c.i_hold
+        s[FOLLOW] = 0.0
+        return -c.i_hold
+    # 4. reference
+    xr, vr, ar = evaluate(s[TJ_X0], s[TJ_X1], s[TJ_T0], s[TJ_T], c.cruise_fraction,
+                          c.jerk_fraction, t)
+    s[X_REF], s[V_REF], s[A_REF] = xr, vr, ar
+    # 5. position loop and its watchdogs
+    err = xr - x
+    s[FOLLOW] = err
+    if mode != FAULT:
+        if abs(err) > c.follow_limit:
+            _latch(s, c, faults.FOLLOWING_ERROR, t)
+        elif x > c.pos_limit + c.follow_limit:
+            _latch(s, c, faults.POSITION_LIMIT, t)
+    v_cmd = c.vel_ff * vr + c.pos_gain * err
+    # 6. velocity loop, current limit with I²t fold-back
+    limit = c.i_peak
+    if s[I2T] >= c.i2t_budget:
+        limit = c.i_cont
+        s[FLAGS] = int(s[FLAGS]) | faults.CURRENT_FOLDBACK
+    i_cmd, integ, _ = pi_step(v_cmd - s[V_EST], s[INTEG], c.vel_gain, c.vel_int_gain, c.dt,
+                              c.acc_ff * ar, limit)
+    s[INTEG] = integ
+    s[I2T] = max(s[I2T] + (i_cmd * i_cmd - c.i_cont * c.i_cont) * c.dt, 0.0)
+    s[I_CMD] = i_cmd
+    return i_cmd

@@ -1,0 +1,32 @@
+"""Fault flags the controller latches, each with its remedy (reported in the status frame)."""
+
+from __future__ import annotations
+
+FOLLOWING_ERROR = 1 << 0
+"""|x_ref - x| exceeded following_error_limit_m. Remedy: check the gains, the current limit
+and the load; lengthen the rise time. The valve is brought to its seat and held."""
+FEEDBACK_LOST = 1 << 1
+"""No fresh encoder feedback for feedback_timeout_s. Remedy: check the bus and the drive.
+Current command is set to zero (the gas load and holding spring of a real rig close it)."""
+POSITION_LIMIT = 1 << 2
+"""Position beyond position_limit_m. Remedy: check the trigger's lift and the encoder zero."""
+TRIGGER_REJECTED = 1 << 3
+"""A trigger asked for a lift beyond position_limit_m or a non-positive rise time; it was
+ignored. Remedy: correct the sequence."""
+CURRENT_FOLDBACK = 1 << 4
+"""Warning, not latched: the I²t limiter folded the current back to the continuous limit."""
+
+LATCHING = FOLLOWING_ERROR | FEEDBACK_LOST | POSITION_LIMIT
+
+NAMES = {
+    FOLLOWING_ERROR: "following_error",
+    FEEDBACK_LOST: "feedback_lost",
+    POSITION_LIMIT: "position_limit",
+    TRIGGER_REJECTED: "trigger_rejected",
+    CURRENT_FOLDBACK: "current_foldback",
+}
+
+
+def describe(flags: int) -> list[str]:
+    """Names of the flags set in ``flags``."""
+    return [name for bit, name in NAMES.items() if flags & bit]
