@@ -34,9 +34,10 @@ from plant.mechanics import contact_force, friction_impulse_step
 from plant.params import PlantParams
 
 MAX_BRANCHES = 4
+RECORDED_GAS = -1  # gas code: the pressure difference is fed in through s[P_EXT]
 
 # State vector slots. Branch currents follow at I0 .. I0+nb-1.
-X, V, A, XPEAK, U_APPLIED, U_NEXT, CL_INTEG, TIME, SEAT_V, P_DIF, F_MAG, I0 = range(12)
+X, V, A, XPEAK, U_APPLIED, U_NEXT, CL_INTEG, TIME, SEAT_V, P_DIF, F_MAG, P_EXT, I0 = range(13)
 STATE_SIZE = I0 + MAX_BRANCHES
 
 # Energy integrals [J]; stored energies (kinetic, magnetic) come from the state.
@@ -163,7 +164,10 @@ def plant_substep(s: np.ndarray, e: np.ndarray, cnt: np.ndarray, c: PlantConsts,
         p_emf += c.kb[j] * sx * v_mid * ia
         e[E_COIL0 + j] += c.r_branch[j] * ia * ia * h
         s[I0 + j] = i_new[j]
-    p = pressure_difference(c.gas_code, c.p0, c.gas_decay, s[XPEAK], c.gas_tx, c.gas_tp)
+    if c.gas_code == RECORDED_GAS:
+        p = s[P_EXT]
+    else:
+        p = pressure_difference(c.gas_code, c.p0, c.gas_decay, s[XPEAK], c.gas_tx, c.gas_tp)
     f_gas = -p * c.area
     f_contact = contact_force(x, v, c.stop, c.k_contact, c.c_contact)
     f_extra = extra_force(x, v, c.extra)
@@ -219,5 +223,24 @@ def plant_current_period(s: np.ndarray, e: np.ndarray, cnt: np.ndarray, c: Plant
 
 
 @njit(cache=True)
+def plant_voltage_period(s: np.ndarray, e: np.ndarray, cnt: np.ndarray, c: PlantConsts,
+                         u: float, scratch: np.ndarray) -> None:
+    """One current-loop period with the drive voltage imposed (the current loop bypassed)."""
+    s[U_APPLIED], vlim = clip(u, c.supply)
+    s[U_NEXT] = s[U_APPLIED]
+    if vlim:
+        cnt[VOLTAGE_CLIPS] += 1
+    for _ in range(c.n_sub):
+        plant_substep(s, e, cnt, c, scratch)
+
+
+@njit(cache=True)
 def read_encoder(s: np.ndarray, c: PlantConsts) -> int:
     return encoder_counts(s[X], c.enc_res)
+
+
+def simulate_driven(*args, **kwargs):  # noqa: ANN002, ANN003
+    """Open-loop replay of a recorded input; see plant.driven.simulate_driven."""
+    from plant.driven import simulate_driven as run
+
+    return run(*args, **kwargs)
