@@ -56,19 +56,11 @@ def _record(row: np.ndarray, s: np.ndarray, e: np.ndarray, cnt: np.ndarray, c: P
     row[SEATN] = cnt[model.SEATINGS]
     row[CCLIP] = cnt[model.CURRENT_CLIPS]
     row[VCLIP] = cnt[model.VOLTAGE_CLIPS]
-    row[EIN] = e[model.E_IN]
-    row[EIN + 1] = e[model.E_DRIVE]
-    row[EIN + 2] = e[model.E_COIL0]
-    row[EIN + 3] = e[model.E_COIL0 + 1]
-    row[EIN + 4] = e[model.E_EMF]
-    row[EIN + 5] = e[model.W_MAG]
-    row[EIN + 6] = e[model.W_FRICTION]
-    row[EIN + 7] = e[model.W_GAS]
-    row[EIN + 8] = e[model.W_CONTACT]
-    row[EIN + 9] = e[model.W_EXTRA]
+    for k in range(model.ENERGY_SIZE):  # the trace's energy channels follow model.E_* order
+        row[EIN + k] = e[k]
     kin, mag = model.stored_energy(s, c)
-    row[EIN + 10] = kin
-    row[EIN + 11] = mag
+    row[EIN + model.ENERGY_SIZE] = kin
+    row[EIN + model.ENERGY_SIZE + 1] = mag
 
 
 @njit(cache=True)

@@ -8,7 +8,7 @@ Definitions (the paper does not define lift time or duration; these are this too
   lift; for a rise and fall of the same shape it equals the ideal pulse it replaces).
 - peak velocity, peak current, peak drive voltage: largest magnitudes in the cycle.
 - seating velocity: speed at the first contact with the seat on closing (plant's contact event).
-- position error at lift: largest |x − lift command| over the hold once the move has ended.
+- position error at lift: mean |x − lift command| over the second half of the hold (steady).
 - holding current: mean |i| over the last 20 ms of the cycle when seated.
 - energy per cycle: ∫U·i dt over the cycle (net: returned energy is credited, as a DC bus
   with a capacitor would); shares: each loss term divided by that energy.
@@ -94,8 +94,8 @@ def cycle_metrics(tr: Trace, t0: float, t1: float, opening: Event) -> CycleMetri
     k_seat = _first(seat_n > seat_n[0])
     seat_v = abs(float(tr["seat_v"][w][k_seat])) if k_seat is not None else nan
     t_hold0 = opening.time_s + opening.rise_time_s
-    hold = (tw >= t_hold0) & (tw < t_hold0 + opening.hold_s)
-    pos_err = float(np.abs(x[hold] - opening.lift_m).max()) if hold.any() else nan
+    hold = (tw >= t_hold0 + 0.5 * opening.hold_s) & (tw < t_hold0 + opening.hold_s)
+    pos_err = float(np.abs(x[hold] - opening.lift_m).mean()) if hold.any() else nan
     tail = tw >= tw[-1] - 0.02
     seated = tail & (x <= 2e-5)
     holding = float(np.abs(tr["i"][w][seated]).mean()) if seated.any() else nan

@@ -13,11 +13,12 @@ from pathlib import Path
 
 import numpy as np
 
+from plant.model import ENERGY_NAMES
+
 CHANNELS = (
     "t", "x", "v", "i", "i_b0", "i_b1", "u", "i_cmd", "x_ref", "v_ref", "mode", "flags",
     "p_dif", "f_mag", "counts", "seat_v", "seatings", "current_clips", "voltage_clips",
-    "e_in", "e_drive", "e_coil0", "e_coil1", "e_emf", "w_mag", "w_friction", "w_gas",
-    "w_contact", "w_extra", "e_kin", "e_mag",
+    *ENERGY_NAMES, "e_kin", "e_mag",
 )
 INDEX = {name: k for k, name in enumerate(CHANNELS)}
 UNITS = {

@@ -33,16 +33,20 @@ from plant.gas import PROFILE_CODES, GasLoad, pressure_difference, table_arrays
 from plant.mechanics import contact_force, friction_impulse_step
 from plant.params import PlantParams
 
-MAX_BRANCHES = 4
+MAX_BRANCHES = 2  # eq. (4): one coil; eq. (5): two in parallel
 RECORDED_GAS = -1  # gas code: the pressure difference is fed in through s[P_EXT]
 
 # State vector slots. Branch currents follow at I0 .. I0+nb-1.
 X, V, A, XPEAK, U_APPLIED, U_NEXT, CL_INTEG, TIME, SEAT_V, P_DIF, F_MAG, P_EXT, I0 = range(13)
 STATE_SIZE = I0 + MAX_BRANCHES
 
-# Energy integrals [J]; stored energies (kinetic, magnetic) come from the state.
-(E_IN, E_DRIVE, E_EMF, W_MAG, W_FRICTION, W_GAS, W_CONTACT, W_EXTRA, E_COIL0) = range(9)
+# Energy integrals [J]; stored energies (kinetic, magnetic) come from the state. E_DRAWN counts
+# only power drawn from the supply (∫max(U·i, 0)): what a supply that cannot take energy back
+# delivers.
+(E_IN, E_DRAWN, E_DRIVE, E_EMF, W_MAG, W_FRICTION, W_GAS, W_CONTACT, W_EXTRA, E_COIL0) = range(10)
 ENERGY_SIZE = E_COIL0 + MAX_BRANCHES
+ENERGY_NAMES = ("e_in", "e_drawn", "e_drive", "e_emf", "w_mag", "w_friction", "w_gas",
+                "w_contact", "w_extra", "e_coil0", "e_coil1")
 
 # Event counters.
 CURRENT_CLIPS, VOLTAGE_CLIPS, SEATINGS, STEPS = range(4)
@@ -181,6 +185,7 @@ def plant_substep(s: np.ndarray, e: np.ndarray, cnt: np.ndarray, c: PlantConsts,
     dx = 0.5 * (v + v_new) * h
     x_new = x + dx
     e[E_IN] += u * i_tot * h
+    e[E_DRAWN] += max(u * i_tot, 0.0) * h
     e[E_DRIVE] += c.r_drive * i_tot * i_tot * h
     e[E_EMF] += p_emf * h
     e[W_MAG] += f_mag * dx

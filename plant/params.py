@@ -73,8 +73,9 @@ def load_plant(name_or_path: str | Path, overrides: dict | None = None) -> Plant
 
 def check_plant(p: PlantParams, where: str) -> None:
     """Cross-field checks the per-field bounds cannot express."""
-    if not 1 <= len(p.coils) <= 4:
-        raise ConfigError(f"{where}: coils", f"need 1 to 4 coil branches, got {len(p.coils)}")
+    if not 1 <= len(p.coils) <= 2:
+        raise ConfigError(f"{where}: coils",
+                          f"need 1 coil (eq. 4) or 2 in parallel (eq. 5), got {len(p.coils)}")
     prof = p.force_constant_profile
     if len(prof.position_m) != len(prof.scale):
         raise ConfigError(f"{where}: force_constant_profile",

@@ -37,5 +37,5 @@ sequence:
   period_s: 0.1
   cycles: 3
   events:
-    - {time_s: 0.010, valve: exhaust, action: open, lift_m: 0.00624, rise_time_s: 0.0145, hold_s: 0.0255}
-    - {time_s: 0.030, valve: intake, action: open, lift_m: 0.0055, rise_time_s: 0.0143, hold_s: 0.0057}
+    - {time_s: 0.010, valve: exhaust, action: open, lift_m: 0.00624, rise_time_s: 0.016, hold_s: 0.02408}
+    - {time_s: 0.030, valve: intake, action: open, lift_m: 0.0055, rise_time_s: 0.014, hold_s: 0.00612}

@@ -48,6 +48,9 @@ def main(argv: list[str] | None = None) -> int:
     except LvvaError as exc:
         print(f"lvvactl {args.command}: {exc}", file=sys.stderr)
         return 1
+    except BrokenPipeError:  # output piped into `head` and the like
+        sys.stderr.close()
+        return 0
     except KeyboardInterrupt:
         print(f"lvvactl {args.command}: interrupted", file=sys.stderr)
         return 130

@@ -25,4 +25,10 @@ holding_current_A: 0.1
 seat_band_m: 2.0e-5           # the paper's position error, 0.02 mm
 landing_depth_m: {value: 2.0e-5, assumed: "close target 0.02 mm below the seat so it lands"}
 feedback_timeout_s: {value: 0.002, assumed: "six control periods"}
+cruise_fraction:
+  value: 0.2
+  source: chosen so the emulated lift time, peak velocity and peak current land nearest the paper's
+jerk_fraction:
+  value: 0.3
+  source: as cruise_fraction (hil/bench.py; the grid is in the README)
 fault_close_time_s: {value: 0.05, assumed: "slow close after a fault"}

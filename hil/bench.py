@@ -1,0 +1,245 @@
+"""The paper's bench: the emulator's figures beside the paper's, with the misses explained.
+
+Three parts: the operating-point table (per valve and figure: paper, emulated, difference,
+target), the stroke sweep and the pressure comparison (energy per cycle), and the hypotheses
+for what the paper's energy figures contain beyond its own model, each run on the emulator so
+that what it costs in the other figures shows.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import yaml
+
+from hil.metrics import CycleMetrics, valve_cycles
+from hil.run import ValveSetup, check_events, run_setup, setup_valve
+from hil.scenario import Event, Scenario
+from hil.trace import Trace
+from plant.params import load_plant
+
+PAPER_FILE = Path(__file__).resolve().parent / "paper.yaml"
+
+# figure -> (display scale, display unit, SI unit, label)
+DISPLAY = {
+    "lift_m": (1e3, "mm", "m", "lift"), "lift_time_s": (1e3, "ms", "s", "lift time"),
+    "opening_duration_s": (1e3, "ms", "s", "opening duration"),
+    "peak_velocity_m_per_s": (1.0, "m/s", "m/s", "peak velocity"),
+    "peak_current_A": (1.0, "A", "A", "peak current"),
+    "peak_voltage_V": (1.0, "V", "V", "peak drive voltage"),
+    "holding_current_A": (1.0, "A", "A", "holding current"),
+    "response_time_s": (1e3, "ms", "s", "response time"),
+    "position_error_m": (1e3, "mm", "m", "position error"),
+    "seating_velocity_m_per_s": (1.0, "m/s", "m/s", "seating velocity"),
+    "energy_J": (1.0, "J", "J", "energy per cycle"),
+    "electrical_share_pct": (1.0, "%", "%", "electrical loss share"),
+    "gas_share_pct": (1.0, "%", "%", "gas-force loss share"),
+}
+
+
+@dataclass
+class Row:
+    valve: str
+    figure: str
+    paper: float
+    emulated: float
+    tolerance_pct: float | None = None
+    note: str = ""
+
+    @property
+    def diff_pct(self) -> float:
+        return 100.0 * (self.emulated / self.paper - 1.0) if self.paper else math.nan
+
+    @property
+    def within(self) -> bool | None:
+        if self.tolerance_pct is None:
+            return None
+        return abs(self.diff_pct) <= self.tolerance_pct
+
+    def as_dict(self) -> dict:
+        return {"paper": self.paper, "emulated": self.emulated, "unit": DISPLAY[self.figure][2],
+                "diff_pct": self.diff_pct, "tolerance_pct": self.tolerance_pct,
+                "within": self.within, "note": self.note}
+
+
+@dataclass
+class BenchReport:
+    rows: list[Row]
+    sweep: list[dict] = field(default_factory=list)
+    pressure: list[dict] = field(default_factory=list)
+    hypotheses: list[dict] = field(default_factory=list)
+    notes: list[str] = field(default_factory=list)
+    cycles: dict[str, list[CycleMetrics]] = field(default_factory=dict)
+
+
+def paper_figures() -> dict:
+    return yaml.safe_load(PAPER_FILE.read_text())
+
+
+def mean_metrics(cycles: list[CycleMetrics]) -> dict[str, float]:
+    """Mean of each figure over the cycles after the first (which starts from rest)."""
+    use = cycles[1:] if len(cycles) > 1 else cycles
+    keys = DISPLAY.keys()
+    return {k: sum(c.as_dict()[k] for c in use) / len(use) for k in keys}
+
+
+def operating_rows(valve: str, cycles: list[CycleMetrics], paper: dict) -> list[Row]:
+    got = mean_metrics(cycles)
+    rows = []
+    for fig, spec in paper.items():
+        rows.append(Row(valve, fig, float(spec["value"]), got[fig], spec.get("tolerance_pct"),
+                        spec.get("note", "")))
+    return rows
+
+
+def current_bound(setup: ValveSetup, paper: dict, p_open: float) -> float:
+    """Least peak current that reaches the paper's peak velocity within its lift while the
+    gas force at opening acts: (m·v²/L + p·A + f_s) / Σkf (bang-bang acceleration)."""
+    m = setup.plant.mechanics.moving_mass_kg
+    v, lift = paper["peak_velocity_m_per_s"]["value"], paper["lift_m"]["value"]
+    kf = sum(b.force_constant_N_per_A for b in setup.plant.coils) / len(setup.plant.coils)
+    force = m * v * v / lift + p_open * setup.plant.valve_area_m2 + setup.plant.friction.static_N
+    return force / kf
+
+
+def _one_valve(setup: ValveSetup, events: list[Event], sc: Scenario, cycles: int = 2
+               ) -> list[CycleMetrics]:
+    period = sc.sequence.period_s
+    evs = [dataclasses.replace(ev, time_s=ev.time_s % period + k * period)
+           for k in range(cycles) for ev in events[:1]]
+    tr = run_setup(setup, evs, cycles * period)
+    return valve_cycles(tr, evs, period)
+
+
+def stroke_sweep(sc: Scenario, paper: dict) -> list[dict]:
+    """Energy per cycle at each stroke of the paper, the same rise time and gains."""
+    out = []
+    for valve in sc.valves:
+        strokes = paper["stroke_sweep"].get(valve.name, {})
+        setup = setup_valve(valve, sc.path)
+        base = sc.events_for(valve.name)[0]
+        for stroke, e_paper in strokes.items():
+            ev = dataclasses.replace(base, lift_m=float(stroke))
+            check_events([ev], setup, sc.path)
+            m = _one_valve(setup, [ev], sc)[-1]
+            out.append({"valve": valve.name, "stroke_m": float(stroke), "paper_J": e_paper,
+                        "emulated_J": m.energy_J,
+                        "diff_pct": 100 * (m.energy_J / e_paper - 1),
+                        "tolerance_pct": paper["stroke_sweep"]["tolerance_pct"]})
+    return out
+
+
+def pressure_comparison(sc: Scenario, paper: dict) -> list[dict]:
+    out = []
+    for valve in sc.valves:
+        for p, e_paper in paper["pressure"].get(valve.name, {}).items():
+            v = dataclasses.replace(valve, gas=dataclasses.replace(
+                valve.gas, pressure_difference_Pa=float(p)))
+            m = _one_valve(setup_valve(v, sc.path), sc.events_for(valve.name), sc)[-1]
+            out.append({"valve": valve.name, "pressure_difference_Pa": float(p),
+                        "paper_J": e_paper, "emulated_J": m.energy_J,
+                        "diff_pct": 100 * (m.energy_J / e_paper - 1)})
+    return out
+
+
+def _at_pressure(valve, p: float):  # noqa: ANN001, ANN202
+    return dataclasses.replace(valve, gas=dataclasses.replace(valve.gas,
+                                                              pressure_difference_Pa=p))
+
+
+def _run_variant(sc: Scenario, valve, plant_overrides: dict | None) -> tuple[CycleMetrics,
+                                                                              Trace, Event]:
+    plant = load_plant(valve.plant, plant_overrides) if plant_overrides else None
+    setup = setup_valve(valve, sc.path, plant=plant)
+    period = sc.sequence.period_s
+    evs = [dataclasses.replace(e, time_s=e.time_s % period + k * period)
+           for k in range(2) for e in sc.events_for(valve.name)[:1]]
+    tr = run_setup(setup, evs, 2 * period)
+    return valve_cycles(tr, evs, period)[-1], tr, evs[-1]
+
+
+def _drawn_ratio(tr: Trace) -> float:
+    k0, k1 = len(tr) // 2, len(tr) - 1
+    return float((tr["e_drawn"][k1] - tr["e_drawn"][k0]) / (tr["e_in"][k1] - tr["e_in"][k0]))
+
+
+def _preload_for(sc: Scenario, valve, e_target: float) -> float:
+    """Closing preload [N] that makes the 0-bar energy per cycle e_target (bisection)."""
+    lo, hi = 0.0, 400.0
+    for _ in range(14):
+        mid = 0.5 * (lo + hi)
+        m, _, _ = _run_variant(sc, _at_pressure(valve, 0.0), {"extra_forces": {"constant_N": -mid}})
+        lo, hi = (mid, hi) if m.energy_J < e_target else (lo, mid)
+    return 0.5 * (lo + hi)
+
+
+def hypotheses(sc: Scenario, paper: dict) -> list[dict]:
+    """Candidate explanations of the paper's energy figures, run at 0 bar and at the operating
+    pressure difference, with what each costs in peak current and current while open."""
+    out = []
+    for valve in sc.valves:
+        p_op = valve.gas.pressure_difference_Pa
+        e0_paper = paper["pressure"].get(valve.name, {}).get(0.0)
+        variants: list[tuple[str, object, dict | None, bool]] = [
+            ("the paper's model as described (baseline)", valve, None, False),
+            ("energy counted as drawn from the supply (no regeneration)", valve, None, True),
+            ("drive resistance at the paper's upper bound, 0.4 ohm", valve,
+             {"drive": {"resistance_ohm": 0.4}}, False),
+            ("pressure difference held while open (a bench chamber, not a cylinder)",
+             dataclasses.replace(valve, gas=dataclasses.replace(valve.gas, profile="constant")),
+             None, False),
+        ]
+        m0, _, _ = _run_variant(sc, _at_pressure(valve, 0.0), None)
+        if e0_paper and abs(m0.energy_J / e0_paper - 1) > 0.10:
+            f = _preload_for(sc, valve, e0_paper)
+            variants.append((f"a closing preload of {f:.0f} N (spring or latch; sized to the "
+                             "paper's 0-bar energy)", valve,
+                             {"extra_forces": {"constant_N": -f}}, False))
+        for text, v, overrides, drawn in variants:
+            row = {"valve": valve.name, "hypothesis": text}
+            for key, p in (("energy_0bar_J", 0.0), ("energy_J", p_op)):
+                m, tr, ev = _run_variant(sc, _at_pressure(v, p), overrides)
+                row[key] = m.energy_J * (_drawn_ratio(tr) if drawn else 1.0)
+            t_open = ev.time_s + ev.rise_time_s
+            hold = tr.window(t_open, t_open + ev.hold_s)
+            row.update(peak_current_A=m.peak_current_A, gas_share_pct=m.gas_share_pct,
+                       open_current_A=float(abs(hold["i"]).mean()) if len(hold) else math.nan)
+            out.append(row)
+    return out
+
+
+def run_bench(sc: Scenario, traces: dict[str, Trace], extras: bool = True) -> BenchReport:
+    paper = paper_figures()
+    rows: list[Row] = []
+    cycles: dict[str, list[CycleMetrics]] = {}
+    base: dict[str, dict[str, float]] = {}
+    notes: list[str] = []
+    for valve in sc.valves:
+        cyc = valve_cycles(traces[valve.name], sc.events_for(valve.name), sc.sequence.period_s)
+        if not cyc:
+            continue
+        cycles[valve.name] = cyc
+        base[valve.name] = mean_metrics(cyc)
+        spec = paper["operating_point"].get(valve.name)
+        if spec is None:
+            continue
+        vrows = operating_rows(valve.name, cyc, spec)
+        rows += vrows
+        setup = setup_valve(valve, sc.path)
+        bound = current_bound(setup, spec, valve.gas.pressure_difference_Pa)
+        if bound > spec["peak_current_A"]["value"]:
+            notes.append(
+                f"{valve.name}: the paper's peak current {spec['peak_current_A']['value']:.2f} A "
+                f"is below the {bound:.2f} A any profile needs to reach its "
+                f"{spec['peak_velocity_m_per_s']['value']} m/s within its lift while its own "
+                f"gas force at opening acts (m*v^2/L + p*A + f_s over kf): the paper's "
+                f"figures are not all consistent, so this miss is expected.")
+    report = BenchReport(rows, notes=notes, cycles=cycles)
+    if extras:
+        report.sweep = stroke_sweep(sc, paper)
+        report.pressure = pressure_comparison(sc, paper)
+        report.hypotheses = hypotheses(sc, paper)
+    return report
