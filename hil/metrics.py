@@ -90,8 +90,9 @@ def cycle_metrics(tr: Trace, t0: float, t1: float, opening: Event) -> CycleMetri
     response = tw[k_trig + k2] - opening.time_s if k2 is not None else nan
     lift_time = tw[k_trig + k98] - tw[k_trig + k2] if None not in (k2, k98) else nan
     duration = float(tw[above[-1]] - tw[above[0]]) if above.size else nan
+    closing = tw >= opening.time_s + opening.rise_time_s + opening.hold_s
     seat_n = tr["seatings"][w]
-    k_seat = _first(seat_n > seat_n[0])
+    k_seat = _first(closing & (seat_n > seat_n[closing.argmax()]))
     seat_v = abs(float(tr["seat_v"][w][k_seat])) if k_seat is not None else nan
     t_hold0 = opening.time_s + opening.rise_time_s
     hold = (tw >= t_hold0 + 0.5 * opening.hold_s) & (tw < t_hold0 + opening.hold_s)

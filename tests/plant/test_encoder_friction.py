@@ -1,0 +1,55 @@
+"""Encoder quantisation and the stick-slip friction that keeps a parked valve parked."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from hypothesis import given
+from hypothesis import strategies as st
+
+from plant import model
+from plant.encoder import encoder_counts
+from plant.friction import dry_friction
+
+
+@given(st.floats(-0.01, 0.02), st.sampled_from([1e-6, 5e-7, 1e-5]))
+def test_counts_are_the_floor_of_position_over_resolution(x, res):
+    n = encoder_counts(x, res)
+    assert n * res <= x + 1e-9 * res * 2 and x < (n + 1) * res + 1e-12
+
+
+def test_quantisation_hides_sub_count_motion():
+    assert encoder_counts(0.4e-6, 1e-6) == 0 and encoder_counts(1.0e-6, 1e-6) == 1
+    assert encoder_counts(-0.2e-6, 1e-6) == -1
+
+
+def test_stribeck_curve_of_eq11():
+    assert dry_friction(0.0, 0.0, 0.3, 0.25, 12.0, 0.1) == 0.3
+    fast = dry_friction(1.0, 0.0, 0.3, 0.25, 12.0, 0.1)
+    assert math.isclose(fast, 0.25 + 0.05 * math.exp(-120.0))
+
+
+def _hold(c, force_current, periods=15000):
+    """Mid-stroke valve, no gas, a constant current: returns the positions visited."""
+    s, e, cnt = model.new_state(x0=0.003)
+    scratch = np.zeros(2 * model.MAX_BRANCHES)
+    xs = []
+    for _ in range(periods):
+        model.plant_current_period(s, e, cnt, c, force_current, scratch)
+        xs.append(s[model.X])
+    return np.array(xs), s
+
+
+def test_a_parked_valve_stays_parked_below_static_friction(exhaust, no_gas):
+    c = model.compile_consts(exhaust, no_gas)
+    i = 0.8 * c.f_s / c.kf[0]  # 80 % of the static friction force, for 1 s
+    xs, s = _hold(c, i)
+    assert np.all(xs == 0.003)  # exactly: no sign(v) chatter
+    assert s[model.V] == 0.0
+
+
+def test_it_slips_above_static_friction(exhaust, no_gas):
+    c = model.compile_consts(exhaust, no_gas)
+    xs, _ = _hold(c, 1.5 * c.f_s / c.kf[0], periods=1500)
+    assert xs[-1] > 0.003 + 1e-5
