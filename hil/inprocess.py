@@ -17,8 +17,6 @@ from lvvactl.controller.cascade import CtrlConsts
 from plant import model
 from plant.model import PlantConsts
 
-CURRENT_LSB_A = 0.001  # the feedback/command frames' current resolution (see the DBC)
-
 _C = {name: INDEX[name] for name in CHANNELS}
 T_, X_, V_, I_, IB0, IB1, U_, ICMD, XREF, VREF, MODE_, FLAGS_ = (
     _C[n] for n in ("t", "x", "v", "i", "i_b0", "i_b1", "u", "i_cmd", "x_ref", "v_ref", "mode",

@@ -6,13 +6,14 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from hil.inprocess import CURRENT_LSB_A, run_loop
+from hil.inprocess import run_loop
 from hil.scenario import Event, Scenario, Valve
 from hil.trace import CHANNELS, Trace
 from lvvactl.controller import cascade
 from lvvactl.controller.cascade import CLOSE_ACTION, OPEN_ACTION, CtrlConsts
 from lvvactl.controller.gains import ControllerGains, load_gains
 from lvvactl.errors import ConfigError
+from lvvactl.protocol.frames import CURRENT_LSB_A
 from plant import model
 from plant.model import PlantConsts
 from plant.params import PlantParams, load_plant

@@ -1,0 +1,157 @@
+"""Open the harness's python-can bus from one settings string.
+
+`interface[:channel][,key=value...]`, e.g. `virtual` (in-process, channel "lvva"),
+`udp_multicast:239.74.163.2` (several processes on one host, no kernel CAN), `socketcan:vcan0`,
+`pcan:PCAN_USBBUS1,bitrate=500000`. Any python-can interface name passes through; option values
+are read as int, float or true/false where they look like one.
+
+Notes per interface:
+- virtual: buses with the same channel in one process see each other's frames, not their own.
+- udp_multicast: every bus also receives the frames it sent (filter by id). The default group is
+  IPv4 because the IPv6 default delivers nothing on lo. The group must route via loopback
+  (`tools/netns-run.sh` arranges it) unless `allow_network=true`: frames then go onto the LAN.
+- socketcan: needs a kernel with CAN; `tools/setup-vcan.sh` makes vcan0, `tools/vcan-qemu.sh`
+  runs the tests in a VM when this kernel has no CAN.
+- a hardware adapter gets `bitrate=1000000` (the drive bus) unless the string says otherwise.
+"""
+
+from __future__ import annotations
+
+import socket
+import struct
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import can
+
+from lvvactl.errors import ConfigError
+
+DEFAULT_CHANNELS: dict[str, str] = {"virtual": "lvva", "udp_multicast": "239.74.163.2",
+                                    "socketcan": "vcan0"}
+SOFTWARE_INTERFACES = frozenset({"virtual", "udp_multicast", "socketcan"})
+DEFAULT_BITRATE = 1_000_000
+NO_CAN_REASON = "kernel has no CAN (AF_CAN socket failed)"
+_VCAN_REMEDY = "run sudo tools/setup-vcan.sh, or tools/vcan-qemu.sh to test in a VM"
+
+
+class BusUnavailableError(ConfigError):
+    """The bus named by the settings cannot be opened on this machine."""
+
+
+def _value(text: str) -> Any:
+    if text.lower() in ("true", "false"):
+        return text.lower() == "true"
+    for kind in (int, float):
+        try:
+            return kind(text)
+        except ValueError:
+            pass
+    return text
+
+
+@dataclass(frozen=True)
+class BusSettings:
+    """Which python-can bus to open: interface, channel and extra keyword options."""
+
+    interface: str = "virtual"
+    channel: str | int | None = "lvva"
+    options: Mapping[str, Any] = field(default_factory=dict)
+
+    @classmethod
+    def parse(cls, text: str) -> BusSettings:
+        """Parse `interface[:channel][,key=value...]`; raises ConfigError on a bad string."""
+        head, *opts = [part.strip() for part in text.strip().split(",")]
+        interface, _, channel_text = head.partition(":")  # IPv6 groups keep their colons
+        if not interface or not interface.replace("_", "").isalnum():
+            raise ConfigError(f"bus {text!r}", "expected interface[:channel][,key=value...]")
+        options: dict[str, Any] = {}
+        for opt in opts:
+            key, eq, val = opt.partition("=")
+            if not eq or not key.strip().isidentifier():
+                raise ConfigError(f"bus {text!r}", f"option {opt!r} is not key=value")
+            options[key.strip()] = _value(val.strip())
+        channel: str | int | None = channel_text or DEFAULT_CHANNELS.get(interface)
+        if isinstance(channel, str) and channel.isdigit():
+            channel = int(channel)  # numbered adapters (kvaser:0) want an int
+        return cls(interface, channel, options)
+
+    def __str__(self) -> str:
+        head = self.interface if self.channel is None else f"{self.interface}:{self.channel}"
+        opts = "".join(f",{k}={str(v).lower() if isinstance(v, bool) else v}"
+                       for k, v in self.options.items())
+        return head + opts
+
+    def bus_kwargs(self) -> dict[str, Any]:
+        """Keyword arguments for `can.Bus`, with this module's defaults filled in."""
+        kwargs: dict[str, Any] = {"interface": self.interface, "channel": self.channel}
+        if self.interface == "udp_multicast":
+            kwargs["fd"] = False  # the LVVA bus is classic CAN
+        elif self.interface not in SOFTWARE_INTERFACES:
+            kwargs["bitrate"] = DEFAULT_BITRATE
+        kwargs.update(self.options)
+        kwargs.pop("allow_network", None)
+        return kwargs
+
+
+def socketcan_problem(channel: str = "vcan0") -> str | None:
+    """Why `socketcan:<channel>` cannot open here, or None if it can."""
+    try:
+        socket.socket(socket.AF_CAN, socket.SOCK_RAW, socket.CAN_RAW).close()
+    except (OSError, AttributeError):
+        return NO_CAN_REASON
+    try:
+        socket.if_nametoindex(channel)
+    except OSError:
+        return f"no network interface {channel}"
+    return None
+
+
+def route_device(group: str, route_file: str | Path = "/proc/net/route") -> str | None:
+    """Network device the kernel's main IPv4 table routes `group` through, or None.
+
+    Reads /proc/net/route (longest prefix, then lowest metric); nothing is sent. IPv6 groups
+    and systems without that file give None.
+    """
+    try:
+        addr = struct.unpack("=I", socket.inet_aton(group))[0]  # host order, like the file
+        rows = Path(route_file).read_text().splitlines()[1:]
+    except OSError:
+        return None
+    best: tuple[int, int, str] | None = None
+    for row in rows:
+        iface, dest, _gw, flags, _ref, _use, metric, mask = row.split()[:8]
+        up = int(flags, 16) & 0x1
+        if up and addr & int(mask, 16) == int(dest, 16):
+            key = (bin(int(mask, 16)).count("1"), -int(metric), iface)
+            best = max(best, key) if best else key
+    return best[2] if best else None
+
+
+def multicast_on_loopback(group: str = DEFAULT_CHANNELS["udp_multicast"]) -> bool:
+    """True if frames sent to `group` stay on this host (as inside tools/netns-run.sh)."""
+    return route_device(group) == "lo"
+
+
+def open_bus(settings: BusSettings | str = "virtual") -> can.BusABC:
+    """Open the bus; raises BusUnavailableError with a remedy when it cannot be had here."""
+    if isinstance(settings, str):
+        settings = BusSettings.parse(settings)
+    where = f"bus {settings}"
+    if settings.interface == "socketcan":
+        problem = socketcan_problem(str(settings.channel))
+        if problem:
+            raise BusUnavailableError(where, f"{problem}; {_VCAN_REMEDY}")
+    if settings.interface == "udp_multicast" and not settings.options.get("allow_network"):
+        group = str(settings.channel)
+        if not multicast_on_loopback(group):
+            device = route_device(group)
+            route = f"routes via {device}" if device else "has no known IPv4 route"
+            raise BusUnavailableError(
+                where, f"group {group} {route}, not lo; run under tools/netns-run.sh or add "
+                "allow_network=true to send onto the network")
+    try:
+        return can.Bus(**settings.bus_kwargs())
+    except (can.CanError, ImportError, OSError, ValueError) as exc:
+        raise BusUnavailableError(where, str(exc)) from exc

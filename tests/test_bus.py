@@ -1,0 +1,203 @@
+"""Bus settings and real buses: virtual, udp_multicast (in a netns), socketcan vcan0 (in a VM).
+
+udp_multicast tests run only where the group routes via lo (`tools/netns-run.sh python -m
+pytest tests/test_bus.py`); vcan tests only where the kernel has CAN (`tools/vcan-qemu.sh`).
+"""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+import textwrap
+import uuid
+from pathlib import Path
+
+import cantools
+import pytest
+
+from hil.bus import (
+    NO_CAN_REASON,
+    BusSettings,
+    BusUnavailableError,
+    multicast_on_loopback,
+    open_bus,
+    route_device,
+    socketcan_problem,
+)
+from lvvactl.errors import ConfigError
+from lvvactl.protocol import frames
+from lvvactl.protocol.sequence import SequenceTracker
+
+DBC = Path(frames.__file__).with_name("lvva.dbc")
+GROUP = "239.74.163.2"
+ROUTE = route_device(GROUP)
+needs_multicast = pytest.mark.skipif(
+    not multicast_on_loopback(GROUP),
+    reason=f"multicast to {GROUP} routes via {ROUTE}, not lo: run under tools/netns-run.sh")
+VCAN_PROBLEM = socketcan_problem("vcan0")
+
+
+@pytest.mark.parametrize(("text", "interface", "channel", "options"), [
+    ("virtual", "virtual", "lvva", {}),
+    ("virtual:bench", "virtual", "bench", {}),
+    ("udp_multicast", "udp_multicast", GROUP, {}),
+    ("udp_multicast:239.1.2.3,hop_limit=2", "udp_multicast", "239.1.2.3", {"hop_limit": 2}),
+    ("udp_multicast:ff15:7079:7468:6f6e:6465:6d6f:6d63:6173", "udp_multicast",
+     "ff15:7079:7468:6f6e:6465:6d6f:6d63:6173", {}),
+    ("socketcan", "socketcan", "vcan0", {}),
+    ("socketcan:can1", "socketcan", "can1", {}),
+    ("pcan:PCAN_USBBUS1, bitrate=500000, fd=false", "pcan", "PCAN_USBBUS1",
+     {"bitrate": 500000, "fd": False}),
+    ("kvaser:0,data_bitrate=2e6,name=x", "kvaser", 0, {"data_bitrate": 2e6, "name": "x"}),
+    ("slcan", "slcan", None, {}),
+])
+def test_parse_settings(text: str, interface: str, channel, options: dict) -> None:
+    got = BusSettings.parse(text)
+    assert (got.interface, got.channel, dict(got.options)) == (interface, channel, options)
+    assert BusSettings.parse(str(got)) == got
+
+
+@pytest.mark.parametrize("text", ["", ":vcan0", "virtual,bitrate", "virtual,1x=2", "vir tual"])
+def test_bad_settings_are_a_config_error(text: str) -> None:
+    with pytest.raises(ConfigError, match="interface|key=value"):
+        BusSettings.parse(text)
+
+
+def test_bus_kwargs_defaults() -> None:
+    assert BusSettings.parse("pcan:PCAN_USBBUS1").bus_kwargs()["bitrate"] == 1_000_000
+    assert BusSettings.parse("pcan:PCAN_USBBUS1,bitrate=500000").bus_kwargs()["bitrate"] == 500000
+    assert "bitrate" not in BusSettings.parse("virtual").bus_kwargs()
+    udp = BusSettings.parse("udp_multicast,allow_network=true").bus_kwargs()
+    assert udp["fd"] is False and "allow_network" not in udp
+
+
+def test_route_device_reads_the_routing_table(tmp_path: Path) -> None:
+    head = "Iface\tDestination\tGateway\tFlags\tRefCnt\tUse\tMetric\tMask\tMTU\tWindow\tIRTT\n"
+    host = tmp_path / "host"
+    host.write_text(head + "eth0\t00000000\t010200C0\t0003\t0\t0\t0\t00000000\t0\t0\t0\n"
+                    "eth0\t000200C0\t00000000\t0001\t0\t0\t0\t00FFFFFF\t0\t0\t0\n")
+    netns = tmp_path / "netns"
+    netns.write_text(head + "lo\t000000E0\t00000000\t0001\t0\t0\t0\t000000F0\t0\t0\t0\n")
+    both = tmp_path / "both"
+    both.write_text(host.read_text() + netns.read_text().split("\n", 1)[1])
+    assert route_device(GROUP, host) == "eth0"
+    assert route_device(GROUP, netns) == "lo"
+    assert route_device(GROUP, both) == "lo"  # /4 beats the default route
+    assert route_device("192.0.2.9", both) == "eth0"
+    assert route_device("10.0.0.1", netns) is None
+    assert route_device("ff15::1", netns) is None
+
+
+def test_virtual_bus_carries_lvva_frames_to_every_other_bus() -> None:
+    settings = BusSettings.parse(f"virtual:test-{uuid.uuid4().hex}")  # no state shared
+    with open_bus(settings) as a, open_bus(settings) as b, open_bus(settings) as c:
+        sent = frames.encode_feedback(1, 41, -1234, 3.217, frames.DriveStatus.ENABLED)
+        a.send(sent)
+        for bus in (b, c):
+            got = bus.recv(1.0)
+            assert got is not None and got.arbitration_id == 0x181
+            plain = cantools.database.load_file(DBC).decode_message(got.arbitration_id, got.data)
+            assert plain["seq"] == 41 and plain["encoder_counts"] == -1234
+            assert plain["current_measured"] == 3.217 and plain["status_enabled"] == 1
+        assert a.recv(0.05) is None  # a virtual bus does not hear itself
+
+
+def test_socketcan_without_kernel_can_says_what_to_do() -> None:
+    if VCAN_PROBLEM != NO_CAN_REASON:
+        pytest.skip(f"this kernel has CAN ({VCAN_PROBLEM or 'vcan0 exists'})")
+    with pytest.raises(BusUnavailableError) as err:
+        open_bus("socketcan:vcan0")
+    text = str(err.value)
+    assert "kernel has no CAN" in text and "tools/setup-vcan.sh" in text
+    assert "tools/vcan-qemu.sh" in text and "\n" not in text
+
+
+def test_udp_multicast_refuses_a_group_that_leaves_the_host() -> None:
+    if multicast_on_loopback(GROUP):
+        pytest.skip("the group routes via lo here (netns or VM)")
+    with pytest.raises(BusUnavailableError, match="netns-run.sh"):
+        open_bus(f"udp_multicast:{GROUP}")
+
+
+@needs_multicast
+def test_udp_multicast_in_process_hears_itself_too() -> None:
+    with open_bus("udp_multicast") as a, open_bus("udp_multicast") as b:
+        a.send(frames.encode_command(2, 7, -0.5, enable=True))
+        for bus in (b, a):  # each udp_multicast bus also receives its own frames
+            got = bus.recv(2.0)
+            assert got is not None
+            assert frames.decode(got).signals["current_command"] == -0.5
+
+
+ECHO = textwrap.dedent("""
+    import sys
+    from hil.bus import open_bus
+    from lvvactl.protocol import frames
+    bus = open_bus(sys.argv[1])
+    print("ready", flush=True)
+    answered = 0
+    while answered < int(sys.argv[2]):
+        msg = bus.recv(5.0)
+        if msg is None:
+            sys.exit("echo: no feedback for 5 s")
+        got = frames.decode(msg)
+        if isinstance(got, frames.Rejected) or got.kind != frames.FrameKind.FEEDBACK:
+            continue  # our own commands come back too
+        sig = got.signals
+        bus.send(frames.encode_command(got.node, sig["seq"], sig["current_measured"] / 2, True))
+        answered += 1
+    bus.shutdown()
+""")
+
+
+def _exchange(settings: str, n: int) -> None:
+    """Feedback/command lockstep with an echo process: every command answers its feedback."""
+    proc = subprocess.Popen([sys.executable, "-c", ECHO, settings, str(n)],
+                            stdout=subprocess.PIPE, text=True)
+    try:
+        assert proc.stdout is not None and proc.stdout.readline().strip() == "ready"
+        tracker = SequenceTracker()
+        with open_bus(settings) as bus:
+            for k in range(n):
+                bus.send(frames.encode_feedback(2, k, k, 0.002 * k))
+                while True:
+                    msg = bus.recv(5.0)
+                    assert msg is not None, f"no command for feedback {k}"
+                    got = frames.decode(msg)
+                    if got.kind == frames.FrameKind.COMMAND:
+                        break
+                assert got.node == 2 and tracker.classify(got.signals["seq"]).fresh
+                assert got.signals["current_command"] == frames.quantize_current(0.001 * k)
+        assert proc.wait(10) == 0
+        assert (tracker.ok, tracker.missing, tracker.stale, tracker.repeated) == (n, 0, 0, 0)
+    finally:
+        proc.kill()
+
+
+@needs_multicast
+def test_udp_multicast_exchange_between_processes() -> None:
+    _exchange("udp_multicast", 300)
+
+
+@pytest.mark.vcan
+@pytest.mark.skipif(VCAN_PROBLEM is not None, reason=str(VCAN_PROBLEM))
+def test_vcan0_two_buses_send_and_receive() -> None:
+    with open_bus("socketcan:vcan0") as a, open_bus("socketcan:vcan0") as b:
+        sent = [frames.encode_trigger(1, k, frames.TriggerAction.OPEN, 5.5e-3, 9.12e-3, 0.02, k)
+                for k in range(50)]
+        for msg in sent:
+            a.send(msg)
+        db = cantools.database.load_file(DBC)
+        for k, msg in enumerate(sent):
+            got = b.recv(2.0)
+            assert got is not None and got.arbitration_id == msg.arbitration_id == 0x301
+            assert bytes(got.data) == bytes(msg.data) and got.channel == "vcan0"
+            plain = db.decode_message(got.arbitration_id, got.data, decode_choices=False)
+            assert plain["seq"] == k and plain["action"] == 1 and plain["valve"] == 1
+        assert a.recv(0.05) is None  # socketcan does not loop back to the sender by default
+
+
+@pytest.mark.vcan
+@pytest.mark.skipif(VCAN_PROBLEM is not None, reason=str(VCAN_PROBLEM))
+def test_vcan0_exchange_between_processes() -> None:
+    _exchange("socketcan:vcan0", 100)

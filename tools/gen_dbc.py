@@ -1,0 +1,139 @@
+"""Write src/lvvactl/protocol/lvva.dbc from the frame table below.
+
+The committed DBC is the source of truth; this script only saves typing the four copies of each
+per-node message. Edit the table, run `python tools/gen_dbc.py`, and commit both. `--check`
+exits 1 when the committed file differs from what the table gives (tests/test_protocol.py runs
+it).
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+DBC_PATH = Path(__file__).resolve().parents[1] / "src" / "lvvactl" / "protocol" / "lvva.dbc"
+VALVES = (1, 2, 3, 4)
+VALVE_NAMES = {1: "intake-A", 2: "exhaust-A", 3: "intake-B", 4: "exhaust-B"}
+NODES = ["DRIVE_1", "DRIVE_2", "DRIVE_3", "DRIVE_4", "CTRL_1", "CTRL_2", "CTRL_3", "CTRL_4",
+         "SEQUENCER", "HARNESS", "RECORDER"]
+
+# (name, start, length, signed, scale, min, max, unit, comment, choices)
+Sig = tuple[str, int, int, bool, str, str, str, str, str, dict[int, str] | None]
+
+SEQ: Sig = ("seq", 0, 8, False, "1", "0", "255", "",
+            "Sender's frame counter, modulo 256 (a command echoes the seq of the feedback it "
+            "answers).", None)
+NMT = {0: "boot_up", 4: "stopped", 5: "operational", 127: "pre_operational"}
+
+FEEDBACK: list[Sig] = [
+    SEQ,
+    ("encoder_counts", 8, 32, True, "1", "-2147483648", "2147483647", "counts",
+     "Linear encoder position, counts from the seat.", None),
+    ("current_measured", 40, 16, True, "0.001", "-20", "20", "A",
+     "Coil current measured by the drive (ACJ-055-18 peak 18 A).", None),
+    ("status_enabled", 56, 1, False, "1", "0", "1", "", "Power stage enabled.", None),
+    ("status_current_limited", 57, 1, False, "1", "0", "1", "",
+     "Current limiter active this period.", None),
+    ("status_voltage_limited", 58, 1, False, "1", "0", "1", "",
+     "Output voltage at the supply rail this period.", None),
+    ("status_fault", 59, 1, False, "1", "0", "1", "", "Drive fault latched.", None),
+    ("status_timeout_disabled", 60, 1, False, "1", "0", "1", "",
+     "Drive disabled itself: commands stopped arriving.", None),
+]
+COMMAND: list[Sig] = [
+    SEQ,
+    ("current_command", 8, 16, True, "0.001", "-20", "20", "A",
+     "Current set-point for the drive's current loop.", None),
+    ("enable", 24, 1, False, "1", "0", "1", "", "Enable the power stage.", None),
+    ("fault_reset", 25, 1, False, "1", "0", "1", "",
+     "Clear a latched drive fault (like CiA 402 controlword bit 7).", None),
+]
+STATUS: list[Sig] = [
+    SEQ,
+    ("state", 8, 4, False, "1", "0", "4", "", "Valve state machine.",
+     {0: "seated", 1: "opening", 2: "open", 3: "closing", 4: "fault"}),
+    ("fault_flags", 16, 16, False, "1", "0", "65535", "",
+     "Controller fault bits; meaning documented in lvvactl.controller.", None),
+    ("following_error", 32, 16, True, "1e-06", "-0.032768", "0.032767", "m",
+     "Position set-point minus measured position.", None),
+]
+TRIGGER: list[Sig] = [
+    SEQ,
+    ("cycle", 8, 8, False, "1", "0", "255", "", "Engine cycle number, modulo 256.", None),
+    ("valve", 16, 3, False, "1", "1", "4", "", "Valve node; must equal the id's node.", None),
+    ("action", 19, 1, False, "1", "0", "1", "", "Open or close the valve.",
+     {0: "close", 1: "open"}),
+    ("lift", 20, 14, False, "1e-06", "0", "0.016383", "m", "Target lift of an opening.", None),
+    ("rise_time", 34, 15, False, "1e-05", "0", "0.32767", "s",
+     "Duration of the opening (or closing) ramp.", None),
+    ("hold", 49, 15, False, "1e-05", "0", "0.32767", "s",
+     "Time held open before closing by itself; 0: stay open until a close trigger.", None),
+]
+HEARTBEAT: list[Sig] = [
+    ("nmt_state", 0, 8, False, "1", "0", "127", "", "CANopen NMT state of the node.", NMT),
+]
+
+# (frame id, name, dlc, sender, receivers, signals, comment)
+Msg = tuple[int, str, int, str, str, list[Sig], str]
+
+
+def messages() -> list[Msg]:
+    """The frame table, in id order."""
+    out: list[Msg] = [(0x080, "SYNC", 1, "HARNESS", "Vector__XXX",
+                       [("sync_counter", 0, 8, False, "1", "0", "255", "",
+                         "Counter of SYNC frames, modulo 256.", None)],
+                       "Start of a control period (CANopen SYNC).")]
+    for base, stem, dlc, sigs, tx, rx, what in (
+        (0x180, "DRIVE_FEEDBACK", 8, FEEDBACK, "DRIVE_{n}", "CTRL_{n}", "Drive feedback"),
+        (0x200, "CURRENT_COMMAND", 4, COMMAND, "CTRL_{n}", "DRIVE_{n}", "Current command"),
+        (0x280, "CONTROLLER_STATUS", 6, STATUS, "CTRL_{n}", "SEQUENCER", "Controller status"),
+        (0x300, "LEG_TRIGGER", 8, TRIGGER, "SEQUENCER", "CTRL_{n}", "LEG trigger"),
+    ):
+        for n in VALVES:
+            out.append((base + n, f"{stem}_{n}", dlc, tx.format(n=n), rx.format(n=n), sigs,
+                        f"{what}, valve {n} ({VALVE_NAMES[n]})."))
+    for node_id, node in [(n, f"DRIVE_{n}") for n in VALVES] + \
+            [(0x10 + n, f"CTRL_{n}") for n in VALVES] + [(0x20, "SEQUENCER")]:
+        out.append((0x700 + node_id, f"HEARTBEAT_{node}", 1, node, "Vector__XXX", HEARTBEAT,
+                    f"Heartbeat of {node} (CANopen node-id 0x{node_id:02X})."))
+    return sorted(out)
+
+
+def render() -> str:
+    """The DBC text for the frame table."""
+    lines = ['VERSION "lvvactl 1"', "", "NS_ :", "", "BS_:", "", "BU_: " + " ".join(NODES), ""]
+    comments, values = [], []
+    for fid, name, dlc, tx, rx, sigs, comment in messages():
+        lines.append(f"BO_ {fid} {name}: {dlc} {tx}")
+        for s_name, start, length, signed, scale, lo, hi, unit, s_comment, choices in sigs:
+            sign = "-" if signed else "+"
+            lines.append(f' SG_ {s_name} : {start}|{length}@1{sign} ({scale},0) [{lo}|{hi}] '
+                         f'"{unit}" {rx}')
+            comments.append(f'CM_ SG_ {fid} {s_name} "{s_comment}";')
+            if choices:
+                pairs = " ".join(f'{k} "{v}"' for k, v in sorted(choices.items()))
+                values.append(f"VAL_ {fid} {s_name} {pairs} ;")
+        lines.append("")
+        comments.insert(len(comments) - len(sigs), f'CM_ BO_ {fid} "{comment}";')
+    header = ('CM_ "LVVA valve actuator bus: CANopen-style ids, classic CAN, little-endian. '
+              'Generated by tools/gen_dbc.py; this file is the source of truth.";')
+    return "\n".join([*lines, header, *comments, "", *values, ""])
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--check", action="store_true", help="compare, do not write")
+    args = parser.parse_args(argv)
+    text = render()
+    if args.check:
+        same = DBC_PATH.exists() and DBC_PATH.read_text() == text
+        print(f"{DBC_PATH}: {'up to date' if same else 'differs from tools/gen_dbc.py'}")
+        return 0 if same else 1
+    DBC_PATH.write_text(text)
+    print(f"wrote {DBC_PATH}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
