@@ -62,6 +62,24 @@ def _record(row: np.ndarray, s: np.ndarray, e: np.ndarray, cnt: np.ndarray, c: P
 
 
 @njit(cache=True)
+def advance_tick(pc: PlantConsts, ps: np.ndarray, pe: np.ndarray, pcnt: np.ndarray,
+                 cs: np.ndarray, i_cmd: float, periods_per_tick: int, out: np.ndarray,
+                 row: int, period: int, record_every: int, scratch: np.ndarray
+                 ) -> tuple[int, int, int, float]:
+    """The plant's share of one control period: record and advance each current period under
+    the held command. Shared by the in-process loop and the plant bus node, so both run the
+    same code; returns the next (row, period) and the feedback after it (encoder counts,
+    coil current), so a node needs one compiled call a tick."""
+    for _ in range(periods_per_tick):
+        if period % record_every == 0 and row < out.shape[0]:
+            _record(out[row], ps, pe, pcnt, pc, cs, i_cmd, period * pc.dt_current)
+            row += 1
+        model.plant_current_period(ps, pe, pcnt, pc, i_cmd, scratch)
+        period += 1
+    return row, period, model.read_encoder(ps, pc), model.total_current(ps, pc)
+
+
+@njit(cache=True)
 def run_loop(pc: PlantConsts, cc: CtrlConsts, ps: np.ndarray, pe: np.ndarray,
              pcnt: np.ndarray, cs: np.ndarray, n_ticks: int, periods_per_tick: int,
              trig_tick: np.ndarray, trig_action: np.ndarray, trig_lift: np.ndarray,
@@ -80,10 +98,6 @@ def run_loop(pc: PlantConsts, cc: CtrlConsts, ps: np.ndarray, pe: np.ndarray,
             k_trig += 1
         counts = model.read_encoder(ps, pc)
         i_cmd = quantise(cascade.step(cs, cc, counts, True), lsb)
-        for _ in range(periods_per_tick):
-            if period % record_every == 0 and row < out.shape[0]:
-                _record(out[row], ps, pe, pcnt, pc, cs, i_cmd, period * pc.dt_current)
-                row += 1
-            model.plant_current_period(ps, pe, pcnt, pc, i_cmd, scratch)
-            period += 1
+        row, period, _, _ = advance_tick(pc, ps, pe, pcnt, cs, i_cmd, periods_per_tick, out,
+                                         row, period, record_every, scratch)
     return row

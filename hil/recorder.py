@@ -40,6 +40,7 @@ class Recorder:
         self.path = Path(path)
         self.clock = clock
         self.frames = 0
+        self.counts: Counter[int] = Counter()  # frames per identifier, for the bus budget
         self._stop_requested = False
         self._old_handlers: dict[int, Any] = {}
         try:
@@ -57,6 +58,7 @@ class Recorder:
             msg.channel = None  # BLF takes trailing digits as a 16-bit channel number
         self._writer.on_message_received(msg)
         self.frames += 1
+        self.counts[msg.arbitration_id] += 1
 
     def poll(self) -> int:
         """Write every frame waiting on the bus, without blocking; returns how many."""

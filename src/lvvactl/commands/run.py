@@ -7,6 +7,8 @@ import sys
 import time
 from pathlib import Path
 
+from lvvactl.errors import ConfigError
+
 
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser(
@@ -26,6 +28,13 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--step", type=float, default=None, help="plant step [s] (default: the "
                    "plant file's, chosen by the convergence test)")
     p.add_argument("--no-figure", action="store_true", help="skip the PNG figures")
+    p.add_argument("--loop", choices=("bus", "inprocess"), default="bus",
+                   help="bus: controller, plant and sequencer as nodes exchanging CAN frames "
+                   "in lockstep (default); inprocess: the compiled loop, same trace, faster")
+    p.add_argument("--bus", default="virtual",
+                   help="bus for --loop bus (default: virtual, in-process)")
+    p.add_argument("--record", type=Path, default=None,
+                   help="also record the bus traffic to a python-can log (.blf .asc .log .csv)")
     p.set_defaults(func=run)
 
 
@@ -43,10 +52,19 @@ def run(args: argparse.Namespace) -> int:
 
     sc = load_scenario(args.scenario)
     out = args.out or Path("lvvactl-out") / sc.name
+    over_bus = args.loop == "bus"
+    where = f"over the {args.bus} bus in lockstep" if over_bus else "in the compiled loop"
     _say(f"lvvactl run: {sc.name}: {len(sc.valves)} valve(s), {sc.duration_s:g} s simulated "
-         "(the first run compiles the emulator, ~20 s; later runs load it from cache)")
+         f"{where} (the first run compiles the emulator, ~20 s; later runs load it from cache)")
+    extra: dict = {}
     t0 = time.perf_counter()
-    traces = run_scenario(sc, args.step)
+    if over_bus:
+        if args.step is not None:
+            raise ConfigError("--step", "goes with --loop inprocess (a bus run uses the plant "
+                              "files' step)")
+        traces, extra = _run_over_bus(sc, args.bus, args.record)
+    else:
+        traces = run_scenario(sc, args.step)
     t_run = time.perf_counter() - t0
     _say(f"  simulated in {t_run:.2f} s wall; comparing with the paper"
          + ("" if args.quick else ", stroke sweep, pressure runs and hypotheses"))
@@ -62,11 +80,38 @@ def run(args: argparse.Namespace) -> int:
     header = (f"{sc.name}: {sc.description}\nfigures: mean of cycles 2..{sc.sequence.cycles}; "
               f"plant step {step * 1e6:.1f} us; definitions in hil/metrics.py")
     text = format_text(report, header)
+    if extra:
+        text += "\n\n" + _bus_text(extra)
     (out / "report.txt").write_text(text + "\n")
     doc = to_json(report, {"scenario": sc.name, "files": [str(f) for f in files],
-                           "wall_time_s": t_run})
+                           "wall_time_s": t_run, **extra})
     (out / "report.json").write_text(doc + "\n")
     files += [out / "report.txt", out / "report.json"]
     print(doc if args.json else text)
     _say("wrote: " + ", ".join(str(f) for f in files))
     return 0
+
+
+def _run_over_bus(sc, bus: str, record: Path | None) -> tuple[dict, dict]:  # noqa: ANN001
+    from hil import assemble
+    from hil.lockstep import run_over_bus
+
+    table, warning = assemble.budget_warning(assemble.setups_for(sc))
+    if warning:
+        _say(f"lvvactl run: warning: {warning}")
+    res = run_over_bus(sc, bus, record)
+    return res.traces, {"bus": {"interface": bus, "counters": res.counters,
+                                "realtime_factor": res.simulated_s / res.wall_s,
+                                "budget_1Mbit": table, "budget_warning": warning,
+                                "log": str(record) if record else None}}
+
+
+def _bus_text(extra: dict) -> str:
+    b = extra["bus"]
+    rej = {k: v["rejected"] for k, v in b["counters"].items()}
+    lines = [f"bus {b['interface']}: lockstep at {b['realtime_factor']:.1f}x real time; "
+             f"rejected frames {rej}", "what a classic CAN bus at 1 Mbit/s would carry:",
+             b["budget_1Mbit"]]
+    if b["budget_warning"]:
+        lines.append(f"warning: {b['budget_warning']}")
+    return "\n".join(lines)

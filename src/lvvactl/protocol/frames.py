@@ -282,3 +282,8 @@ def decode(msg: can.Message) -> Decoded | Rejected:
                 status |= f
         out["drive_status"] = status
     return Decoded(kind, node, out)
+
+
+def known_ids() -> frozenset[int]:
+    """Every identifier the DBC defines."""
+    return frozenset(_by_id())

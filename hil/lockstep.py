@@ -1,0 +1,93 @@
+"""Firmware in the loop over a bus, in one process: the nodes and one scheduler polling them.
+
+Every node has its own `can.Bus` on one channel, so each frame really goes through the
+interface (the virtual bus by default); a single scheduler polls the nodes in a fixed order
+(no Notifier threads), so a lockstep run is deterministic and equals the in-process loop
+sample for sample. Per tick k:
+  plant publishes feedback k -> (every 16th tick) sequencer sends triggers due by k + lead ->
+  controller answers
+  command k -> plant takes command k and advances -> recorder writes what crossed the bus.
+"""
+
+from __future__ import annotations
+
+import time
+import uuid
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from hil import assemble
+from hil.bus import BusSettings, open_bus
+from hil.recorder import Recorder
+from hil.scenario import Scenario
+from hil.trace import Trace
+from lvvactl.errors import FaultError
+
+# The sequencer looks at the bus every 16 ticks: its triggers go out `LEAD_TICKS` (96) ahead,
+# so they still arrive ≥ 80 ticks early, and 15 empty polls a 16 ticks are saved.
+SEQUENCER_POLL_TICKS = 16
+
+
+@dataclass
+class BusRun:
+    traces: dict[str, Trace]
+    counters: dict[str, dict[str, int]]
+    frames_by_id: dict[int, int] = field(default_factory=dict)
+    wall_s: float = 0.0
+    simulated_s: float = 0.0
+    log: Path | None = None
+
+
+def private_channel(settings: BusSettings) -> BusSettings:
+    """A virtual bus of its own unless a channel was named: runs never share bus state."""
+    if settings.interface == "virtual" and settings.channel in (None, "", "lvva"):
+        return BusSettings("virtual", f"lvva-{uuid.uuid4().hex[:8]}", settings.options)
+    return settings
+
+
+def run_over_bus(sc: Scenario, bus: str | BusSettings = "virtual", record: Path | None = None,
+                 record_every: int | None = None) -> BusRun:
+    """Lockstep run of a whole scenario over one bus, all nodes in this process."""
+    settings = private_channel(bus if isinstance(bus, BusSettings) else BusSettings.parse(bus))
+    setups = assemble.setups_for(sc)
+    dt = assemble.control_dt(setups)
+    n_ticks = round(sc.duration_s / dt)
+    every = record_every or sc.record_every
+    opened = []
+    try:
+        plant_bus, ctrl_bus, seq_bus = (open_bus(settings) for _ in range(3))
+        opened += [plant_bus, ctrl_bus, seq_bus]
+        plant = assemble.plant_node(plant_bus, setups, n_ticks, every)
+        ctrl = assemble.controller_node(ctrl_bus, setups, lockstep=True)
+        seq = assemble.sequencer_node(seq_bus, sc, setups, lockstep=True)
+        recorder = None
+        if record is not None:
+            rec_bus = open_bus(settings)
+            opened.append(rec_bus)
+            recorder = Recorder(rec_bus, record, clock=lambda: plant.tick * dt)
+        t0 = time.perf_counter()
+        seq.start()
+        ctrl.poll()
+        for k in range(n_ticks):
+            plant.publish()
+            if k % SEQUENCER_POLL_TICKS == 0:
+                seq.poll()
+            ctrl.poll()
+            plant.poll()
+            if plant.waiting_for():
+                raise FaultError(f"tick {plant.tick}: no command from the controller of "
+                                 f"node(s) {plant.waiting_for()}")
+            plant.advance()
+            if recorder is not None:
+                recorder.poll()
+        wall = time.perf_counter() - t0
+        frames_by_id = dict(recorder.counts) if recorder is not None else {}
+        if recorder is not None:
+            recorder.close()
+    finally:
+        for b in opened:
+            b.shutdown()
+    traces = {d.setup.valve.name: d.trace() for d in plant.drives.values()}
+    counters = {"plant": plant.counters.as_dict(), "controller": ctrl.counters.as_dict(),
+                "sequencer": seq.counters.as_dict()}
+    return BusRun(traces, counters, frames_by_id, wall, n_ticks * dt, record)

@@ -1,0 +1,37 @@
+"""`lvvactl controller`: the ACJ-055-18-style controllers of a scenario as a bus node."""
+
+from __future__ import annotations
+
+import argparse
+
+from lvvactl.commands.common import add_bus_args, emit, say
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("controller", help="run the valve controllers of a scenario on a bus",
+                       description="Answer each drive's feedback with a current command, play "
+                       "LEG triggers, send status and heartbeats. Stops when the plant stops.")
+    add_bus_args(p)
+    p.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    from hil import assemble
+    from hil.bus import open_bus
+    from hil.node_loops import Stop, run_controller
+    from hil.scenario import load_scenario
+    from lvvactl.controller.cascade import FLAGS
+
+    sc = load_scenario(args.scenario)
+    setups = assemble.setups_for(sc)
+    stop = Stop().install()
+    bus = open_bus(args.bus)
+    try:
+        node = assemble.controller_node(bus, setups, lockstep=not args.realtime)
+        say(f"lvvactl controller: {len(setups)} valve(s) on {args.bus}")
+        run_controller(node, stop, [s.valve.node for s in setups])
+    finally:
+        bus.shutdown()
+    emit({"counters": node.counters.as_dict(),
+          "faults": {n: int(v.state[FLAGS]) for n, v in node.valves.items()}}, args.json)
+    return 0

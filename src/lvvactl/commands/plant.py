@@ -1,0 +1,70 @@
+"""`lvvactl plant`: the emulated drives and valves of a scenario as a bus node."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+from lvvactl.commands.common import add_bus_args, emit, say
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("plant", help="run the emulated drives of a scenario on a bus",
+                       description="Host every drive of the scenario on one bus: publish "
+                       "feedback, take current commands, advance the emulator. Lockstep by "
+                       "default (waits for every command); --realtime keeps the wall clock.")
+    add_bus_args(p)
+    p.add_argument("--duration", type=float, default=None,
+                   help="simulated seconds (default: the scenario's)")
+    p.add_argument("--trace", type=Path, default=None, help="write the trace (.npz or .csv)")
+    p.add_argument("--record-every", type=int, default=1,
+                   help="keep one current-loop period in N in the trace (default: 1)")
+    p.add_argument("--no-sequencer", action="store_true",
+                   help="do not wait for a sequencer's heartbeat before starting")
+    p.add_argument("--wait", type=float, default=30.0,
+                   help="seconds to wait for the other nodes (default: 30)")
+    p.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    from hil import assemble
+    from hil.bus import open_bus
+    from hil.node_loops import Stop, run_plant, wait_for_nodes
+    from hil.scenario import load_scenario
+    from hil.trace import save_traces
+    from lvvactl.protocol import frames
+
+    sc = load_scenario(args.scenario)
+    setups = assemble.setups_for(sc)
+    dt = assemble.control_dt(setups)
+    table, warning = assemble.budget_warning(setups)
+    if warning:
+        say(f"lvvactl plant: warning: {warning}")
+    duration = args.duration or sc.duration_s
+    n_ticks = round(duration / dt)
+    stop = Stop().install()
+    bus = open_bus(args.bus)
+    try:
+        node = assemble.plant_node(bus, setups, n_ticks, args.record_every if args.trace else 0)
+        wait = [frames.controller_node_id(s.valve.node) for s in setups]
+        if not args.no_sequencer:
+            wait.append(frames.SEQUENCER_NODE_ID)
+        say(f"lvvactl plant: {len(setups)} drive(s) on {args.bus}; waiting for node(s) "
+            + ", ".join(f"0x{n:02X}" for n in wait))
+        wait_for_nodes(bus, wait, args.wait, announce=node.announce, stop=stop)
+        mode = "real time" if args.realtime else "lockstep"
+        say(f"lvvactl plant: running {duration:g} s ({mode})")
+        report = run_plant(node, n_ticks, dt, not args.realtime, stop,
+                           progress=lambda k: say(f"  t = {k * dt:.2f} s"))
+    finally:
+        bus.shutdown()
+    summary = {"ticks": node.tick, "simulated_s": node.tick * dt, "counters":
+               node.counters.as_dict(),
+               "finite": all(d.finite() for d in node.drives.values())}
+    if report is not None:
+        summary["realtime"] = report.as_dict()
+    if args.trace:
+        traces = {d.setup.valve.name: d.trace() for d in node.drives.values()}
+        summary["trace"] = str(save_traces(traces, args.trace))
+    emit(summary, args.json)
+    return 0
