@@ -74,13 +74,14 @@ class RealtimeReport:
     lateness: LatencyStats = field(default_factory=LatencyStats)
     missed_deadlines: int = 0
     late_commands: int = 0
+    stalls: int = 0
 
     def as_dict(self) -> dict:
         return {"ticks": self.ticks, "command_latency": self.latency.summary(),
                 "tick_lateness": self.lateness.summary(),
                 "missed_deadlines": self.missed_deadlines,
                 "missed_pct": 100.0 * self.missed_deadlines / max(self.ticks, 1),
-                "late_commands": self.late_commands}
+                "late_commands": self.late_commands, "stalls": self.stalls}
 
 
 def run_plant(node: PlantNode, n_ticks: int, dt: float, lockstep: bool, stop: Stop,
@@ -98,7 +99,10 @@ def run_plant(node: PlantNode, n_ticks: int, dt: float, lockstep: bool, stop: St
             if report is None:
                 _lockstep_tick(node, answer_timeout_s)
             else:
-                _realtime_tick(node, t0 + k * dt, dt, report)
+                late = _realtime_tick(node, t0 + k * dt, dt, report)
+                if late > 2 * dt:  # a stall: time moves on, as on a real drive (no burst)
+                    t0 += late
+                    report.stalls += 1
     finally:
         node.announce(frames.NmtState.STOPPED)
     return report
@@ -116,7 +120,8 @@ def _lockstep_tick(node: PlantNode, answer_timeout_s: float) -> None:
     node.advance()
 
 
-def _realtime_tick(node: PlantNode, deadline: float, dt: float, report: RealtimeReport) -> None:
+def _realtime_tick(node: PlantNode, deadline: float, dt: float, report: RealtimeReport
+                   ) -> float:
     late = wait_until(deadline)
     report.lateness.add(late)
     if late > 0.5 * dt:
@@ -133,6 +138,7 @@ def _realtime_tick(node: PlantNode, deadline: float, dt: float, report: Realtime
             report.latency.add(time.perf_counter() - t_pub)
     node.advance()
     report.ticks += 1
+    return late
 
 
 def run_controller(node: ControllerNode, stop: Stop, plant_ids: Iterable[int],
@@ -141,6 +147,7 @@ def run_controller(node: ControllerNode, stop: Stop, plant_ids: Iterable[int],
     plants = set(plant_ids)
     started = False
     next_announce = 0.0
+    node.warm_up()
     while not stop.requested:
         msg = node.bus.recv(0.001 if node.lockstep else 0.0002)
         now = time.perf_counter()

@@ -102,6 +102,13 @@ class PlantNode:
         for n in self.drives:
             self.bus.send(frames.encode_heartbeat(n, state))
 
+    def warm_up(self) -> None:
+        """Load the compiled tick before the clock starts (a first call costs ~0.3 s)."""
+        for d in self.drives.values():
+            scratch = model.new_state()
+            advance_tick(d.setup.plant_consts, *scratch, d._cs, 0.0, 1, d.out[:0], 0, 0, 1,
+                         d._scratch)
+
     def publish(self) -> None:
         for d in self.drives.values():
             self.bus.send(d.feedback(self.tick))

@@ -46,6 +46,7 @@ def run(args: argparse.Namespace) -> int:
     bus = open_bus(args.bus)
     try:
         node = assemble.plant_node(bus, setups, n_ticks, args.record_every if args.trace else 0)
+        node.warm_up()
         wait = [frames.controller_node_id(s.valve.node) for s in setups]
         if not args.no_sequencer:
             wait.append(frames.SEQUENCER_NODE_ID)

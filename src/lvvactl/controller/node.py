@@ -66,6 +66,11 @@ class ControllerNode:
         self._known = frames.known_ids()
         self._i_range = (frames.CURRENT_MIN_A, frames.CURRENT_MAX_A)
 
+    def warm_up(self) -> None:
+        """Load the compiled cascade before the first feedback arrives."""
+        for v in self.valves.values():
+            cascade.step(cascade.new_state(), v.consts, 0, True)
+
     def announce(self, state: frames.NmtState = frames.NmtState.OPERATIONAL) -> None:
         for n in self.valves:
             self.bus.send(frames.encode_heartbeat(frames.controller_node_id(n), state))

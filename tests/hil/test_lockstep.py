@@ -1,0 +1,94 @@
+"""Firmware in the loop over a bus: lockstep equals the in-process loop, sample for sample."""
+
+from __future__ import annotations
+
+import dataclasses
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import can
+import numpy as np
+import pytest
+
+from hil.bus import multicast_on_loopback, socketcan_problem
+from hil.lockstep import run_over_bus
+from hil.run import run_scenario
+from hil.scenario import load_scenario
+from hil.trace import INDEX, load_traces
+from lvvactl.protocol import frames
+
+# The plant node does not see the controller's internals (x_ref, mode, ...): compare the rest.
+PLANT = [INDEX[c] for c in INDEX if c not in ("x_ref", "v_ref", "mode", "flags")]
+GROUP = "239.74.163.2"
+
+
+def _equal(a, b) -> bool:
+    return all(np.array_equal(a[k].data[:, PLANT], b[k].data[:, PLANT]) for k in a)
+
+
+def test_lockstep_over_the_virtual_bus_equals_the_inprocess_loop(leg):
+    res = run_over_bus(leg)
+    assert _equal(run_scenario(leg), res.traces)
+    for node in res.counters.values():
+        assert node["rejected"] == 0 and node["late"] == 0 and node["lost"] == 0
+
+
+def test_the_whole_leg_four_drives_one_bus():
+    sc = load_scenario("leg-4valve")
+    res = run_over_bus(sc)
+    assert set(res.traces) == {"intake-a", "exhaust-a", "intake-b", "exhaust-b"}
+    assert _equal(run_scenario(sc), res.traces)
+    for tr in res.traces.values():
+        assert tr["x"].max() > 5e-3
+
+
+def test_what_crossed_the_bus_decodes_to_what_was_sent(leg, tmp_path):
+    log = tmp_path / "bus.blf"
+    sc = dataclasses.replace(leg, duration_s=0.1)
+    res = run_over_bus(sc, record=log)
+    db = frames.database()
+    tr = res.traces["exhaust"]
+    ppt = 5  # current periods a control tick
+    fb, cmd = [], []
+    for msg in can.LogReader(log):
+        name = db.get_message_by_frame_id(msg.arbitration_id).name
+        if name == "DRIVE_FEEDBACK_2":
+            fb.append(db.decode_message(msg.arbitration_id, msg.data)["encoder_counts"])
+        elif name == "CURRENT_COMMAND_2":
+            cmd.append(db.decode_message(msg.arbitration_id, msg.data)["current_command"])
+    n = len(fb)
+    assert n == 300 == len(cmd)
+    assert np.array_equal(np.array(fb), tr["counts"][::ppt][:n])
+    assert np.allclose(np.array(cmd), tr["i_cmd"][::ppt][:n], atol=1e-9)
+    assert sum(res.frames_by_id.values()) >= 600
+
+
+def _spawn(args: list[str], cwd: Path) -> subprocess.Popen:
+    return subprocess.Popen([sys.executable, "-m", "lvvactl.cli", *args], cwd=cwd,
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+
+
+@pytest.mark.skipif(not multicast_on_loopback(GROUP),
+                    reason="multicast does not route via lo: run under tools/netns-run.sh")
+def test_lockstep_across_processes_on_udp_multicast(leg, tmp_path):
+    bus = f"udp_multicast:{GROUP}"
+    procs = [_spawn(["controller", "--bus", bus], tmp_path),
+             _spawn(["sequence", "--bus", bus], tmp_path)]
+    plant = _spawn(["plant", "--bus", bus, "--trace", "trace.npz", "--json"], tmp_path)
+    out, err = plant.communicate(timeout=300)
+    for p in procs:
+        p.wait(timeout=30)
+    assert plant.returncode == 0, err
+    assert _equal(run_scenario(leg), load_traces(tmp_path / "trace.npz"))
+
+
+@pytest.mark.vcan
+@pytest.mark.skipif(socketcan_problem("vcan0") is not None,
+                    reason=f"{socketcan_problem('vcan0')} (tools/vcan-qemu.sh runs this in a VM)")
+def test_lockstep_over_a_real_vcan0(leg):
+    sc = dataclasses.replace(leg, duration_s=0.05)
+    res = run_over_bus(sc, "socketcan:vcan0")
+    assert _equal(run_scenario(sc), res.traces)
+    assert os.path.exists("/sys/class/net/vcan0")
