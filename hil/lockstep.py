@@ -46,8 +46,9 @@ def private_channel(settings: BusSettings) -> BusSettings:
 
 
 def run_over_bus(sc: Scenario, bus: str | BusSettings = "virtual", record: Path | None = None,
-                 record_every: int | None = None) -> BusRun:
-    """Lockstep run of a whole scenario over one bus, all nodes in this process."""
+                 record_every: int | None = None, log: Path | None = None) -> BusRun:
+    """Lockstep run of a whole scenario over one bus, all nodes in this process; with `log`,
+    the sequencer plays the LEG triggers of that python-can log instead of the scenario's."""
     settings = private_channel(bus if isinstance(bus, BusSettings) else BusSettings.parse(bus))
     setups = assemble.setups_for(sc)
     dt = assemble.control_dt(setups)
@@ -59,7 +60,7 @@ def run_over_bus(sc: Scenario, bus: str | BusSettings = "virtual", record: Path 
         opened += [plant_bus, ctrl_bus, seq_bus]
         plant = assemble.plant_node(plant_bus, setups, n_ticks, every)
         ctrl = assemble.controller_node(ctrl_bus, setups, lockstep=True)
-        seq = assemble.sequencer_node(seq_bus, sc, setups, lockstep=True)
+        seq = assemble.sequencer_node(seq_bus, sc, setups, lockstep=True, log=log)
         recorder = None
         if record is not None:
             rec_bus = open_bus(settings)

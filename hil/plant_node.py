@@ -124,13 +124,9 @@ class PlantNode:
 
     def handle(self, msg: can.Message) -> int:
         c = self.counters
-        c.received += 1
-        fid = msg.arbitration_id
-        if msg.is_error_frame or msg.is_remote_frame or msg.is_extended_id or fid not in \
-                self._known:
-            c.unknown_id += 1
+        if not c.screen(msg, self._known):
             return 0
-        node = self._cmd.get(fid)
+        node = self._cmd.get(msg.arbitration_id)
         if node is None:
             c.ignored += 1
             return 0

@@ -8,7 +8,7 @@ from pathlib import Path
 from typing import Literal
 
 from lvvactl.errors import ConfigError
-from lvvactl.schema import bounded, load_record, read_yaml
+from lvvactl.schema import bounded, load_record, named_file, read_yaml
 from plant.gas import GasLoad
 
 PACKAGE_DIR = Path(__file__).resolve().parent / "scenarios"
@@ -71,12 +71,8 @@ class Scenario:
 
 
 def scenario_file(name_or_path: str | Path) -> Path:
-    p = Path(name_or_path)
-    if not p.exists() and (PACKAGE_DIR / f"{p.name}.yaml").exists():
-        return PACKAGE_DIR / f"{p.name}.yaml"
-    if not p.exists() and (PACKAGE_DIR / p.name).exists():
-        return PACKAGE_DIR / p.name
-    return p
+    """`leg-10hz` names a shipped scenario; anything else is a path."""
+    return named_file(name_or_path, PACKAGE_DIR)
 
 
 def load_scenario(name_or_path: str | Path) -> Scenario:

@@ -108,10 +108,7 @@ class SequencerNode:
             return 0
         verdict = self._seq.classify(msg.data[0])
         if not verdict.fresh:
-            if verdict.verdict == "repeated":
-                self.counters.repeated += 1
-            else:
-                self.counters.stale += 1
+            self.counters.count_stale(verdict.verdict)
             return 0
         self.counters.accepted += 1
         self.tick = self.tick + 1 + verdict.missing

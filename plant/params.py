@@ -7,7 +7,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from lvvactl.errors import ConfigError
-from lvvactl.schema import Provenance, bounded, load_record, read_yaml
+from lvvactl.schema import Provenance, bounded, load_record, named_file, read_yaml
 from plant.coil import CoilBranch, ForceConstantProfile
 from plant.drive import Drive
 from plant.effects import ExtraForces
@@ -52,10 +52,7 @@ class PlantParams:
 
 def plant_file(name_or_path: str | Path) -> Path:
     """`intake`/`exhaust` name a shipped set; anything else is a path."""
-    p = Path(name_or_path)
-    if p.suffix == "" and (PACKAGE_DIR / f"{p.name}.yaml").exists() and not p.exists():
-        return PACKAGE_DIR / f"{p.name}.yaml"
-    return p
+    return named_file(name_or_path, PACKAGE_DIR)
 
 
 def load_plant(name_or_path: str | Path, overrides: dict | None = None) -> PlantParams:

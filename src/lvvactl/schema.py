@@ -52,6 +52,17 @@ class Provenance:
         return {k: t for k, (kind, t) in self.entries.items() if kind == "assumed"}
 
 
+def named_file(name_or_path: str | Path, folder: Path) -> Path:
+    """A shipped file by name (`intake` -> folder/intake.yaml) unless a path by that name
+    exists; anything else is taken as a path."""
+    p = Path(name_or_path)
+    if not p.exists():
+        for candidate in (folder / f"{p.name}.yaml", folder / p.name):
+            if p.parent == Path(".") and candidate.exists():
+                return candidate
+    return p
+
+
 def read_yaml(path: str | Path) -> dict[str, Any]:
     """Read a YAML mapping, turning every failure into a one-line ConfigError."""
     p = Path(path)

@@ -92,3 +92,26 @@ def test_lockstep_over_a_real_vcan0(leg):
     res = run_over_bus(sc, "socketcan:vcan0")
     assert _equal(run_scenario(sc), res.traces)
     assert os.path.exists("/sys/class/net/vcan0")
+
+
+def test_a_recorded_trigger_log_replays_with_its_original_timing(leg, tmp_path):
+    """A rig's log (triggers stamped when they crossed its bus) drives the sequencer."""
+    from hil.sequencer import triggers_from_log, triggers_from_scenario
+
+    original = triggers_from_scenario(leg)
+    log = tmp_path / "rig.asc"
+    with can.Logger(log) as w:
+        for k, t in enumerate(original):
+            msg = t.frame(k)
+            msg.timestamp = 1000.0 + t.time_s  # a wall clock of the rig
+            w.on_message_received(msg)
+    replayed = triggers_from_log(log)
+    t0 = original[0].time_s
+    assert [round(t.time_s, 6) for t in replayed] == [round(t.time_s - t0, 6) for t in original]
+    res = run_over_bus(leg, log=log)
+    ref = run_scenario(leg)
+    for valve in ("intake", "exhaust"):
+        a, b = ref[valve], res.traces[valve]
+        rise = lambda tr: tr["t"][np.argmax(tr["x"] > 0.003)]  # noqa: E731
+        assert rise(b) == pytest.approx(rise(a) - t0, abs=2e-4)  # shifted by the first time
+        assert b["x"].max() == pytest.approx(a["x"].max(), rel=1e-3)

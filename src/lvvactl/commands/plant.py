@@ -53,6 +53,7 @@ def run(args: argparse.Namespace) -> int:
         say(f"lvvactl plant: {len(setups)} drive(s) on {args.bus}; waiting for node(s) "
             + ", ".join(f"0x{n:02X}" for n in wait))
         wait_for_nodes(bus, wait, args.wait, announce=node.announce, stop=stop)
+        rss_start = _rss_mb()
         mode = "real time" if args.realtime else "lockstep"
         say(f"lvvactl plant: running {duration:g} s ({mode})")
         report = run_plant(node, n_ticks, dt, not args.realtime, stop,
@@ -61,7 +62,8 @@ def run(args: argparse.Namespace) -> int:
         bus.shutdown()
     summary = {"ticks": node.tick, "simulated_s": node.tick * dt, "counters":
                node.counters.as_dict(),
-               "finite": all(d.finite() for d in node.drives.values())}
+               "finite": all(d.finite() for d in node.drives.values()),
+               "rss_start_MB": rss_start, "rss_end_MB": _rss_mb()}
     if report is not None:
         summary["realtime"] = report.as_dict()
     if args.trace:
@@ -69,3 +71,15 @@ def run(args: argparse.Namespace) -> int:
         summary["trace"] = str(save_traces(traces, args.trace))
     emit(summary, args.json)
     return 0
+
+
+def _rss_mb() -> float:
+    """Resident memory of this process now (Linux), for the memory-flat check."""
+    try:
+        with open("/proc/self/status") as fh:
+            for line in fh:
+                if line.startswith("VmRSS:"):
+                    return int(line.split()[1]) / 1024
+    except OSError:
+        pass
+    return float("nan")

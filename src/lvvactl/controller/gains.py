@@ -10,7 +10,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from lvvactl.errors import ConfigError
-from lvvactl.schema import Provenance, bounded, load_record, read_yaml
+from lvvactl.schema import Provenance, bounded, load_record, named_file, read_yaml
 
 PACKAGE_DIR = Path(__file__).resolve().parent
 
@@ -42,11 +42,8 @@ class ControllerGains:
 
 
 def gains_file(name_or_path: str | Path) -> Path:
-    """`intake`/`exhaust` name the shipped gains; anything else is a path."""
-    p = Path(name_or_path)
-    if p.suffix == "" and not p.exists() and (PACKAGE_DIR / f"{p.name}.yaml").exists():
-        return PACKAGE_DIR / f"{p.name}.yaml"
-    return p
+    """`intake`/`exhaust` name a shipped set; anything else is a path."""
+    return named_file(name_or_path, PACKAGE_DIR)
 
 
 def load_gains(name_or_path: str | Path, overrides: dict | None = None) -> ControllerGains:

@@ -84,12 +84,9 @@ class ControllerNode:
 
     def handle(self, msg: can.Message) -> int:
         c = self.counters
-        c.received += 1
-        fid = msg.arbitration_id
-        if msg.is_error_frame or msg.is_remote_frame or msg.is_extended_id or fid not in \
-                self._known:
-            c.unknown_id += 1
+        if not c.screen(msg, self._known):
             return 0
+        fid = msg.arbitration_id
         if fid in self._fb:
             return self._on_feedback(self.valves[self._fb[fid]], msg)
         if fid in self._trig:
@@ -122,10 +119,7 @@ class ControllerNode:
         seq, counts = int(values[0]), int(values[1])
         verdict = v.feedback_seq.classify(seq)
         if not verdict.fresh:
-            if verdict.verdict == "repeated":
-                self.counters.repeated += 1
-            else:
-                self.counters.stale += 1
+            self.counters.count_stale(verdict.verdict)
             return 0
         self.counters.lost += verdict.missing
         self.counters.accepted += 1

@@ -2,7 +2,10 @@
 
 from __future__ import annotations
 
+from collections.abc import Set
 from dataclasses import asdict, dataclass
+
+import can
 
 
 @dataclass
@@ -24,3 +27,19 @@ class FrameCounters:
 
     def as_dict(self) -> dict[str, int]:
         return {**asdict(self), "rejected": self.rejected}
+
+    def screen(self, msg: can.Message, known: Set[int]) -> bool:
+        """Count a received frame; False (counted unknown) unless it is a data frame of ours."""
+        self.received += 1
+        if msg.is_error_frame or msg.is_remote_frame or msg.is_extended_id or \
+                msg.arbitration_id not in known:
+            self.unknown_id += 1
+            return False
+        return True
+
+    def count_stale(self, verdict: str) -> None:
+        """A sequence number that is not fresh: repeated, or older than the last (stale)."""
+        if verdict == "repeated":
+            self.repeated += 1
+        else:
+            self.stale += 1
