@@ -54,13 +54,30 @@ def coefficients(extra: ExtraForces) -> np.ndarray:
 
 
 @njit(cache=True, inline="always")
+def smooth_force(x: float, v: float, c: np.ndarray) -> float:
+    """The terms that are continuous in v: viscous (by direction too), constant, spring."""
+    return -c[0] * v + c[3] - c[4] * (x - c[5]) - c[6] * abs(v)
+
+
+@njit(cache=True, inline="always")
+def friction_limits(v: float, c: np.ndarray) -> tuple[float, float]:
+    """Extra friction magnitudes against motion (or push) towards +x and towards -x: the
+    direction-dependent Coulomb and the Stribeck excess. The plant adds them to its stick-slip
+    friction limit, so at rest they hold (up to these) instead of chattering."""
+    s = c[7] * math.exp(-(v / c[8]) ** 2)
+    return c[1] + s, c[2] + s
+
+
+@njit(cache=True, inline="always")
 def extra_force(x: float, v: float, c: np.ndarray) -> float:
-    """All extra terms at (x, v); c is `coefficients(ExtraForces)`."""
-    f = -c[0] * v + c[3] - c[4] * (x - c[5]) - c[6] * abs(v)
+    """All extra terms on a moving mass at (x, v) (the sliding friction by sign(v); zero at
+    rest): what a force balance on measured data uses. c is `coefficients(ExtraForces)`."""
+    f = smooth_force(x, v, c)
+    up, down = friction_limits(v, c)
     if v > 0.0:
-        f -= c[1] + c[7] * math.exp(-(v / c[8]) ** 2)
+        f -= up
     elif v < 0.0:
-        f += c[2] + c[7] * math.exp(-(v / c[8]) ** 2)
+        f += down
     return f
 
 

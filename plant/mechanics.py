@@ -35,17 +35,19 @@ def contact_force(x: float, v: float, stop: float, k: float, c: float) -> float:
 
 
 @njit(cache=True, inline="always")
-def friction_impulse_step(v: float, f_other: float, f_friction: float, m: float, h: float
-                          ) -> tuple[float, float]:
+def friction_impulse_step(v: float, f_other: float, limit_up: float, limit_down: float,
+                          m: float, h: float) -> tuple[float, float]:
     """New velocity and the friction force that acted, given the non-friction force.
 
-    Friction can remove at most h·|F_f| of momentum in a step; if that is enough to stop the
-    mass, it stops exactly (stick) and friction took only what it needed.
+    Friction can remove at most h·limit of momentum in a step (the limit for the direction the
+    mass would move in: friction may differ by direction); if that is enough to stop the mass,
+    it stops exactly (stick) and friction took only what it needed.
     """
     p_free = m * v + h * f_other
-    cap = h * f_friction
-    if abs(p_free) <= cap:
-        return 0.0, -p_free / h
     if p_free > 0.0:
-        return (p_free - cap) / m, -f_friction
-    return (p_free + cap) / m, f_friction
+        if p_free <= h * limit_up:
+            return 0.0, -p_free / h
+        return (p_free - h * limit_up) / m, -limit_up
+    if -p_free <= h * limit_down:
+        return 0.0, -p_free / h
+    return (p_free + h * limit_down) / m, limit_down

@@ -26,7 +26,7 @@ from plant.coil import (
     profile_arrays,
 )
 from plant.drive import clip, current_loop
-from plant.effects import coefficients, extra_force
+from plant.effects import coefficients, friction_limits, smooth_force
 from plant.encoder import encoder_counts
 from plant.friction import dry_friction, seal_friction
 from plant.gas import PROFILE_CODES, GasLoad, pressure_difference, table_arrays
@@ -174,10 +174,12 @@ def plant_substep(s: np.ndarray, e: np.ndarray, cnt: np.ndarray, c: PlantConsts,
         p = pressure_difference(c.gas_code, c.p0, c.gas_decay, s[XPEAK], c.gas_tx, c.gas_tp)
     f_gas = -p * c.area
     f_contact = contact_force(x, v, c.stop, c.k_contact, c.c_contact)
-    f_extra = extra_force(x, v, c.extra)
+    f_extra = smooth_force(x, v, c.extra)
     f_fric_cap = dry_friction(v, s[A], c.f_s, c.f_d, c.a1, c.a2) + seal_friction(
         p, c.f_dp, c.rod_d, c.seal_w)
-    v_new, f_fric = friction_impulse_step(v, f_mag + f_gas + f_contact + f_extra, f_fric_cap,
+    extra_up, extra_down = friction_limits(v, c.extra)
+    v_new, f_fric = friction_impulse_step(v, f_mag + f_gas + f_contact + f_extra,
+                                          f_fric_cap + extra_up, f_fric_cap + extra_down,
                                           c.mass, h)
     # Advance with the step's mean velocity (second order, unlike semi-implicit Euler whose
     # h·ẋ/2 lag is several encoder counts at full speed); the work terms use the same dx, so

@@ -53,3 +53,16 @@ def test_it_slips_above_static_friction(exhaust, no_gas):
     c = model.compile_consts(exhaust, no_gas)
     xs, _ = _hold(c, 1.5 * c.f_s / c.kf[0], periods=1500)
     assert xs[-1] > 0.003 + 1e-5
+
+
+def test_extra_coulomb_found_by_validation_also_holds_at_rest(no_gas):
+    """Direction-dependent Coulomb from a fitted file joins the stick-slip limit."""
+    from plant.params import load_plant
+
+    p = load_plant("exhaust", {"extra_forces": {"coulomb_positive_N": 2.0}})
+    c = model.compile_consts(p, no_gas)
+    i_up = (c.f_s + 1.5) / c.kf[0]  # beats eq. (11) static friction, not the extra 2 N
+    xs, _ = _hold(c, i_up, periods=3000)
+    assert np.all(xs == 0.003)
+    xs, _ = _hold(c, -i_up, periods=300)  # the extra term resists +x motion only
+    assert xs[-1] < 0.003 - 1e-6

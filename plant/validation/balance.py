@@ -1,0 +1,148 @@
+"""The model's two balances evaluated on a record: what the model says, sample by sample.
+
+Force balance, eq. (6):  m·ẍ = F_mag + F_gas + F_friction + F_extra  (contacts are masked out)
+Voltage balance, eq. (4)/(5) with the branches lumped:  u = kb·s(x)·ẋ + R_eq·i + L_eq·di/dt.
+Residuals are "measured minus model": r_F = m·ẍ − ΣF_model (the force a missing effect must
+supply) and r_U = u − U_model. Each term is computed by the plant's own functions
+(plant.friction, plant.effects, plant.coil), so the validator and the simulation share them.
+
+Parallel coil branches are lumped as if they shared the current by their conductance
+(i_j = i·G_j/ΣG): exact for identical branches, as on the intake set; only the total current is
+ever recorded.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+from numba import njit
+
+from lvvactl.schema import read_yaml
+from plant.coil import profile_arrays
+from plant.effects import coefficients, extra_force
+from plant.friction import dry_friction, seal_friction
+from plant.params import PlantParams, load_plant, plant_file
+from plant.validation.rig import RigParams, is_rig_file, load_rig
+
+
+@dataclass(frozen=True)
+class ModelView:
+    """The lumped numbers both balances need, from a valve plant file or a rig file."""
+
+    kind: str                     # "valve" or "rig"
+    name: str
+    mass: float
+    kf: float                     # lumped force constant [N/A]
+    prof_x: np.ndarray
+    prof_s: np.ndarray
+    extra: np.ndarray             # plant.effects coefficients
+    enc_res: float
+    has_seat: bool
+    stop: float = np.inf
+    kb: float | None = None
+    r_eq: float | None = None     # coils in parallel plus the drive resistance [Ω]
+    l_eq: float | None = None
+    area: float = 0.0
+    friction: tuple[float, ...] = (0.0, 0.0, 0.0, 0.1, 0.0, 0.0, 0.0)
+    current_limit: float | None = None
+    supply: float | None = None
+
+    @property
+    def has_circuit(self) -> bool:
+        return self.kb is not None
+
+
+def load_model(path: str | Path) -> tuple[ModelView, PlantParams | RigParams, Path]:
+    """A valve plant file (plant/*.yaml, or `intake`/`exhaust`) or a rig file."""
+    p = plant_file(path)
+    if is_rig_file(read_yaml(p)):
+        rig = load_rig(p)
+        return view_rig(rig), rig, p
+    params = load_plant(p)
+    return view_plant(params), params, p
+
+
+def view_plant(p: PlantParams) -> ModelView:
+    g = np.array([1.0 / c.resistance_ohm for c in p.coils])
+    share = g / g.sum()
+    px, ps = profile_arrays(p.force_constant_profile)
+    f = p.friction
+    return ModelView(
+        kind="valve", name=p.name, mass=p.mechanics.moving_mass_kg,
+        kf=float(sum(s * c.force_constant_N_per_A for s, c in zip(share, p.coils, strict=True))),
+        prof_x=px, prof_s=ps, extra=coefficients(p.extra_forces),
+        enc_res=p.encoder.resolution_m, has_seat=True, stop=p.mechanics.stop_position_m,
+        kb=float(sum(s * c.back_emf_V_s_per_m for s, c in zip(share, p.coils, strict=True))),
+        r_eq=float(1.0 / g.sum() + p.drive.resistance_ohm),
+        l_eq=float(1.0 / sum(1.0 / c.inductance_H for c in p.coils)),
+        area=p.valve_area_m2,
+        friction=(f.static_N, f.dynamic_N, f.stribeck_a1, f.stribeck_a2_m_per_s2,
+                  f.seal_coefficient, f.rod_diameter_m, f.seal_contact_length_m),
+        current_limit=p.drive.current_limit_A, supply=p.drive.supply_V,
+    )
+
+
+def view_rig(r: RigParams) -> ModelView:
+    px, ps = profile_arrays_flat()
+    return ModelView(kind="rig", name=r.name, mass=r.rig.moving_mass_kg,
+                     kf=r.rig.force_constant_N_per_A, prof_x=px, prof_s=ps,
+                     extra=coefficients(r.extra_forces), enc_res=r.rig.encoder_resolution_m,
+                     has_seat=False)
+
+
+def profile_arrays_flat() -> tuple[np.ndarray, np.ndarray]:
+    return np.array([0.0, 1.0]), np.array([1.0, 1.0])
+
+
+@njit(cache=True)
+def _friction(v: np.ndarray, a: np.ndarray, p: np.ndarray, fr: tuple) -> np.ndarray:
+    """Eq. (10)+(11) against the motion; zero at rest, where friction is indeterminate."""
+    out = np.zeros(v.size)
+    f_s, f_d, a1, a2, f_dp, rod_d, seal_w = fr
+    for k in range(v.size):
+        if v[k] != 0.0:
+            mag = dry_friction(v[k], a[k], f_s, f_d, a1, a2) + seal_friction(
+                p[k], f_dp, rod_d, seal_w)
+            out[k] = -mag if v[k] > 0.0 else mag
+    return out
+
+
+@njit(cache=True)
+def _extra(x: np.ndarray, v: np.ndarray, c: np.ndarray) -> np.ndarray:
+    out = np.empty(x.size)
+    for k in range(x.size):
+        out[k] = extra_force(x[k], v[k], c)
+    return out
+
+
+def kf_scale_of(m: ModelView, x: np.ndarray) -> np.ndarray:
+    """s(x), the same interpolation as plant.coil.kf_scale."""
+    return np.interp(x, m.prof_x, m.prof_s)
+
+
+def force_terms(m: ModelView, x: np.ndarray, v: np.ndarray, a: np.ndarray, i: np.ndarray,
+                p: np.ndarray | None) -> dict[str, np.ndarray]:
+    """Each modelled force [N] over samples, and the inertia m·ẍ."""
+    p = np.zeros_like(x) if p is None else p
+    return {
+        "inertia": m.mass * a,
+        "magnetic": m.kf * kf_scale_of(m, x) * i,
+        "gas": -p * m.area,
+        "friction": _friction(v, a, p, m.friction),
+        "extra": _extra(x, v, m.extra),
+    }
+
+
+def force_residual(terms: dict[str, np.ndarray]) -> np.ndarray:
+    """r_F = m·ẍ − Σ model forces."""
+    return terms["inertia"] - (terms["magnetic"] + terms["gas"] + terms["friction"]
+                               + terms["extra"])
+
+
+def voltage_terms(m: ModelView, x: np.ndarray, v: np.ndarray, i: np.ndarray,
+                  di: np.ndarray) -> dict[str, np.ndarray]:
+    """Each modelled voltage [V]: back-EMF, resistive, inductive."""
+    return {"emf": m.kb * kf_scale_of(m, x) * v, "resistive": m.r_eq * i,
+            "inductive": m.l_eq * di}

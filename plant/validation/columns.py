@@ -1,0 +1,170 @@
+"""Which column of a record is which signal, in which unit: the map from a rig's CSV to SI.
+
+The validator reads six quantities: `t` [s], `x` [m], `i` [A], and optionally `u` [V], `x_ref`
+[m], `p_dif` [Pa]. By default a quantity is found under its own name, or its name with a unit
+suffix (`x_m`, `x_mm`, `i_mA`, `p_dif_bar`, as `lvvactl run` writes them), the suffix fixing the
+scale. Another rig's record is read through a small YAML file (or `--col/--unit/--scale`):
+
+    columns:
+      t: t_s                       # plain column name
+      x: {column: q_m}
+      i: {column: force_N, unit: N}   # a force-proportional command, read with kf = 1 N/A
+      p_dif: {column: p_bar, unit: bar}
+      u: {column: u_raw, scale: 0.01, offset: -0.5}   # SI value = raw*scale + offset
+      x_ref: null                  # present under a default name, but not to be used
+"""
+
+from __future__ import annotations
+
+import difflib
+from collections.abc import Iterable, Mapping
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+
+from lvvactl.errors import ConfigError
+from lvvactl.schema import read_yaml
+
+QUANTITIES = {"t": "s", "x": "m", "i": "A", "u": "V", "x_ref": "m", "p_dif": "Pa"}
+REQUIRED = ("t", "x", "i")
+
+# Units each quantity may be given in, with the factor to SI. `i` may be a force (N): rigs such
+# as EMPS record a force-proportional command; the model then has kf = 1 N/A.
+UNITS: dict[str, dict[str, float]] = {
+    "t": {"s": 1.0, "ms": 1e-3, "us": 1e-6},
+    "x": {"m": 1.0, "mm": 1e-3, "um": 1e-6},
+    "x_ref": {"m": 1.0, "mm": 1e-3, "um": 1e-6},
+    "i": {"A": 1.0, "mA": 1e-3, "N": 1.0},
+    "u": {"V": 1.0, "mV": 1e-3},
+    "p_dif": {"Pa": 1.0, "kPa": 1e3, "bar": 1e5, "mbar": 1e2},
+}
+
+
+@dataclass(frozen=True)
+class Channel:
+    """One quantity: its column, and SI value = raw·scale + offset."""
+
+    column: str
+    unit: str
+    scale: float = 1.0
+    offset: float = 0.0
+
+
+@dataclass(frozen=True)
+class ColumnMap:
+    """Explicit choices; quantities not named here are looked for by default names."""
+
+    channels: dict[str, Channel] = field(default_factory=dict)
+    source: str = "defaults"
+    absent: frozenset[str] = frozenset()   # optional quantities declared not recorded
+
+    def resolve(self, header: list[str], where: str) -> dict[str, Channel]:
+        """The channel of each quantity present in `header` (required ones must be)."""
+        out: dict[str, Channel] = {}
+        for q in QUANTITIES:
+            if q in self.absent:
+                continue
+            ch = self.channels.get(q)
+            if ch is not None:
+                if ch.column not in header:
+                    close = difflib.get_close_matches(ch.column, header, n=1, cutoff=0.5)
+                    hint = f"; did you mean '{close[0]}'?" if close else ""
+                    raise ConfigError(f"{where}: column '{ch.column}'",
+                                      f"not in the header (mapped as {q} by {self.source}){hint}"
+                                      f" header: {', '.join(header)}")
+                out[q] = ch
+                continue
+            found = _default_column(q, header)
+            if found is not None:
+                out[q] = found
+            elif q in REQUIRED:
+                raise ConfigError(f"{where}: column '{q}'",
+                                  f"missing ({QUANTITIES[q]}); the header has "
+                                  f"{', '.join(header)}; map one with --col {q}=NAME or a "
+                                  "columns file (--columns)")
+        return out
+
+
+def _default_column(q: str, header: list[str]) -> Channel | None:
+    if q in header:
+        return Channel(q, QUANTITIES[q])
+    for unit, factor in UNITS[q].items():
+        name = f"{q}_{unit}"
+        if name in header:
+            return Channel(name, unit, factor)
+    return None
+
+
+def make_channel(q: str, column: str, unit: str | None, scale: float | None,
+                 offset: float, where: str) -> Channel:
+    if q not in QUANTITIES:
+        close = difflib.get_close_matches(q, list(QUANTITIES), n=1)
+        hint = f"; did you mean '{close[0]}'?" if close else f"; one of {', '.join(QUANTITIES)}"
+        raise ConfigError(where, f"unknown quantity '{q}'{hint}")
+    unit = unit or QUANTITIES[q]
+    if unit not in UNITS[q]:
+        raise ConfigError(where, f"unit '{unit}' not known for {q} (one of "
+                          f"{', '.join(UNITS[q])}); give a scale instead")
+    factor = UNITS[q][unit] if scale is None else float(scale)
+    return Channel(column, unit, factor, float(offset))
+
+
+def load_column_map(path: str | Path) -> ColumnMap:
+    """Read a columns YAML file (see the module text)."""
+    data = read_yaml(path)
+    extra = set(data) - {"columns", "description", "source", "sources"}
+    if extra:
+        raise ConfigError(f"{path}: {sorted(extra)[0]}", "unknown key (expected columns)")
+    cols = data.get("columns")
+    if not isinstance(cols, Mapping):
+        raise ConfigError(f"{path}: columns", "expected a mapping of quantity -> column")
+    channels = {}
+    absent = set()
+    for q, spec in cols.items():
+        where = f"{path}: columns.{q}"
+        if spec is None:
+            if q in REQUIRED or q not in QUANTITIES:
+                raise ConfigError(where, f"only optional quantities can be declared absent "
+                                  f"({', '.join(k for k in QUANTITIES if k not in REQUIRED)})")
+            absent.add(q)
+            continue
+        if isinstance(spec, str):
+            channels[q] = make_channel(q, spec, None, None, 0.0, where)
+            continue
+        if not isinstance(spec, Mapping) or "column" not in spec:
+            raise ConfigError(where, "expected a column name or {column:, unit:, scale:, offset:}")
+        bad = set(spec) - {"column", "unit", "scale", "offset"}
+        if bad:
+            raise ConfigError(f"{where}.{sorted(bad)[0]}", "unknown key "
+                              "(allowed: column, unit, scale, offset)")
+        for key in ("scale", "offset"):
+            if key in spec and (isinstance(spec[key], bool)
+                                or not isinstance(spec[key], int | float)):
+                raise ConfigError(f"{where}.{key}", f"expected a number, got {spec[key]!r}")
+        channels[q] = make_channel(q, str(spec["column"]), spec.get("unit"), spec.get("scale"),
+                                   spec.get("offset", 0.0), where)
+    return ColumnMap(channels, str(path), frozenset(absent))
+
+
+def with_options(base: ColumnMap, cols: Iterable[str] = (), units: Iterable[str] = (),
+                 scales: Iterable[str] = ()) -> ColumnMap:
+    """Apply command-line `Q=NAME`, `Q=UNIT` and `Q=FACTOR` options over a map."""
+    channels = dict(base.channels)
+    for opt, items in (("--col", cols), ("--unit", units), ("--scale", scales)):
+        for item in items:
+            q, sep, value = item.partition("=")
+            where = f"{opt} {item}"
+            if not sep or not value:
+                raise ConfigError(where, "expected QUANTITY=VALUE")
+            ch = channels.get(q) or make_channel(q, q, None, None, 0.0, where)
+            if opt == "--col":
+                ch = replace(ch, column=value)
+            elif opt == "--unit":
+                ch = make_channel(q, ch.column, value, None, ch.offset, where)
+            else:
+                try:
+                    ch = replace(ch, scale=float(value))
+                except ValueError:
+                    raise ConfigError(where, f"scale '{value}' is not a number") from None
+            channels[q] = ch
+    source = base.source if not (cols or units or scales) else f"{base.source} + options"
+    return ColumnMap(channels, source, base.absent - set(channels))

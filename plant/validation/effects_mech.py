@@ -1,0 +1,180 @@
+"""Candidate effects of the mechanics: friction in its forms, constant and spring forces, mass,
+gas force. The extra-force columns come from plant.effects.regressors, the terms the
+simulation kernel evaluates, so what is fitted here is what the emulator then runs.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from plant.effects import regressors
+from plant.validation.library import (
+    Candidate,
+    Context,
+    NonLinear,
+    NotWritable,
+    add_value,
+    get_value,
+    is_rig,
+    set_value,
+)
+
+X = "extra_forces"
+
+
+def _reg(ctx: Context, name: str, vs: float = 0.01) -> np.ndarray:
+    return regressors(ctx.sig.x, ctx.sig.v, vs)[name]
+
+
+def _nonneg(doc: dict, path: tuple, delta: float, what: str) -> None:
+    new = get_value(doc, path) + delta
+    if new < 0.0:
+        raise NotWritable(f"{what} would become negative ({new:.4g}): the model already has more "
+                          "of it than the record shows; lower it where it is set")
+
+
+def _w_mass(doc, th, nl, ctx, note, chosen):
+    path = ("rig", "moving_mass_kg") if is_rig(doc) else ("mechanics", "moving_mass_kg")
+    if get_value(doc, path) + th[0] <= 0.0:
+        raise NotWritable("the fitted mass would not be positive")
+    return [add_value(doc, path, th[0], note)]
+
+
+def _w_viscous(doc, th, nl, ctx, note, chosen):
+    path = (X, "viscous_N_s_per_m")
+    _nonneg(doc, path, th[0], "the viscous coefficient")
+    return [add_value(doc, path, th[0], note)]
+
+
+def _w_coulomb(doc, th, nl, ctx, note, chosen):
+    out = []
+    for side in ("coulomb_positive_N", "coulomb_negative_N"):
+        _nonneg(doc, (X, side), th[0], side)
+    for side in ("coulomb_positive_N", "coulomb_negative_N"):
+        out.append(add_value(doc, (X, side), th[0], note))
+    return out
+
+
+def _w_coulomb_dir(doc, th, nl, ctx, note, chosen):
+    _nonneg(doc, (X, "coulomb_positive_N"), th[0], "coulomb_positive_N")
+    _nonneg(doc, (X, "coulomb_negative_N"), -th[0], "coulomb_negative_N")
+    return [add_value(doc, (X, "coulomb_positive_N"), th[0], note),
+            add_value(doc, (X, "coulomb_negative_N"), -th[0], note)]
+
+
+def _w_add(field: str):
+    def write(doc, th, nl, ctx, note, chosen):
+        return [add_value(doc, (X, field), th[0], note)]
+    return write
+
+
+def _w_stribeck(doc, th, nl, ctx, note, chosen):
+    if get_value(doc, (X, "stribeck_N")) != 0.0:
+        raise NotWritable("the model already has a Stribeck term; one v_S per model")
+    if th[0] < 0.0:
+        raise NotWritable("the fitted Stribeck excess is negative (less friction at low speed)")
+    return [set_value(doc, (X, "stribeck_N"), th[0], note),
+            set_value(doc, (X, "stribeck_velocity_m_per_s"), nl, note)]
+
+
+def _w_gas_scale(doc, th, nl, ctx, note, chosen):
+    if is_rig(doc) or 1.0 + th[0] <= 0.0:
+        raise NotWritable("no valve area in this model")
+    return [set_value(doc, ("valve_area_m2",), get_value(doc, ("valve_area_m2",)) * (1 + th[0]),
+                      note)]
+
+
+def _seal_area(ctx: Context) -> float:
+    """π·D_B·w_p of eq. (10): the seal's geometry, assumed in the paper's parameter sets."""
+    rod_d, w = ctx.model.friction[5:7]
+    return math.pi * rod_d * w
+
+
+def _w_seal(doc, th, nl, ctx, note, chosen):
+    # only f_dp·π·D_B·w_p is seen; it is written as f_dp over the file's (assumed) geometry
+    path = ("friction", "seal_coefficient")
+    delta = th[0] / _seal_area(ctx)
+    _nonneg(doc, path, delta, "the seal friction coefficient")
+    return [add_value(doc, path, delta, note + " (over the file's rod diameter and seal "
+                      "length)")]
+
+
+def _w_gas_decay(doc, th, nl, ctx, note, chosen):
+    raise NotWritable(f"the gas load belongs to the scenario, not the plant: gas: {{profile: "
+                      f"decay_with_lift, pressure_difference_Pa: {th[0]:.4g}, decay_lift_m: "
+                      f"{nl:.3g}}}")
+
+
+def _seal_col(ctx: Context) -> np.ndarray:
+    return -np.sign(ctx.sig.v) * np.abs(ctx.sig.p)
+
+
+def _gas_decay_col(ctx: Context, lam: float) -> np.ndarray:
+    xp = ctx.sig.x_peak
+    return -ctx.model.area * np.where(xp > 0.0, np.exp(-xp / lam), 0.0)
+
+
+def _floor(index: int | tuple[int, ...]):
+    """θ may not take the total below zero: the model's own value is the floor."""
+    idx = (index,) if isinstance(index, int) else index
+    return lambda ctx: (-min(float(ctx.model.extra[k]) for k in idx), np.inf)
+
+
+def _vmax_range(lo: float, hi: float):
+    return lambda ctx: (lo * ctx.vmax, hi * ctx.vmax)
+
+
+MECHANICAL = (
+    Candidate("constant", "constant force (preload, gravity, offset)", (("F0", "N"),),
+              lambda c, nl: [(_reg(c, "constant_N"), None)], 1, write=_w_add("constant_N"),
+              physical="a force that does not depend on motion: spring preload, weight, "
+                       "a magnetic or cable pull, an offset in the force or current channel"),
+    Candidate("viscous", "viscous damping", (("c", "N*s/m"),),
+              lambda c, nl: [(_reg(c, "viscous_N_s_per_m"), None)], 2, write=_w_viscous,
+              bounds=_floor(0),
+              physical="force proportional to velocity: lubricated guides, eddy currents, "
+                       "air or oil damping"),
+    Candidate("coulomb", "Coulomb friction", (("Fc", "N"),),
+              lambda c, nl: [(-np.sign(c.sig.v), None)], 3, write=_w_coulomb,
+              bounds=_floor((1, 2)),
+              physical="constant friction against the motion: guides, seals, brushes"),
+    Candidate("mass", "moving mass error", (("dm", "kg"),),
+              lambda c, nl: [(-c.sig.a, None)], 4, write=_w_mass,
+              physical="the moving mass differs from the model's (parts, fluid, spring mass)"),
+    Candidate("spring", "spring stiffness", (("k", "N/m"),),
+              lambda c, nl: [(_reg(c, "spring_N_per_m") + 0.0, None)], 5,
+              write=_w_add("spring_N_per_m"),
+              physical="a force growing with position: return spring, flexure, cable"),
+    Candidate("gas_scale", "gas force scale (effective valve area)", (("dA/A", "-"),),
+              lambda c, nl: [(-c.sig.p * c.model.area, None)], 10, needs=frozenset({"p"}),
+              write=_w_gas_scale,
+              physical="the pressure acts on a different area than the model's"),
+    Candidate("seal", "pressure-loaded seal friction, eq. (10)",
+              (("d(f_dp*pi*D*w)", "N/Pa"),),
+              lambda c, nl: [(_seal_col(c), None)], 11, needs=frozenset({"p", "seat"}),
+              write=_w_seal,
+              bounds=lambda c: (-c.model.friction[4] * _seal_area(c), np.inf),
+              physical="friction growing with the pressure difference across the rod seal"),
+    Candidate("viscous_direction", "viscous damping that differs by direction",
+              (("c_asym", "N*s/m"),), lambda c, nl: [(_reg(c, "viscous_asymmetry_N_s_per_m"),
+                                                      None)], 12,
+              write=_w_add("viscous_asymmetry_N_s_per_m"),
+              physical="more damping one way than the other: seals, lip direction, screws"),
+    Candidate("coulomb_direction", "Coulomb friction that differs by direction",
+              (("dFc", "N"),), lambda c, nl: [(-(c.sig.v != 0.0).astype(float), None)], 13,
+              write=_w_coulomb_dir,
+              physical="friction higher moving +x than -x (by 2*dFc): lip seals, preload"),
+    Candidate("stribeck", "Stribeck friction (excess at low speed)", (("Fs", "N"),),
+              lambda c, nl: [(_reg(c, "stribeck_N", nl), None)], 14,
+              nonlinear=NonLinear("v_S", "m/s", _vmax_range(0.002, 0.3)), write=_w_stribeck,
+              bounds=lambda c: (0.0, np.inf),
+              physical="static friction above the sliding level, fading over v_S"),
+    Candidate("gas_decay", "gas force decaying with lift (no p_dif recorded)", (("p0", "Pa"),),
+              lambda c, nl: [(_gas_decay_col(c, nl), None)], 16,
+              needs=frozenset({"no_p", "seat"}),
+              nonlinear=NonLinear("decay_lift", "m", lambda c: (2e-5, 1e-2)),
+              write=_w_gas_decay,
+              physical="a pressure difference at opening that decays with the lift"),
+)

@@ -1,0 +1,223 @@
+"""From a record and a model file to a diagnosis: one ordered walk, each step timed.
+
+  1. read and check the record (and the model; units checked against the model's hardware)
+  2. filter, differentiate, mask (signals.py)
+  3. residuals of the force balance and, with a voltage record, of the voltage balance
+  4. forward selection over the candidate library with held-out segments (select.py)
+  5. errors before and after, per stage, on this record and on a held-out record if given
+  6. the updated parameter file, and the simulation error of the driven emulator before/after
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from lvvactl.errors import ConfigError
+from plant.gas import GasLoad
+from plant.params import PlantParams
+from plant.validation import balance as bal
+from plant.validation.catalogue import catalogue
+from plant.validation.columns import ColumnMap
+from plant.validation.fitting import Engine
+from plant.validation.library import Candidate, Context
+from plant.validation.record import Record, check_against_model, read_record
+from plant.validation.select import Criteria, Selection, Selector
+from plant.validation.signals import Recipe, Signals, prepare
+from plant.validation.update import apply_effects, header_lines, save, split_theta
+
+
+@dataclass(frozen=True)
+class Options:
+    recipe: Recipe = Recipe()
+    criteria: Criteria = Criteria()
+    folds: int = 10
+    only: tuple[str, ...] = ()
+    exclude: tuple[str, ...] = ()
+    simulate: bool = True
+    out_dir: Path | None = None        # where the updated file goes; None: not written
+
+
+@dataclass
+class Analysis:
+    """One record under one model: signals, residual blocks, their engine and context."""
+
+    rec: Record
+    sig: Signals
+    ctx: Context
+    y: dict[str, np.ndarray]
+    drive: dict[str, np.ndarray]       # the drive per block (F_mag, u) on kept samples
+
+    def norm(self, b: str) -> float:
+        return float(np.linalg.norm(self.drive[b]))
+
+
+@dataclass
+class Result:
+    rec: Record
+    model_path: Path
+    model: bal.ModelView
+    params: object
+    analysis: Analysis
+    selection: Selection
+    candidates: list[Candidate]
+    stages: list[dict] = field(default_factory=list)
+    holdout: dict | None = None
+    outcome: dict = field(default_factory=dict)
+    updated_path: Path | None = None
+    simulation: dict = field(default_factory=dict)
+    timings: dict[str, float] = field(default_factory=dict)
+    folds: int = 10
+
+
+def analyse(rec: Record, model: bal.ModelView, recipe: Recipe) -> Analysis:
+    sig = prepare(rec, model, recipe)
+    rec.notes.extend(n for n in sig.notes if n not in rec.notes)
+    forces = bal.force_terms(model, sig.x, sig.v, sig.a, sig.i, sig.p)
+    y = {"force": sig.par(bal.force_residual(forces))}
+    drive = {"force": sig.par(forces["magnetic"])}
+    if rec.u is not None and model.has_circuit:
+        vt = bal.voltage_terms(model, sig.x, sig.v, sig.i, sig.di)
+        y["voltage"] = sig.par(rec.u - (vt["emf"] + vt["resistive"] + vt["inductive"]))
+        drive["voltage"] = sig.par(rec.u)
+    xk = sig.x[:: sig.q][sig.keep]
+    ctx = Context(sig, model, forces, float(np.max(np.abs(sig.v))), float(rec.t[-1] - rec.t[0]),
+                  float(xk.min()), float(xk.max()))
+    return Analysis(rec, sig, ctx, y, drive)
+
+
+def usable(cands: list[Candidate], a: Analysis, opts: Options) -> list[Candidate]:
+    have = {"circuit"} if a.ctx.model.has_circuit else set()
+    have |= {"seat"} if a.ctx.model.has_seat else set()
+    have |= {"u"} if a.rec.u is not None else set()
+    have |= {"p"} if a.rec.p_dif is not None and np.ptp(a.rec.p_dif) > 0 else {"no_p"}
+    keys = {c.key for c in cands}
+    for k in (*opts.only, *opts.exclude):
+        if k not in keys:
+            raise ConfigError(f"--only/--exclude {k}", f"unknown effect; known: {', '.join(keys)}")
+    out = [c for c in cands if c.available(have) and c.key not in opts.exclude]
+    return [c for c in out if c.key in opts.only] if opts.only else out
+
+
+def errors(a: Analysis, members: list, theta: np.ndarray, engine: Engine | None = None
+           ) -> dict[str, dict[str, float]]:
+    """Residual RMS and relative error per balance with the given effects applied."""
+    th = split_theta(members, theta)
+    out = {}
+    for b, y in a.y.items():
+        r = y.copy()
+        for t in members:
+            cols = t.cand.build(a.ctx, t.nl)
+            for j, col in enumerate(cols):
+                part = col[0 if b == "force" else 1]
+                if part is not None:
+                    r -= a.sig.par(part) * th[t.cand.key][j]
+        out[b] = {"rms": float(np.sqrt(np.mean(r**2))),
+                  "relative": float(np.linalg.norm(r) / max(a.norm(b), 1e-300))}
+    return out
+
+
+def validate(record: str | Path, model_path: str | Path, columns: ColumnMap | None = None,
+             opts: Options | None = None, holdout: str | Path | None = None,
+             progress: Callable[[str], None] | None = None) -> Result:
+    opts = opts or Options()
+    say = progress or (lambda s: None)
+    clock = time.perf_counter()
+    timings: dict[str, float] = {}
+
+    def lap(name: str) -> None:
+        nonlocal clock
+        now = time.perf_counter()
+        timings[name] = now - clock
+        clock = now
+
+    view, params, mpath = bal.load_model(model_path)
+    rec = read_record(record, columns)
+    check_against_model(rec, view.stop if view.has_seat else None, view.current_limit,
+                        view.supply)
+    say(f"read {len(rec)} samples at {rec.rate_hz:g} Hz ({', '.join(rec.present())})")
+    lap("read")
+    a = analyse(rec, view, opts.recipe)
+    cands = usable(catalogue(), a, opts)
+    engine = Engine(a.sig, a.y, opts.folds)
+    drive_rms = {b: float(np.sqrt(np.mean(d**2))) for b, d in a.drive.items()}
+    lap("prepare")
+    say(f"{a.sig.counts['kept']} of {a.sig.counts['total']} decimated samples usable; "
+        f"trying {len(cands)} candidate effects")
+    sel = Selector(engine, a.ctx, cands, drive_rms, opts.criteria, say).run()
+    lap("select")
+    res = Result(rec, mpath, view, params, a, sel, cands, timings=timings, folds=opts.folds)
+    res.stages = _stages(res, engine)
+    if holdout is not None:
+        res.holdout = _holdout(res, holdout, columns, opts)
+    lap("errors")
+    if sel.chosen and opts.out_dir is not None:
+        doc, res.outcome = apply_effects(mpath, sel.chosen, sel.final.theta, sel.final.sigma,
+                                         a.ctx, Path(rec.path).name)
+        if any(isinstance(v, list) for v in res.outcome.values()):
+            path = opts.out_dir / f"{Path(rec.path).stem}.updated.yaml"
+            res.updated_path = save(doc, path, header_lines(mpath, Path(rec.path).name,
+                                                            res.outcome))
+    elif sel.chosen:
+        res.outcome = {t.cand.key: "not written (no output folder)" for t in sel.chosen}
+    if opts.simulate and isinstance(params, PlantParams):
+        say("simulating the emulator driven by the record's input")
+        res.simulation = _simulate(res)
+    lap("update+simulate")
+    return res
+
+
+def _stages(res: Result, engine: Engine) -> list[dict]:
+    sel, a = res.selection, res.analysis
+    rows = [{"effects": [], "errors": errors(a, [], np.zeros(0)),
+             "held_out": {b: _cv_rel(a, sel.base, b) for b in a.y}, "params": {}}]
+    for st in sel.steps:
+        th = split_theta(st.members, st.fit.theta)
+        sd = split_theta(st.members, st.fit.sigma)
+        rows.append({"effects": [t.cand.key for t in st.members], "added": st.key,
+                     "dropped": st.dropped, "errors": errors(a, st.members, st.fit.theta),
+                     "held_out": {b: _cv_rel(a, st.fit, b) for b in a.y},
+                     "params": {t.cand.key: {"value": th[t.cand.key].tolist(),
+                                             "sigma": sd[t.cand.key].tolist(), "nl": t.nl}
+                                for t in st.members}})
+    return rows
+
+
+def _cv_rel(a: Analysis, fit, b: str) -> float:
+    return float(np.sqrt(fit.sse_cv[b]) / max(a.norm(b), 1e-300))
+
+
+def _holdout(res: Result, path: str | Path, columns: ColumnMap | None, opts: Options) -> dict:
+    rec2 = read_record(path, columns)
+    a2 = analyse(rec2, res.model, opts.recipe)
+    rows = [errors(a2, [], np.zeros(0))]
+    rows += [errors(a2, st.members, st.fit.theta) for st in res.selection.steps]
+    return {"record": str(path), "stages": rows}
+
+
+def _simulate(res: Result) -> dict:
+    from plant.params import load_plant
+    from plant.validation.simulate import simulation_errors
+
+    rec = res.rec
+    out = {"before": simulation_errors(res.params, rec)}
+    gas = _found_gas(res)
+    if res.updated_path is not None or gas is not None:
+        after = load_plant(res.updated_path) if res.updated_path is not None else res.params
+        out["after"] = simulation_errors(after, rec, gas)
+    return out
+
+
+def _found_gas(res: Result) -> GasLoad | None:
+    """A gas load found on a record without p_dif belongs to the scenario: use it in the replay."""
+    for t, th in zip(res.selection.chosen, split_theta(res.selection.chosen,
+                                                       res.selection.final.theta).values(),
+                     strict=True):
+        if t.cand.key == "gas_decay" and th[0] > 0:
+            return GasLoad(profile="decay_with_lift", pressure_difference_Pa=float(th[0]),
+                           decay_lift_m=float(t.nl))
+    return None

@@ -1,0 +1,196 @@
+"""From a record to the signals both balances need: filtered position, its derivatives, masks.
+
+The recipe is the one the EMPS benchmark's authors use, generalised by sample rate:
+  1. zero-phase 4th-order Butterworth low-pass on position (default cut-off fs/10: the encoder's
+     quantisation is real, and differentiating it twice amplifies it by (2πf)²);
+  2. central differences for velocity and acceleration (and for di/dt, du/dt);
+  3. "parallel" filtering and decimation (default 10): every column of a fit and the residual
+     go through the same zero-phase decimator, so a balance that is linear in its terms still
+     holds exactly after it, and the decimated samples are far less correlated.
+Samples count only where the force balance is meaningful: away from the record's ends (the
+position filter's transients), off the seat and the stop (contact forces are stiff and not
+modelled), and in motion (friction at rest is indeterminate). The others are given weight zero
+*before* the parallel filter, in the residual and in every column alike: the balance, true on
+the samples that count, then still holds exactly after filtering, so no sample next to a rest
+or a contact has to be thrown away for the decimator's sake. Only the contact mask is widened,
+by the position filter's reach, since an impact smears the filtered acceleration around it.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+from numba import njit
+from scipy.signal import butter, decimate, sosfiltfilt
+
+from lvvactl.errors import ConfigError
+from plant.validation.balance import ModelView
+from plant.validation.record import Record
+
+MIN_VALID = 100          # decimated samples the fits need at least
+
+
+@dataclass(frozen=True)
+class Recipe:
+    cutoff_hz: float | None = None   # position low-pass; None: fs/10
+    decimate: int | None = None      # parallel decimation; None: 10 (1 below 200 Hz sampling)
+    rest_fraction: float = 1e-3      # |v| below this share of the top speed counts as rest
+    contact_margin_m: float = 1e-5   # off the seat/stop by at least this to count as free
+
+
+@dataclass
+class Signals:
+    """Raw-rate signals (position filtered) and the decimated sample mask."""
+
+    fs: float
+    q: int
+    cutoff_hz: float
+    t: np.ndarray
+    x: np.ndarray
+    v: np.ndarray
+    a: np.ndarray
+    i: np.ndarray
+    di: np.ndarray
+    u: np.ndarray | None
+    du: np.ndarray | None
+    p: np.ndarray | None
+    x_peak: np.ndarray
+    keep: np.ndarray                 # decimated-sample mask
+    weight: np.ndarray | None = None  # raw-rate 1 where the balance counts, 0 elsewhere
+    counts: dict[str, int] = field(default_factory=dict)
+    resolution_m: float = 0.0
+    seat_m: float = 0.0              # where the record's seat reads (0 if zeroed there)
+    notes: list[str] = field(default_factory=list)
+    _sos: np.ndarray | None = None
+
+    def par(self, col: np.ndarray) -> np.ndarray:
+        """Parallel-filtered, decimated column on the kept samples."""
+        return self.par_all(col)[self.keep]
+
+    def par_all(self, col: np.ndarray) -> np.ndarray:
+        return self._filter(col if self.weight is None else self.weight * col)
+
+    def _filter(self, col: np.ndarray) -> np.ndarray:
+        if self.q > 1:
+            return decimate(col, self.q, ftype="iir", zero_phase=True)
+        return sosfiltfilt(self._sos, col)
+
+    @property
+    def t_kept(self) -> np.ndarray:
+        return self.t[:: self.q][: self.keep.size][self.keep]
+
+
+def derivative(y: np.ndarray, h: float) -> np.ndarray:
+    """Central difference (second order inside, one-sided at the two ends)."""
+    return np.gradient(y, h)
+
+
+def prepare(rec: Record, model: ModelView, recipe: Recipe | None = None) -> Signals:
+    """Filter, differentiate and mask a record for the balances of `model`."""
+    recipe = recipe or Recipe()
+    h = rec.dt
+    fs = 1.0 / h
+    fc = recipe.cutoff_hz or fs / 10.0
+    if not 0.0 < fc < 0.45 * fs:
+        raise ConfigError("--cutoff", f"{fc:g} Hz must lie below 0.45 of the sampling rate "
+                          f"({fs:g} Hz)")
+    q = recipe.decimate if recipe.decimate is not None else (10 if fs >= 200.0 else 1)
+    if q < 1:
+        raise ConfigError("--decimate", f"must be at least 1, got {q}")
+    if rec.t.size // q < 4 * MIN_VALID:
+        raise ConfigError(rec.path, f"too short: {rec.t.size} samples decimated by {q} leave "
+                          f"{rec.t.size // q}, at least {4 * MIN_VALID} are needed (a longer "
+                          "record, or a smaller --decimate)")
+    sos = butter(4, fc / (0.5 * fs), output="sos")
+    x = sosfiltfilt(sos, rec.x)
+    v = derivative(x, h)
+    a = derivative(v, h)
+    di = derivative(rec.i, h)
+    du = derivative(rec.u, h) if rec.u is not None else None
+    res = estimate_resolution(rec.x)
+    sig = Signals(fs=fs, q=q, cutoff_hz=fc, t=rec.t, x=x, v=v, a=a, i=rec.i, di=di, u=rec.u,
+                  du=du, p=rec.p_dif, x_peak=_lift_peak(x, recipe.contact_margin_m),
+                  keep=np.zeros(0, bool), resolution_m=res, _sos=sos)
+    sig.weight, sig.counts = _mask(sig, model, recipe, max(res, model.enc_res))
+    # a decimated sample counts if mostly made of samples that count
+    sig.keep = sig._filter(sig.weight) >= 0.5
+    sig.counts["kept"] = int(sig.keep.sum())
+    if sig.keep.sum() < MIN_VALID:
+        raise ConfigError(rec.path, f"only {int(sig.keep.sum())} usable samples after masking "
+                          f"({_mask_text(sig.counts)}): the record has too little free motion")
+    return sig
+
+
+def estimate_resolution(x: np.ndarray) -> float:
+    """Spacing of the position values (the encoder count; tiny if the record was not quantised)."""
+    steps = np.diff(np.unique(x))
+    if steps.size == 0:
+        return 0.0
+    return float(np.percentile(steps, 5))
+
+
+def velocity_noise(res: float, fs: float, fc: float) -> float:
+    """RMS velocity noise of uniform quantisation res after a low-pass at fc (white model)."""
+    sigma_x = res / math.sqrt(12.0)
+    return 2.0 * math.pi * sigma_x * math.sqrt(fc**3 / (1.5 * fs))
+
+
+def _mask(sig: Signals, m: ModelView, recipe: Recipe, res: float
+          ) -> tuple[np.ndarray, dict[str, int]]:
+    """Raw-rate weights (1: the balance counts here) and how many samples each mask took."""
+    n = sig.x.size
+    edge = int(math.ceil(3.0 * sig.fs / sig.cutoff_hz))
+    reach = int(math.ceil(2.0 * sig.fs / sig.cutoff_hz))
+    v_rest = max(3.0 * velocity_noise(res, sig.fs, sig.cutoff_hz),
+                 recipe.rest_fraction * float(np.max(np.abs(sig.v))))
+    ends = np.zeros(n, bool)
+    ends[:edge] = ends[n - edge:] = True
+    rest = np.abs(sig.v) < v_rest
+    contact = np.zeros(n, bool)
+    if m.has_seat:
+        # a valve rests on its seat much of the time: a low percentile is where it reads; a few
+        # um below zero is the seat's own compression under the holding force
+        seat = float(np.percentile(sig.x, 10))
+        if abs(seat) > 3.0 * recipe.contact_margin_m:
+            sig.seat_m = seat
+            sig.notes.append(f"the seat reads at {1e6 * seat:.0f} um, not 0: the encoder zero "
+                             "is off; contact masked about the seat as recorded")
+        lo, hi = sig.seat_m + recipe.contact_margin_m, m.stop + sig.seat_m - recipe.contact_margin_m
+        contact = (sig.x < lo) | (sig.x > hi)
+    bad = _dilate(contact, reach) | rest | ends
+    # decimate() returns ceil(n/q) samples, as the slice does
+    counts = {"total": int(ends[:: sig.q].size), "ends": int(ends[:: sig.q].sum()),
+              "rest": int(rest[:: sig.q].sum()), "contact": int(contact[:: sig.q].sum())}
+    return (~bad).astype(float), counts
+
+
+def _mask_text(c: dict[str, int]) -> str:
+    return (f"{c['kept']} of {c['total']} kept; at rest {c['rest']}, in contact "
+            f"{c['contact']}, record ends {c['ends']}")
+
+
+def _dilate(mask: np.ndarray, reach: int) -> np.ndarray:
+    """True within `reach` samples of any True."""
+    if reach <= 0 or not mask.any():
+        return mask
+    c = np.concatenate([[0], np.cumsum(mask)])
+    n = mask.size
+    lo = np.clip(np.arange(n) - reach, 0, n)
+    hi = np.clip(np.arange(n) + reach + 1, 0, n)
+    return (c[hi] - c[lo]) > 0
+
+
+@njit(cache=True)
+def _lift_peak(x: np.ndarray, seat_band: float) -> np.ndarray:
+    """Largest lift since the valve last sat on its seat (the gas model's x_peak)."""
+    out = np.empty(x.size)
+    peak = 0.0
+    for k in range(x.size):
+        if x[k] <= seat_band:
+            peak = 0.0
+        elif x[k] > peak:
+            peak = x[k]
+        out[k] = peak
+    return out

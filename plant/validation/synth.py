@@ -1,0 +1,197 @@
+"""Test records made by the emulator with one effect switched on that the model lacks.
+
+The exhaust valve runs in closed loop (the project's own controller, as `lvvactl run` does)
+through openings of varied lift and speed. Plant effects are switched on through parameter
+overrides; record artefacts (sensor gain, offset, skew, a drifting resistance the plant cannot
+model) are applied to the recorded channels afterwards. Every record is quantised as a rig
+records it: encoder counts, current to 1 mA with sensor noise, voltage and pressure with noise.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from hil.run import run_setup, setup_valve
+from hil.scenario import Event, Valve
+from plant.gas import GasLoad
+from plant.params import load_plant
+
+Post = Callable[[dict[str, np.ndarray], np.random.Generator], None]
+
+
+@dataclass(frozen=True)
+class Effect:
+    """How a record with this effect is made, and what the validator should name."""
+
+    overrides: dict = field(default_factory=dict)
+    post: Post | None = None
+    expect: frozenset[str] = frozenset()       # any of these named counts as found
+    pressure: bool = True                      # record p_dif
+
+
+def _shift(t: np.ndarray, y: np.ndarray, delay: float) -> np.ndarray:
+    """y recorded `delay` late: the sample at t shows y(t − delay)."""
+    return np.interp(t - delay, t, y)
+
+
+def _drift(d: dict, rng: np.random.Generator) -> None:
+    # copper warming from i²R: R rises with the low-passed loss (τ = 0.5 s), 0.4 Ω per W
+    h = d["t"][1] - d["t"][0]
+    a = h / (0.5 + h)
+    q = np.zeros_like(d["i"])
+    acc = 0.0
+    loss = 6.5 * d["i"] ** 2
+    for k in range(q.size):
+        acc += a * (loss[k] - acc)
+        q[k] = acc
+    d["u"] = d["u"] + 0.4 * (q - q.mean()) * d["i"]
+
+
+EFFECTS: dict[str, Effect] = {
+    "none": Effect(),
+    "viscous": Effect({"extra_forces": {"viscous_N_s_per_m": 3.0}}, expect=frozenset({"viscous"})),
+    "coulomb": Effect({"extra_forces": {"coulomb_positive_N": 1.5, "coulomb_negative_N": 1.5}},
+                      expect=frozenset({"coulomb"})),
+    "coulomb_direction": Effect({"extra_forces": {"coulomb_positive_N": 2.5,
+                                                  "coulomb_negative_N": 0.5}},
+                                expect=frozenset({"coulomb_direction", "constant"})),
+    "viscous_direction": Effect({"extra_forces": {"viscous_N_s_per_m": 2.5,
+                                                  "viscous_asymmetry_N_s_per_m": 2.0}},
+                                expect=frozenset({"viscous_direction"})),
+    "stribeck": Effect({"extra_forces": {"stribeck_N": 2.0, "stribeck_velocity_m_per_s": 0.03}},
+                       expect=frozenset({"stribeck"})),
+    "constant": Effect({"extra_forces": {"constant_N": -3.0}}, expect=frozenset({"constant"})),
+    "spring": Effect({"extra_forces": {"spring_N_per_m": 600.0}}, expect=frozenset({"spring"})),
+    "mass": Effect({"mechanics": {"moving_mass_kg": 0.27}}, expect=frozenset({"mass"})),
+    "kf_scale": Effect({"coils": [{"resistance_ohm": 6.3, "inductance_H": 1.6e-3,
+                                   "force_constant_N_per_A": 24.0,
+                                   "back_emf_V_s_per_m": 24.0}]},
+                       expect=frozenset({"kf_scale"})),
+    "kf_profile": Effect({"force_constant_profile": {
+        "position_m": [0.0, 0.0015, 0.003, 0.0045, 0.0065],
+        "scale": [0.82, 0.95, 1.0, 0.95, 0.8]}}, expect=frozenset({"kf_profile"})),
+    "resistance": Effect({"coils": [{"resistance_ohm": 7.2, "inductance_H": 1.6e-3,
+                                     "force_constant_N_per_A": 26.6,
+                                     "back_emf_V_s_per_m": 26.6}]},
+                         expect=frozenset({"resistance"})),
+    "inductance": Effect({"coils": [{"resistance_ohm": 6.3, "inductance_H": 2.2e-3,
+                                     "force_constant_N_per_A": 26.6,
+                                     "back_emf_V_s_per_m": 26.6}]},
+                         expect=frozenset({"inductance"})),
+    "back_emf": Effect({"coils": [{"resistance_ohm": 6.3, "inductance_H": 1.6e-3,
+                                   "force_constant_N_per_A": 26.6,
+                                   "back_emf_V_s_per_m": 23.0}]},
+                       expect=frozenset({"back_emf"})),
+    "gas_scale": Effect({"valve_area_m2": 6.5e-4}, expect=frozenset({"gas_scale"})),
+    # the seal lip pressed by the gas acts only in motion and against it: at opening it looks
+    # like a larger area, which is why either name counts
+    "seal": Effect({"friction": {"seal_coefficient": 0.3, "seal_contact_length_m": 0.01}},
+                   expect=frozenset({"seal", "gas_scale"})),
+    "gas_decay": Effect(pressure=False, expect=frozenset({"gas_decay"})),
+    "resistance_drift": Effect(post=_drift, expect=frozenset({"resistance_drift"})),
+    "current_offset": Effect(post=lambda d, r: d.__setitem__("i", d["i"] + 0.03),
+                             expect=frozenset({"current_offset"})),
+    "current_gain": Effect(post=lambda d, r: d.__setitem__("i", d["i"] * 1.08),
+                           expect=frozenset({"current_gain"})),
+    "encoder_scale": Effect(post=lambda d, r: d.__setitem__("x", d["x"] * 1.06),
+                            expect=frozenset({"encoder_scale"})),
+    "current_skew": Effect(post=lambda d, r: d.__setitem__("i", _shift(d["t"], d["i"], 2e-4)),
+                           expect=frozenset({"current_skew"})),
+    "voltage_skew": Effect(post=lambda d, r: d.__setitem__("u", _shift(d["t"], d["u"], 1e-4)),
+                           expect=frozenset({"voltage_skew"})),
+    "voltage_offset": Effect(post=lambda d, r: d.__setitem__("u", d["u"] + 0.3),
+                             expect=frozenset({"voltage_offset"})),
+}
+
+# Openings of varied lift [m], rise time [s] and hold [s], one every 100 ms (10 Hz LEG).
+PATTERN = ((0.00624, 0.0145, 0.0255), (0.0035, 0.008, 0.02), (0.005, 0.02, 0.03),
+           (0.0025, 0.006, 0.015), (0.006, 0.011, 0.02))
+NOISE = {"i": 0.002, "u": 0.02, "p_dif": 100.0}
+CURRENT_LSB_A = 1e-3
+
+
+GAS_PA = {"exhaust": 29000.0, "intake": 177000.0}   # the paper's pressure at opening
+
+
+def events(seconds: float, period: float = 0.1, valve: str = "exhaust") -> list[Event]:
+    n = int(seconds / period)
+    return [Event(time_s=0.01 + k * period, valve=valve, action="open",
+                  lift_m=PATTERN[k % len(PATTERN)][0], rise_time_s=PATTERN[k % len(PATTERN)][1],
+                  hold_s=PATTERN[k % len(PATTERN)][2]) for k in range(n)]
+
+
+def make_record(effect: str, seconds: float = 2.0, seed: int = 0, plant: str = "exhaust",
+                rate_hz: float | None = None) -> dict[str, np.ndarray]:
+    """Columns t, x, i, u, x_ref (and p_dif unless the effect hides it), sampled at the drive's
+    current-loop rate or resampled to `rate_hz` (the encoder then re-quantised)."""
+    spec = EFFECTS[effect]
+    params = load_plant(plant, spec.overrides or None)
+    gas = GasLoad(profile="decay_with_lift", pressure_difference_Pa=GAS_PA.get(plant, 29000.0),
+                  decay_lift_m=5e-4)
+    valve = Valve(name=plant, node=2, plant=plant, gains=plant, gas=gas)
+    setup = setup_valve(valve, f"synthetic record '{effect}'", plant=params)
+    tr = run_setup(setup, events(seconds, valve=plant), seconds)
+    rng = np.random.default_rng(seed)
+    u = tr["u"]
+    # row k holds the voltage of the period that just ended; centre it on the sample instant
+    u_mid = 0.5 * (u + np.append(u[1:], u[-1]))
+    d = {"t": tr["t"].copy(), "x": tr["x"].copy(), "i": tr["i"].copy(), "u": u_mid,
+         "x_ref": tr["x_ref"].copy(), "p_dif": tr["p_dif"].copy()}
+    if rate_hz is not None:
+        t_new = np.arange(0.0, d["t"][-1], 1.0 / rate_hz)
+        d = {k: np.interp(t_new, d["t"], v) for k, v in d.items() if k != "t"} | {"t": t_new}
+        d = {k: d[k] for k in ("t", "x", "i", "u", "x_ref", "p_dif")}
+    if spec.post is not None:
+        spec.post(d, rng)
+    res = params.encoder.resolution_m
+    d["x"] = np.floor(d["x"] / res + 1e-9) * res     # as the encoder counts
+    d["i"] = np.round((d["i"] + rng.normal(0, NOISE["i"], d["i"].size)) / CURRENT_LSB_A) \
+        * CURRENT_LSB_A
+    d["u"] = d["u"] + rng.normal(0, NOISE["u"], d["u"].size)
+    d["p_dif"] = d["p_dif"] + rng.normal(0, NOISE["p_dif"], d["p_dif"].size)
+    if not spec.pressure:
+        del d["p_dif"]
+    return d
+
+
+def write_csv(path: str | Path, d: dict[str, np.ndarray]) -> Path:
+    """The record as CSV with the validator's default column names."""
+    p = Path(path)
+    p.parent.mkdir(parents=True, exist_ok=True)
+    names = list(d)
+    np.savetxt(p, np.column_stack([d[n] for n in names]), delimiter=",",
+               header=",".join(names), comments="", fmt="%.10g")
+    return p
+
+
+def scenario_file(path: str | Path, plant_ref: str | Path, seconds: float,
+                  plant: str = "exhaust") -> Path:
+    """A scenario for `lvvactl run` that replays the record's openings with `plant_ref`."""
+    period = 0.1 * len(PATTERN)
+    rows = "\n".join(
+        f"    - {{time_s: {0.01 + 0.1 * k:.3f}, valve: {plant}, action: open, lift_m: {lift}, "
+        f"rise_time_s: {rise}, hold_s: {hold}}}" for k, (lift, rise, hold) in enumerate(PATTERN))
+    text = f"""# made by plant.validation.synth: the openings of the synthetic records
+name: synthetic-record
+description: openings of varied lift and speed, as in the validator's test records
+duration_s: {seconds}
+valves:
+  - name: {plant}
+    node: 2
+    plant: {plant_ref}
+    gains: {plant}
+    gas: {{profile: decay_with_lift, pressure_difference_Pa: {GAS_PA.get(plant, 29000.0)},
+           decay_lift_m: 0.0005}}
+sequence:
+  period_s: {period:.3f}
+  cycles: {max(1, round(seconds / period))}
+  events:
+{rows}
+"""
+    p = Path(path)
+    p.write_text(text)
+    return p

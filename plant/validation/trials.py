@@ -1,0 +1,60 @@
+"""The records of a selection: its criteria, each candidate tried, each step taken."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from plant.validation.fitting import Fit
+from plant.validation.library import Candidate
+
+
+@dataclass(frozen=True)
+class Criteria:
+    min_gain: float = 0.05       # share of a balance's held-out residual an effect must remove
+    min_z: float = 4.0           # |θ|/σ of its strongest parameter
+    min_effect: float = 0.005    # its RMS against the drive's (F_mag or u) RMS
+    collinear_r2: float = 0.98   # a column this well explained by others adds nothing new
+    max_effects: int = 8
+    occam: float = 0.75          # a simpler effect explaining this share of the best's goes first
+    grid: int = 13               # points of a nonlinear parameter's log-spaced search
+
+
+@dataclass
+class Trial:
+    cand: Candidate
+    nl: float | None
+    X: dict[str, np.ndarray]     # this candidate's columns per block
+    fit: Fit                     # chosen + this candidate
+    gains: dict[str, float]
+    score: float                 # Σ of its blocks' held-out gains: what ranks it
+    effect: float = 0.0          # RMS of its contribution / drive RMS (largest block)
+    z: float = 0.0
+    gain: float = 0.0            # its largest block gain: what must pass min_gain
+    nl_sigma: float | None = None  # jackknife standard error of the nonlinear value
+
+
+@dataclass
+class Step:
+    """One accepted effect, and the model as it stands after it (pruning included)."""
+
+    key: str
+    nl: float | None
+    gains: dict[str, float]
+    score: float
+    members: list[Trial]         # the chosen effects after this step, in order
+    fit: Fit                     # their joint fit
+    alternatives: list[str] = field(default_factory=list)
+    dropped: list[str] = field(default_factory=list)
+
+
+@dataclass
+class Selection:
+    base: Fit
+    chosen: list[Trial]
+    steps: list[Step]
+    ranking: list[dict]
+    flags: dict[str, str]
+    stop_reason: str
+    final: Fit

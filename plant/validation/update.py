@@ -1,0 +1,93 @@
+"""The updated parameter file: the model handed in, with the effects found written into it.
+
+Each changed value becomes `{value: ..., source: "lvvactl validate <record>: ... ± σ; was ..."}`
+so the file says where the number came from. Effects the plant cannot represent (sensor
+artefacts, a gas load that belongs to the scenario) are listed in the file's header instead.
+The written file is loaded back with the strict loader before it is reported as written.
+"""
+
+from __future__ import annotations
+
+import copy
+import datetime
+from pathlib import Path
+
+import numpy as np
+import yaml
+
+from lvvactl.errors import ConfigError
+from lvvactl.schema import read_yaml
+from plant.params import load_plant
+from plant.validation.library import Context, NotWritable
+from plant.validation.rig import is_rig_file, load_rig
+from plant.validation.trials import Trial
+
+
+def split_theta(members: list[Trial], theta: np.ndarray) -> dict[str, np.ndarray]:
+    """θ of a joint fit, cut per effect in the order the columns were stacked."""
+    out, k = {}, 0
+    for t in members:
+        n = len(t.cand.params)
+        out[t.cand.key] = theta[k:k + n]
+        k += n
+    return out
+
+
+def apply_effects(model_path: Path, members: list[Trial], theta: np.ndarray,
+                  sigma: np.ndarray, ctx: Context, record_name: str
+                  ) -> tuple[dict, dict[str, list[str] | str]]:
+    """A copy of the model file's mapping with each effect written; per effect, the changes
+    made (a list) or why it could not be written (a string)."""
+    doc = copy.deepcopy(read_yaml(model_path))
+    th = split_theta(members, theta)
+    sd = split_theta(members, sigma)
+    outcome: dict[str, list[str] | str] = {}
+    for t in sorted(members, key=lambda t: t.cand.rank):
+        key = t.cand.key
+        vals = ", ".join(f"{n} = {v:.4g} ± {s:.2g} {u}" for (n, u), v, s
+                         in zip(t.cand.params, th[key], sd[key], strict=True))
+        note = f"lvvactl validate {record_name}: {t.cand.title}, {vals}"
+        if t.cand.write is None:
+            outcome[key] = "no parameter of the plant represents it"
+            continue
+        trial_doc = copy.deepcopy(doc)
+        try:
+            changes = t.cand.write(trial_doc, th[key], t.nl, ctx, note, th)
+        except NotWritable as exc:
+            outcome[key] = str(exc)
+            continue
+        doc = trial_doc
+        outcome[key] = changes
+    return doc, outcome
+
+
+def header_lines(model_path: Path, record_name: str, outcome: dict[str, list[str] | str]
+                 ) -> list[str]:
+    stamp = datetime.date.today().isoformat()
+    lines = [f"Written by lvvactl validate on {stamp} from {model_path} and the record "
+             f"{record_name}.", "Comments of the original file are not carried over; every "
+             "changed value names its source."]
+    skipped = {k: v for k, v in outcome.items() if isinstance(v, str)}
+    if skipped:
+        lines.append("Found but not written (the plant has no parameter for them):")
+        lines += [f"  {k}: {v}" for k, v in skipped.items()]
+    return lines
+
+
+def save(doc: dict, path: Path, header: list[str]) -> Path:
+    """Write the mapping as YAML and prove it loads with the strict loader."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    text = "".join(f"# {h}\n" for h in header)
+    text += yaml.safe_dump(doc, sort_keys=False, allow_unicode=True, width=100)
+    try:
+        path.write_text(text)
+    except OSError as exc:
+        raise ConfigError(str(path), f"cannot write the updated parameter file "
+                          f"({exc.strerror})") from None
+    reload(path)
+    return path
+
+
+def reload(path: Path) -> object:
+    """Load a written file back as the kind it is (valve plant or rig)."""
+    return load_rig(path) if is_rig_file(read_yaml(path)) else load_plant(path)

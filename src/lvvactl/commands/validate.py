@@ -1,0 +1,132 @@
+"""`lvvactl validate`: where a model misses a rig record, which effect is missing, refit."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from pathlib import Path
+
+EPILOG = """\
+what it does:
+  reads RECORD.csv (t [s], x [m], i [A]; optional u [V], x_ref [m], p_dif [Pa]), evaluates the
+  model's force balance (eq. 6) and, with u, its voltage balance (eq. 4/5), tries every
+  candidate effect of the plant's library on the residual with held-out segments, names the
+  effects that pay, fits them with standard errors, and writes an updated parameter file
+  (OUT/<record>.updated.yaml), a figure (OUT/<record>.validate.png) and the report
+  (OUT/<record>.validate.txt and .json). The report goes to stdout, progress to stderr.
+
+examples:
+  lvvactl validate run.csv --model plant/exhaust.yaml
+  lvvactl validate DATA_EMPS.csv --model plant/validation/emps_start.yaml \\
+      --columns plant/validation/emps_columns.yaml --holdout DATA_EMPS_PULSES.csv
+  lvvactl validate rig.csv --model exhaust --col x=pos_mm --unit x=mm --col i=I_coil --json
+
+columns file (YAML):
+  columns: {t: time_s, x: {column: pos, unit: mm}, i: {column: cur, scale: 0.01}, u: null}
+"""
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser(
+        "validate", help="find what a model misses in a measured record, refit, compare",
+        description="Close the loop with measured data: residuals of the model's balances, "
+        "the missing effect, its parameters, the error before and after, and an updated "
+        "parameter file.", epilog=EPILOG, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("record", type=Path, help="CSV record with a header line")
+    p.add_argument("--model", required=True,
+                   help="plant parameter file or name (exhaust, intake, a path), or a rig file")
+    g = p.add_argument_group("reading the record")
+    g.add_argument("--columns", type=Path, help="YAML map of quantities to columns and units")
+    g.add_argument("--col", action="append", default=[], metavar="Q=NAME",
+                   help="column NAME holds quantity Q (t, x, i, u, x_ref, p_dif); repeatable")
+    g.add_argument("--unit", action="append", default=[], metavar="Q=UNIT",
+                   help="unit of Q's column, e.g. x=mm, i=mA, p_dif=bar; repeatable")
+    g.add_argument("--scale", action="append", default=[], metavar="Q=FACTOR",
+                   help="SI value = raw * FACTOR for Q; repeatable")
+    g = p.add_argument_group("analysis")
+    g.add_argument("--cutoff", type=float, help="position low-pass [Hz] (default: rate/10)")
+    g.add_argument("--decimate", type=int, help="parallel decimation factor (default: 10)")
+    g.add_argument("--folds", type=int, default=10, help="held-out segments (default: 10)")
+    g.add_argument("--min-gain", type=float, default=0.05,
+                   help="share of a balance's held-out residual an effect must remove "
+                   "(default: 0.05)")
+    g.add_argument("--max-effects", type=int, default=8, help="at most this many (default: 8)")
+    g.add_argument("--only", default="", help="comma-separated effect keys to try (default: all)")
+    g.add_argument("--exclude", default="", help="comma-separated effect keys not to try")
+    g.add_argument("--holdout", type=Path,
+                   help="a second record, not used for fitting, to report the errors on")
+    g.add_argument("--no-sim", action="store_true",
+                   help="skip replaying the record through the emulator")
+    g = p.add_argument_group("output")
+    g.add_argument("--out", type=Path, default=Path("."),
+                   help="folder for the updated parameter file and the figure (default: .)")
+    g.add_argument("--json", action="store_true", help="print the report as one JSON document")
+    g.add_argument("--no-figure", action="store_true", help="skip the PNG")
+    g.add_argument("--list-effects", action="store_true",
+                   help="list the candidate effects and exit (RECORD is then ignored)")
+    g.add_argument("-q", "--quiet", action="store_true", help="no progress on stderr")
+    p.set_defaults(func=run)
+
+
+def _keys(text: str) -> tuple[str, ...]:
+    return tuple(k.strip() for k in text.split(",") if k.strip())
+
+
+def run(args: argparse.Namespace) -> int:
+    from lvvactl.errors import ConfigError
+    from plant.validation.catalogue import catalogue
+    from plant.validation.columns import ColumnMap, load_column_map, with_options
+    from plant.validation.figure import residual_figure
+    from plant.validation.pipeline import Options, validate
+    from plant.validation.report import summary, to_json, to_text
+    from plant.validation.select import Criteria
+    from plant.validation.signals import Recipe
+
+    if args.list_effects:
+        for c in catalogue():
+            print(f"{c.key:<18} {c.title}\n{'':<18} {c.physical}")
+        return 0
+    t0 = time.perf_counter()
+
+    def say(msg: str) -> None:
+        if not args.quiet:
+            print(f"[validate {time.perf_counter() - t0:5.1f} s] {msg}", file=sys.stderr,
+                  flush=True)
+
+    for name, value, lo in (("--folds", args.folds, 3), ("--max-effects", args.max_effects, 1)):
+        if value < lo:
+            raise ConfigError(name, f"must be at least {lo}, got {value}")
+    if not 0.0 < args.min_gain < 1.0:
+        raise ConfigError("--min-gain", f"must lie between 0 and 1, got {args.min_gain}")
+    try:
+        args.out.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise ConfigError(f"--out {args.out}", f"cannot create the folder ({exc.strerror})") \
+            from None
+    base = load_column_map(args.columns) if args.columns else ColumnMap()
+    cols = with_options(base, args.col, args.unit, args.scale)
+    opts = Options(recipe=Recipe(cutoff_hz=args.cutoff, decimate=args.decimate),
+                   criteria=Criteria(min_gain=args.min_gain, max_effects=args.max_effects),
+                   folds=args.folds, only=_keys(args.only), exclude=_keys(args.exclude),
+                   simulate=not args.no_sim, out_dir=args.out)
+    say(f"{args.record} against {args.model} (first use compiles the plant, ~20 s)")
+    res = validate(args.record, args.model, cols, opts, args.holdout, say)
+    files = {}
+    if res.updated_path:
+        files["updated model"] = str(res.updated_path)
+    if not args.no_figure:
+        png = residual_figure(res, args.out / f"{args.record.stem}.validate.png")
+        files["figure"] = str(png)
+    stem = args.out / f"{args.record.stem}.validate"
+    files["report"] = f"{stem}.txt, {stem}.json"
+    doc = summary(res, files)
+    text, js = to_text(doc), to_json(doc)
+    try:
+        Path(f"{stem}.txt").write_text(text + "\n")
+        Path(f"{stem}.json").write_text(js + "\n")
+    except OSError as exc:
+        raise ConfigError(str(args.out), f"cannot write the report ({exc.strerror})") from None
+    print(js if args.json else text)
+    say(f"done in {time.perf_counter() - t0:.1f} s")
+    return 0

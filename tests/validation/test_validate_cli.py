@@ -1,0 +1,65 @@
+"""`lvvactl validate` from the command line: report, JSON, files, and one-line refusals."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pytest
+
+from lvvactl.cli import main
+
+
+def test_help_explains_usage(capsys) -> None:
+    with pytest.raises(SystemExit):
+        main(["validate", "--help"])
+    out = capsys.readouterr().out
+    assert "--model" in out and "--columns" in out and "examples" in out
+
+
+def test_list_effects(capsys) -> None:
+    assert main(["validate", "x.csv", "--model", "exhaust", "--list-effects"]) == 0
+    out = capsys.readouterr().out
+    assert "viscous" in out and "current_skew" in out
+
+
+def test_text_report_and_files(make_csv, tmp_path: Path, capsys) -> None:
+    rec = make_csv("constant")
+    assert main(["validate", str(rec), "--model", "exhaust", "--out", str(tmp_path), "-q"]) == 0
+    out = capsys.readouterr().out
+    assert "MISSING: constant force" in out and "errors before -> after" in out
+    assert (tmp_path / f"{rec.stem}.updated.yaml").exists()
+    png = tmp_path / f"{rec.stem}.validate.png"
+    assert png.read_bytes()[:4] == b"\x89PNG"
+
+
+def test_json_is_one_document(make_csv, tmp_path: Path, capsys) -> None:
+    rec = make_csv("viscous")
+    assert main(["validate", str(rec), "--model", "exhaust", "--out", str(tmp_path), "--json",
+                 "--no-figure", "--no-sim"]) == 0
+    captured = capsys.readouterr()
+    doc = json.loads(captured.out)
+    assert [e["key"] for e in doc["effects"]] == ["viscous"]
+    assert doc["ranking"][0]["key"] == "viscous"
+    b, a = doc["errors"]["before"]["force"], doc["errors"]["after"]["force"]
+    assert a["relative"] < b["relative"] and a["rms"] < b["rms"]
+    assert "[validate" in captured.err  # progress goes to stderr
+
+
+def test_bad_record_is_one_line_exit_2(tmp_path: Path, capsys) -> None:
+    bad = tmp_path / "bad.csv"
+    bad.write_text("t,x\n" + "\n".join(f"{k * 1e-3},{k * 1e-6}" for k in range(300)))
+    assert main(["validate", str(bad), "--model", "exhaust", "--out", str(tmp_path)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err[-1].startswith("lvvactl validate:") and "column 'i'" in err[-1]
+
+
+@pytest.mark.parametrize("args, want", [
+    (["--model", "no_such_plant.yaml"], "cannot read"),
+    (["--model", "exhaust", "--only", "viscus"], "unknown effect"),
+    (["--model", "exhaust", "--min-gain", "2"], "--min-gain"),
+])
+def test_bad_options(make_csv, tmp_path, capsys, args, want) -> None:
+    rec = make_csv("none")
+    assert main(["validate", str(rec), "--out", str(tmp_path), "-q", *args]) == 2
+    assert want in capsys.readouterr().err

@@ -1,0 +1,184 @@
+"""Emulator records with one effect switched on that the model lacks: the validator must name
+it, fit it, and leave a parameter file that makes the emulator closer to the record; on the
+null record it must report nothing."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from plant.params import load_plant
+from plant.validation.report import summary, to_text
+from plant.validation.synth import EFFECTS
+from plant.validation.update import split_theta
+
+EXPECTED = {  # effect -> (candidate, parameter index, true value) as the records are made
+    "viscous": ("viscous", 0, 3.0),
+    "coulomb": ("coulomb", 0, 1.5),
+    "stribeck": ("stribeck", 0, 2.0),
+    "constant": ("constant", 0, -3.0),
+    "spring": ("spring", 0, 600.0),
+    "mass": ("mass", 0, 0.27 - 0.224),
+    "kf_scale": ("kf_scale", 0, 24.0 / 26.6 - 1),
+    "resistance": ("resistance", 0, 7.2 - 6.3),
+    "inductance": ("inductance", 0, 2.2e-3 - 1.6e-3),
+    "back_emf": ("back_emf", 0, 23.0 / 26.6 - 1),
+    "gas_scale": ("gas_scale", 0, 6.5e-4 / 4.91e-4 - 1),
+    "gas_decay": ("gas_decay", 0, 29000.0),
+    "resistance_drift": ("resistance_drift", 0, 0.4),
+    "current_offset": ("current_offset", 0, 0.03),
+    "current_gain": ("current_gain", 0, 1 / 1.08 - 1),
+    "encoder_scale": ("encoder_scale", 0, 1 / 1.06 - 1),
+    "current_skew": ("current_skew", 0, 1.0),
+    "voltage_offset": ("voltage_offset", 0, 0.3),
+    "viscous_direction": ("viscous_direction", 0, 2.0),
+    "seal": ("seal", 0, np.pi * 0.008 * (0.3 * 0.01 - 0.05 * 0.002)),
+}
+WITH_EFFECT = [e for e in EFFECTS if e != "none"]
+
+
+def _found(res) -> set[str]:
+    return {t.cand.key for t in res.selection.chosen}
+
+
+@pytest.mark.parametrize("effect", WITH_EFFECT)
+def test_names_the_missing_effect_and_the_error_drops(validated, effect: str) -> None:
+    res = validated(effect)
+    null = validated("none")
+    assert _found(res) & EFFECTS[effect].expect, (effect, _found(res), res.selection.stop_reason)
+    before, after = res.stages[0]["errors"], res.stages[-1]["errors"]
+    floor = {b: null.stages[0]["errors"][b]["relative"] for b in before}
+    worst = max(before, key=lambda b: before[b]["relative"] / floor[b])
+    # most of the error above what noise and quantisation leave (the null record) is gone
+    excess_before = before[worst]["relative"] - floor[worst]
+    assert excess_before > 0.1 * floor[worst]
+    assert after[worst]["relative"] - floor[worst] < 0.3 * excess_before
+    assert after[worst]["relative"] < 1.5 * floor[worst]
+
+
+@pytest.mark.parametrize("effect", sorted(EXPECTED))
+def test_fitted_parameter_lands_on_the_truth(validated, effect: str) -> None:
+    key, k, truth = EXPECTED[effect]
+    sel = validated(effect).selection
+    th = split_theta(sel.chosen, sel.final.theta)
+    assert key in th, (effect, list(th))
+    assert th[key][k] == pytest.approx(truth, rel=0.08)
+
+
+def test_null_record_reports_nothing_missing(validated) -> None:
+    res = validated("none")
+    assert not res.selection.chosen
+    doc = summary(res)
+    assert doc["missing"] is False and doc["effects"] == []
+    assert doc["errors"]["before"] == doc["errors"]["after"]
+    assert "NOTHING MISSING" in to_text(doc)
+    assert res.updated_path is None
+
+
+@pytest.mark.parametrize("seed, rate", [(7, None), (11, 10000.0)])
+def test_null_holds_for_other_noise_and_rates(make_csv, tmp_path, seed, rate) -> None:
+    from plant.validation.pipeline import Options, validate
+    res = validate(make_csv("none", seconds=1.5, seed=seed, rate_hz=rate), "exhaust",
+                   opts=Options(out_dir=tmp_path, simulate=False))
+    assert not res.selection.chosen, [t.cand.key for t in res.selection.chosen]
+
+
+def test_collinear_direction_friction_is_flagged(validated) -> None:
+    """Coulomb friction differing by direction and a constant force look the same in motion."""
+    res = validated("coulomb_direction")
+    assert {"coulomb", "constant"} <= _found(res)
+    assert "constant" in res.selection.flags["coulomb_direction"]
+
+
+@pytest.mark.parametrize("effect", ["viscous", "coulomb_direction", "spring", "mass", "kf_scale",
+                                    "kf_profile", "gas_scale", "stribeck", "resistance",
+                                    "back_emf"])
+def test_updated_file_loads_and_the_driven_emulator_gets_closer(validated, effect) -> None:
+    res = validated(effect)
+    assert res.updated_path is not None and res.updated_path.exists()
+    text = res.updated_path.read_text()
+    assert "lvvactl validate" in text
+    load_plant(res.updated_path)
+    sim = res.simulation
+    # force effects show in the position; circuit effects in the voltage-driven current
+    b, a = sim["before"]["voltage"], sim["after"]["voltage"]
+    assert a["x_rms_m"] < 0.7 * b["x_rms_m"] or a["i_rms_A"] < 0.9 * b["i_rms_A"]
+
+
+def test_report_only_effects_say_why(validated) -> None:
+    res = validated("current_gain")
+    assert res.updated_path is None
+    assert "record artefact" in res.outcome["current_gain"]
+    doc = summary(res)
+    assert doc["effects"][0]["not_written"]
+
+
+def test_multi_branch_intake_record(make_csv, tmp_path) -> None:
+    from plant.validation.pipeline import Options, validate
+    res = validate(make_csv("viscous", plant="intake"), "intake",
+                   opts=Options(out_dir=tmp_path, simulate=False))
+    assert _found(res) == {"viscous"}
+    th = split_theta(res.selection.chosen, res.selection.final.theta)
+    assert th["viscous"][0] == pytest.approx(3.0, rel=0.1)
+    assert np.isfinite(res.stages[-1]["errors"]["voltage"]["relative"])
+
+
+def _run_trace(scenario, out):
+    """`lvvactl run` on a scenario; the exhaust valve's trace as a dict of channels."""
+    from lvvactl.cli import main
+    assert main(["run", str(scenario), "--quick", "--no-figure", "--out", str(out)]) == 0
+    data = np.load(out / "trace.npz")
+    names = [str(c) for c in data["channels"]]
+    return {n: data["exhaust"][:, k] for k, n in enumerate(names)}
+
+
+@pytest.mark.parametrize("effect", ["viscous", "mass", "resistance"])
+def test_lvvactl_run_with_the_updated_file_reproduces_the_record_better(
+        validated, make_csv, tmp_path, effect) -> None:
+    from plant.validation.record import read_record
+    from plant.validation.synth import scenario_file
+
+    res = validated(effect)
+    rec = read_record(make_csv(effect))
+    seconds = float(rec.t[-1]) + 1e-3
+    errs = {}
+    for tag, plant in (("before", "exhaust"), ("after", res.updated_path)):
+        sc = scenario_file(tmp_path / f"{tag}.yaml", plant, seconds)
+        tr = _run_trace(sc, tmp_path / tag)
+        errs[tag] = sum(np.linalg.norm(np.interp(rec.t, tr["t"], tr[ch]) - getattr(rec, ch))
+                        / np.linalg.norm(getattr(rec, ch)) for ch in ("i", "u"))
+    assert errs["after"] < 0.8 * errs["before"], errs
+
+
+def test_encoder_zero_off_the_seat_is_noticed(tmp_path) -> None:
+    from plant.validation.pipeline import Options, validate
+    from plant.validation.synth import make_record, write_csv
+    d = make_record("viscous", 1.5, 3)
+    d["x"] = d["x"] + 60e-6
+    res = validate(write_csv(tmp_path / "off.csv", d), "exhaust",
+                   opts=Options(out_dir=tmp_path, simulate=False))
+    assert any("seat reads at" in n for n in res.rec.notes)
+    assert _found(res) == {"viscous"}
+
+
+def test_several_effects_at_once(tmp_path) -> None:
+    """Five effects in one record: each named once, nothing extra, values on the truth."""
+    from plant.validation import synth
+    from plant.validation.pipeline import Options, validate
+    combo = synth.Effect({"extra_forces": {"viscous_N_s_per_m": 2.0, "constant_N": -1.5,
+                                           "coulomb_positive_N": 0.8, "coulomb_negative_N": 0.8},
+                          "mechanics": {"moving_mass_kg": 0.25},
+                          "coils": [{"resistance_ohm": 7.0, "inductance_H": 1.6e-3,
+                                     "force_constant_N_per_A": 26.6,
+                                     "back_emf_V_s_per_m": 26.6}]})
+    synth.EFFECTS["_combo"] = combo
+    try:
+        path = synth.write_csv(tmp_path / "combo.csv", synth.make_record("_combo", 3.0, 5))
+    finally:
+        del synth.EFFECTS["_combo"]
+    res = validate(path, "exhaust", opts=Options(out_dir=tmp_path, simulate=False))
+    assert _found(res) == {"mass", "resistance", "constant", "viscous", "coulomb"}
+    th = split_theta(res.selection.chosen, res.selection.final.theta)
+    for key, truth in (("mass", 0.026), ("resistance", 0.7), ("constant", -1.5),
+                       ("viscous", 2.0), ("coulomb", 0.8)):
+        assert th[key][0] == pytest.approx(truth, rel=0.1), key
