@@ -134,7 +134,8 @@ def _realtime_tick(node: PlantNode, deadline: float, dt: float, report: Realtime
         if left <= 0:
             report.late_commands += len(node.waiting_for())
             break
-        if node.poll(min(left, 0.0002)) and not node.waiting_for():
+        # spin: a select() that sleeps costs ~200 µs of wake-up on this VM's idle cores
+        if node.poll(0.0) and not node.waiting_for():
             report.latency.add(time.perf_counter() - t_pub)
     node.advance()
     report.ticks += 1
