@@ -3,6 +3,7 @@ and sequencer nodes on a bus, for the one-process run and for each node's own pr
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from pathlib import Path
 
 import can
@@ -46,14 +47,16 @@ def controller_node(bus: can.BusABC, setups: list[ValveSetup], lockstep: bool) -
 
 
 def sequencer_node(bus: can.BusABC, sc: Scenario, setups: list[ValveSetup], lockstep: bool,
-                   log: Path | None = None) -> SequencerNode:
+                   log: Path | None = None, clock: Callable[[], int] | None = None
+                   ) -> SequencerNode:
     triggers = triggers_from_log(log) if log is not None else triggers_from_scenario(sc)
     nodes = {s.valve.node for s in setups}
     stray = sorted({t.node for t in triggers} - nodes)
     if stray:
         raise ConfigError(str(log or sc.path), f"triggers for node(s) {stray}, which the "
                           f"scenario does not have (nodes {sorted(nodes)})")
-    return SequencerNode(bus, triggers, control_dt(setups), setups[0].valve.node, lockstep)
+    return SequencerNode(bus, triggers, control_dt(setups), setups[0].valve.node, lockstep,
+                         clock=clock)
 
 
 def budget_warning(setups: list[ValveSetup], bitrate: float = 1e6, max_load: float = 0.7

@@ -1,9 +1,13 @@
 """Firmware in the loop over a bus, in one process: the nodes and one scheduler polling them.
 
-Every node has its own `can.Bus` on one channel, so each frame really goes through the
-interface (the virtual bus by default); a single scheduler polls the nodes in a fixed order
-(no Notifier threads), so a lockstep run is deterministic and equals the in-process loop
-sample for sample. Per tick k:
+The controller (the firmware under test) and the rig side each have their own `can.Bus` on one
+channel, so every frame between them really goes through the interface (the virtual bus by
+default). On the rig side the sequencer shares the plant's connection by default (both stand
+for the engine and its drives; `sequencer_bus="own"` gives it one of its own, as it has in its
+own process): python-can's virtual bus deep-copies each frame for every listener, and a third
+listener costs ≈ 25 % of the tick. A single scheduler polls the nodes in a fixed order (no
+Notifier threads), so a lockstep run is deterministic and equals the in-process loop sample for
+sample. Per tick k:
   plant publishes feedback k -> (every 16th tick) sequencer sends triggers due by k + lead ->
   controller answers
   command k -> plant takes command k and advances -> recorder writes what crossed the bus.
@@ -15,6 +19,7 @@ import time
 import uuid
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Literal
 
 from hil import assemble
 from hil.bus import BusSettings, open_bus
@@ -46,7 +51,8 @@ def private_channel(settings: BusSettings) -> BusSettings:
 
 
 def run_over_bus(sc: Scenario, bus: str | BusSettings = "virtual", record: Path | None = None,
-                 record_every: int | None = None, log: Path | None = None) -> BusRun:
+                 record_every: int | None = None, log: Path | None = None,
+                 sequencer_bus: Literal["shared", "own"] = "shared") -> BusRun:
     """Lockstep run of a whole scenario over one bus, all nodes in this process; with `log`,
     the sequencer plays the LEG triggers of that python-can log instead of the scenario's."""
     settings = private_channel(bus if isinstance(bus, BusSettings) else BusSettings.parse(bus))
@@ -56,11 +62,16 @@ def run_over_bus(sc: Scenario, bus: str | BusSettings = "virtual", record: Path 
     every = record_every or sc.record_every
     opened = []
     try:
-        plant_bus, ctrl_bus, seq_bus = (open_bus(settings) for _ in range(3))
-        opened += [plant_bus, ctrl_bus, seq_bus]
+        plant_bus, ctrl_bus = open_bus(settings), open_bus(settings)
+        opened += [plant_bus, ctrl_bus]
         plant = assemble.plant_node(plant_bus, setups, n_ticks, every)
         ctrl = assemble.controller_node(ctrl_bus, setups, lockstep=True)
-        seq = assemble.sequencer_node(seq_bus, sc, setups, lockstep=True, log=log)
+        if sequencer_bus == "own":
+            opened.append(open_bus(settings))
+            seq = assemble.sequencer_node(opened[-1], sc, setups, lockstep=True, log=log)
+        else:
+            seq = assemble.sequencer_node(plant_bus, sc, setups, lockstep=True, log=log,
+                                          clock=lambda: plant.tick)
         recorder = None
         if record is not None:
             rec_bus = open_bus(settings)

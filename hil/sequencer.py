@@ -9,6 +9,7 @@ time, counted from the first feedback frame seen, and takes effect on arrival.
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -67,8 +68,12 @@ def triggers_from_log(path: str | Path) -> list[Trigger]:
 
 class SequencerNode:
     def __init__(self, bus: can.BusABC, triggers: list[Trigger], control_dt: float,
-                 clock_node: int, lockstep: bool = True, lead_ticks: int = LEAD_TICKS) -> None:
+                 clock_node: int, lockstep: bool = True, lead_ticks: int = LEAD_TICKS,
+                 clock: Callable[[], int] | None = None) -> None:
+        """`clock`: the control tick, when the sequencer shares a process and a bus connection
+        with the plant (lockstep in one process); without it, time comes off the bus."""
         self.bus = bus
+        self.clock = clock
         self.lockstep = lockstep
         self.lead = lead_ticks
         self.dt = control_dt
@@ -95,6 +100,9 @@ class SequencerNode:
 
     def poll(self) -> int:
         """Handle every waiting frame, then send what is due; returns triggers sent."""
+        if self.clock is not None:
+            self.tick = self.clock()
+            return self._send_due(self.tick + self.lead) if self.lockstep else 0
         sent = 0
         while (msg := self.bus.recv(0)) is not None:
             sent += self.handle(msg)

@@ -2,9 +2,9 @@
 """Benchmark: lockstep over the virtual bus, one process, one valve at 3 kHz.
 
 Measures, in one run (so the ratios hold on a shared machine): the compiled in-process loop,
-the bus run with plant, controller and sequencer nodes (each its own can.Bus), and the same
-with a recorder writing a .blf. Prints real-time factors and µs per control tick; the last
-line is JSON.
+the bus run (controller on its own can.Bus; plant and sequencer sharing the rig side's), the
+same with the sequencer on a bus connection of its own, and with a recorder writing a .blf.
+Prints real-time factors and µs per control tick; the last line is JSON.
 """
 
 from __future__ import annotations
@@ -43,17 +43,21 @@ def main() -> None:
     def bus() -> float:
         return run_over_bus(sc).wall_s
 
+    def bus_own() -> float:
+        return run_over_bus(sc, sequencer_bus="own").wall_s
+
     def bus_recorded() -> float:
         return run_over_bus(sc, record=tmp / "bench.blf").wall_s
 
-    cases = {"inprocess": inprocess, "bus": bus, "bus_with_recorder": bus_recorded}
+    cases = {"inprocess": inprocess, "bus": bus, "bus_sequencer_own_connection": bus_own,
+             "bus_with_recorder": bus_recorded}
     for f in cases.values():  # compile / load caches
         f()
     best = {k: min(f() for _ in range(args.repeat)) for k, f in cases.items()}
     out = {k: {"realtime_factor": args.seconds / w, "us_per_tick": 1e6 * w / ticks}
            for k, w in best.items()}
     for k, v in out.items():
-        print(f"{k:18} {v['realtime_factor']:7.2f}x real time  {v['us_per_tick']:7.1f} us/tick")
+        print(f"{k:30} {v['realtime_factor']:7.2f}x real time  {v['us_per_tick']:7.1f} us/tick")
     print(f"bus / inprocess wall-time ratio: {best['bus'] / best['inprocess']:.1f}; "
           f"goal: bus >= 5x real time")
     print(json.dumps({"seconds": args.seconds, "control_hz": 3000, **out,

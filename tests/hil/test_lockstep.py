@@ -28,8 +28,9 @@ def _equal(a, b) -> bool:
     return all(np.array_equal(a[k].data[:, PLANT], b[k].data[:, PLANT]) for k in a)
 
 
-def test_lockstep_over_the_virtual_bus_equals_the_inprocess_loop(leg):
-    res = run_over_bus(leg)
+@pytest.mark.parametrize("sequencer_bus", ["shared", "own"])
+def test_lockstep_over_the_virtual_bus_equals_the_inprocess_loop(leg, sequencer_bus):
+    res = run_over_bus(leg, sequencer_bus=sequencer_bus)
     assert _equal(run_scenario(leg), res.traces)
     for node in res.counters.values():
         assert node["rejected"] == 0 and node["late"] == 0 and node["lost"] == 0
