@@ -13,7 +13,7 @@ import sys
 
 from lvvactl.errors import ConfigError, LvvaError
 
-COMMANDS = ("run", "tune", "validate", "plant", "controller", "sequence", "record")
+COMMANDS = ("run", "tune", "sweep", "validate", "plant", "controller", "sequence", "record")
 
 
 def build_parser() -> argparse.ArgumentParser:

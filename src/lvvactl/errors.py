@@ -20,6 +20,9 @@ class ConfigError(LvvaError):
         self.reason = reason
         super().__init__(f"{where}: {reason}")
 
+    def __reduce__(self) -> tuple:  # so an error raised in a worker process comes back whole
+        return (type(self), (self.where, self.reason))
+
 
 class FaultError(LvvaError):
     """A node latched a fault it cannot recover from by itself."""

@@ -1,0 +1,194 @@
+"""Many emulator runs of one valve: a base setup, and cases that each change a few values.
+
+A case is a mapping of dotted names to numbers:
+  gains.<field>      a ControllerGains field (pos_gain_1_per_s, vel_gain_A_s_per_m, ...)
+  drive.<field>      the drive's (current_kp_V_per_A, current_ki_V_per_A_s, resistance_ohm, ...)
+  mechanics.<field>, friction.<field>, extra_forces.<field>, encoder.<field>  plant records
+  coils.<field>      that field of every coil branch (resistance_ohm, force_constant_N_per_A ...)
+  valve_area_m2      the plant's valve area
+  gas.<field>        the gas load (pressure_difference_Pa, decay_lift_m)
+  event.<field>      the opening trigger (lift_m, rise_time_s, hold_s)
+A name ending in '*' scales instead of setting: coils.resistance_ohm* = 1.2 is 20 % more
+resistance in every branch (each keeps its own value), gas.pressure_difference_Pa* = 0.9 ...
+Every run is one cycle from rest on the seat through `hil.sweep_kernel`, so a case gives the
+same figures wherever and in whatever company it runs.
+"""
+
+from __future__ import annotations
+
+import copy
+import dataclasses
+import difflib
+import functools
+import typing
+from dataclasses import dataclass, fields
+
+import numpy as np
+
+from hil import sweep_kernel
+from hil.scenario import Scenario
+from lvvactl.controller import cascade
+from lvvactl.controller.gains import ControllerGains, load_gains
+from lvvactl.errors import ConfigError
+from lvvactl.protocol.frames import CURRENT_LSB_A
+from lvvactl.schema import _check_bounds
+from plant import model
+from plant.gas import GasLoad
+from plant.params import PlantParams, check_plant, load_plant
+
+Case = dict[str, float]
+PLANT_RECORDS = ("drive", "mechanics", "friction", "extra_forces", "encoder")
+EVENT_FIELDS = ("lift_m", "rise_time_s", "hold_s")
+HEADS = ("gains", *PLANT_RECORDS, "coils", "valve_area_m2", "gas", "event")
+
+
+@dataclass(frozen=True)
+class Base:
+    """One valve's cycle: plant, gains, gas load and the opening trigger."""
+
+    plant: PlantParams
+    gains: ControllerGains
+    gas: GasLoad
+    lift_m: float
+    rise_time_s: float
+    hold_s: float
+    trigger_s: float
+    period_s: float
+
+
+@functools.cache
+def _numeric_fields(cls: type) -> dict[str, dataclasses.Field]:
+    hints = typing.get_type_hints(cls)
+    return {f.name: f for f in fields(cls) if f.init and hints[f.name] is float}
+
+
+def _updated(record: object, changes: dict[str, float], where: str) -> object:
+    """The record with these numeric fields set, each checked against its field's bounds;
+    a name ending in '*' multiplies the field by the value instead."""
+    if not changes:
+        return record
+    known = _numeric_fields(type(record))
+    changes = {(n[:-1] if n.endswith("*") else n): (v * getattr(record, n[:-1]) if n.endswith(
+        "*") and n[:-1] in known else v) for n, v in changes.items()}
+    for name, value in changes.items():
+        if name not in known:
+            close = difflib.get_close_matches(name, list(known), n=1)
+            hint = f"; did you mean '{close[0]}'?" if close else f"; valid: {', '.join(known)}"
+            raise ConfigError(f"{where}.{name}", f"not a number a case can set{hint}")
+        _check_bounds(float(value), known[name], where, name)
+    # A shallow copy with the fields set: what dataclasses.replace gives for these plain
+    # records (no __post_init__), at a tenth of its cost, which shows in a 0.2 ms run.
+    out = copy.copy(record)
+    for name, value in changes.items():
+        object.__setattr__(out, name, float(value))
+    return out
+
+
+def apply_case(base: Base, case: Case) -> Base:
+    """The base with the case's values set (each checked against its field's bounds)."""
+    groups: dict[str, dict[str, float]] = {}
+    for key, value in case.items():
+        head, _, tail = key.partition(".")
+        if head not in HEADS or (head == "valve_area_m2") != (not tail):
+            close = difflib.get_close_matches(head, HEADS, n=1)
+            hint = f"; did you mean '{close[0]}'?" if close else ""
+            raise ConfigError(f"case {key}", f"unknown name (start with one of "
+                              f"{', '.join(HEADS)}){hint}")
+        groups.setdefault(head, {})[tail or head] = float(value)
+    plant = base.plant
+    for head in PLANT_RECORDS:
+        if head in groups:
+            plant = dataclasses.replace(plant, **{head: _updated(
+                getattr(plant, head), groups[head], f"case {head}")})
+    if "coils" in groups:
+        plant = dataclasses.replace(plant, coils=[_updated(c, groups["coils"], "case coils")
+                                                  for c in plant.coils])
+    if "valve_area_m2" in groups:
+        plant = _updated(plant, groups["valve_area_m2"], "case")
+    event = groups.get("event", {})
+    for name, value in event.items():
+        if name not in EVENT_FIELDS or (value <= 0.0 and name != "hold_s") or value < 0.0:
+            raise ConfigError(f"case event.{name}", f"must be one of {', '.join(EVENT_FIELDS)} "
+                              f"with a value > 0 (hold_s >= 0), got {value:g}")
+    out = copy.copy(base)  # as dataclasses.replace, cheaper (see _updated)
+    for name, value in (("plant", plant), ("gains", _updated(base.gains, groups.get(
+            "gains", {}), "case gains")), ("gas", _updated(base.gas, groups.get("gas", {}),
+                                                           "case gas")), *event.items()):
+        object.__setattr__(out, name, value)
+    return out
+
+
+def _plant_key(case: Case) -> tuple:
+    return tuple(sorted((k, v) for k, v in case.items() if not k.startswith(("gains.",
+                                                                           "event."))))
+
+
+def _timing(b: Base, where: str) -> tuple[int, int, int]:
+    """(periods per tick, ticks per cycle, trigger tick), with the checks setup_valve makes."""
+    ratio = b.plant.drive.current_loop_hz / b.gains.control_rate_hz
+    if abs(ratio - round(ratio)) > 1e-6 or round(ratio) < 1:
+        raise ConfigError(f"{where}: gains.control_rate_hz", "must divide the current loop rate "
+                          f"{b.plant.drive.current_loop_hz:g} Hz into whole periods")
+    if b.gains.position_limit_m >= b.plant.mechanics.stop_position_m:
+        raise ConfigError(f"{where}: gains.position_limit_m", "must lie inside the open stop")
+    if b.lift_m > b.gains.position_limit_m:
+        raise ConfigError(f"{where}: event.lift_m", f"lift {b.lift_m:g} m beyond the position "
+                          f"limit {b.gains.position_limit_m:g} m")
+    dt = 1.0 / b.gains.control_rate_hz
+    return round(ratio), round(b.period_s / dt), round(b.trigger_s / dt)
+
+
+def check_cases(base: Base, cases: list[Case]) -> None:
+    """Every case's names, bounds and timing, here, before any run is sent anywhere (an
+    error raised in a worker process would come back as a traceback, not one line)."""
+    seen: set[tuple] = set()
+    for k, case in enumerate(cases):
+        b = apply_case(base, case)
+        _timing(b, f"case {k}")
+        key = _plant_key(case)
+        if key not in seen:
+            check_plant(b.plant, f"case {k}")
+            seen.add(key)
+
+
+def run_chunk(base: Base, cases: list[Case]) -> np.ndarray:
+    """Figures (rows in `sweep_kernel.FIELDS` order) of each case; the executors' task.
+    The plant's compiled constants are built once per distinct set of plant values."""
+    out = np.empty((len(cases), len(sweep_kernel.FIELDS)))
+    plants: dict[tuple, model.PlantConsts] = {}
+    for k, case in enumerate(cases):
+        b = apply_case(base, case)
+        where = f"case {k}"
+        ppt, n_ticks, trig = _timing(b, where)
+        key = _plant_key(case)
+        if key not in plants:
+            check_plant(b.plant, where)
+            plants[key] = model.compile_consts(b.plant, b.gas)
+        cc = cascade.compile_consts(b.gains, b.plant.encoder.resolution_m)
+        sweep_kernel.run_one(plants[key], cc, n_ticks, ppt, trig, b.lift_m, b.rise_time_s,
+                             b.hold_s, CURRENT_LSB_A, out[k])
+    return out
+
+
+def run_case(base: Base, case: Case | None = None) -> dict[str, float]:
+    """One case on its own: what every sweep's row must equal."""
+    row = run_chunk(base, [case or {}])[0]
+    return {name: float(row[k]) for k, name in enumerate(sweep_kernel.FIELDS)}
+
+
+def base_from_scenario(sc: Scenario, valve: str, plant: PlantParams | None = None,
+                       gains: ControllerGains | None = None) -> Base:
+    """The valve's first opening of the scenario as a one-cycle base."""
+    try:
+        v = sc.valve(valve)
+    except KeyError:
+        names = ", ".join(x.name for x in sc.valves)
+        raise ConfigError(f"{sc.path}: valves", f"no valve '{valve}' (have: {names})") from None
+    opens = [ev for ev in sc.events_for(valve) if ev.action == "open"]
+    if not opens:
+        raise ConfigError(f"{sc.path}: sequence.events", f"valve '{valve}' never opens")
+    ev = opens[0]
+    period = sc.sequence.period_s
+    return Base(plant=plant or load_plant(v.plant), gains=gains or load_gains(v.gains),
+                gas=v.gas, lift_m=ev.lift_m, rise_time_s=ev.rise_time_s, hold_s=ev.hold_s,
+                trigger_s=ev.time_s % period, period_s=period)

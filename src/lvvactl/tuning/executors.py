@@ -1,0 +1,165 @@
+"""Where a sweep's runs go: one `concurrent.futures`-style executor, four kinds behind it.
+
+- process (default): a process pool on this machine, one worker per core;
+- thread: a thread pool (the kernel releases the GIL), no start-up cost;
+- serial: in this process, one chunk after another (debugging, tiny sweeps);
+- dask: a Dask distributed cluster; `address` is a scheduler ("tcp://host:8786") or "local"
+  for a local cluster of worker processes started here (as the tests do).
+Cases are cut into chunks, each chunk is one task (`batch.run_chunk`), results come back in
+the cases' order whatever order the tasks finish in. Progress goes to a callback.
+"""
+
+from __future__ import annotations
+
+import concurrent.futures as cf
+import contextlib
+import ctypes
+import math
+import os
+import time
+from collections.abc import Callable, Iterator
+
+import numpy as np
+
+from lvvactl.errors import ConfigError
+from lvvactl.tuning.batch import Base, Case, check_cases, run_chunk
+
+KINDS = ("process", "thread", "serial", "dask")
+Progress = Callable[[int, int, float], None]  # (runs done, runs total, seconds so far)
+
+
+def single_threaded_blas() -> int:
+    """Limit every loaded OpenBLAS to one thread in this process; returns how many it found.
+
+    A worker's runs each discretise the coil circuit (a tiny matrix exponential); with two
+    workers on two cores, OpenBLAS's own threads, spinning after every call, fight the other
+    worker for the cores and made a spread sweep 3x slower than serial. Setting the library's
+    thread count (what threadpoolctl does, without the dependency) fixes it; a platform
+    without /proc or OpenBLAS is left as it is.
+    """
+    found = 0
+    try:
+        with open("/proc/self/maps") as fh:
+            libs = {line.split()[-1] for line in fh if "openblas" in line.lower()}
+    except OSError:
+        return 0
+    for path in sorted(libs):
+        try:
+            lib = ctypes.CDLL(path)
+        except OSError:
+            continue
+        for name in ("openblas_set_num_threads", "scipy_openblas_set_num_threads64_",
+                     "scipy_openblas_set_num_threads"):
+            fn = getattr(lib, name, None)
+            if fn is not None:
+                fn(1)
+                found += 1
+                break
+    return found
+
+
+class SerialExecutor(cf.Executor):
+    """Runs each task at submit time, in this process."""
+
+    def submit(self, fn, /, *args, **kwargs) -> cf.Future:  # noqa: ANN001, ANN002, ANN003
+        fut: cf.Future = cf.Future()
+        try:
+            fut.set_result(fn(*args, **kwargs))
+        except BaseException as exc:  # noqa: BLE001 - handed to the caller through the future
+            fut.set_exception(exc)
+        return fut
+
+
+@contextlib.contextmanager
+def executor(kind: str = "process", workers: int | None = None, address: str | None = None
+             ) -> Iterator[cf.Executor]:
+    """An executor of the given kind, shut down (and a local cluster stopped) on exit."""
+    if kind not in KINDS:
+        raise ConfigError("--executor", f"'{kind}' is not one of {', '.join(KINDS)}")
+    n = workers or os.cpu_count() or 1
+    if workers is not None and workers < 1:
+        raise ConfigError("--workers", f"must be at least 1, got {workers}")
+    if kind == "serial":
+        yield SerialExecutor()
+    elif kind == "thread":
+        with cf.ThreadPoolExecutor(max_workers=n) as ex:
+            yield ex
+    elif kind == "process":
+        with cf.ProcessPoolExecutor(max_workers=n, initializer=single_threaded_blas) as ex:
+            yield ex
+    else:
+        with _dask_client(address, n) as client:
+            yield client.get_executor()
+
+
+@contextlib.contextmanager
+def _dask_client(address: str | None, n: int) -> Iterator[object]:
+    try:
+        from distributed import Client, LocalCluster
+    except ImportError:
+        raise ConfigError("--executor dask", "needs dask[distributed] "
+                          "(pip install 'lvvactl[dask]')") from None
+    if not address:
+        raise ConfigError("--scheduler", "the dask executor needs a scheduler address "
+                          "(tcp://host:8786) or 'local'")
+    if address == "local":
+        with LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
+                          dashboard_address=None) as cluster, Client(cluster) as client:
+            client.run(single_threaded_blas)
+            yield client
+        return
+    try:
+        client = Client(address, timeout=10)
+    except OSError as exc:
+        raise ConfigError("--scheduler", f"cannot reach {address} ({exc})") from None
+    with client:
+        client.run(single_threaded_blas)
+        yield client
+
+
+def chunks(n: int, workers: int, chunk: int | None = None) -> list[slice]:
+    """Slices of about four tasks a worker (load balance against per-task cost)."""
+    size = chunk or max(1, math.ceil(n / (4 * max(workers, 1))))
+    return [slice(k, min(k + size, n)) for k in range(0, n, size)]
+
+
+def run_cases(base: Base, cases: list[Case], ex: cf.Executor, workers: int = 1,
+              chunk: int | None = None, progress: Progress | None = None) -> np.ndarray:
+    """Figures of every case, in order, computed on the executor."""
+    check_cases(base, cases)
+    if cases:
+        # Load the compiled kernel here first: pool workers forked after this inherit it
+        # instead of each loading it from the cache on their first task.
+        run_chunk(base, cases[:1])
+    t0 = time.perf_counter()
+    parts = chunks(len(cases), workers, chunk)
+    futures = {ex.submit(run_chunk, base, cases[s]): s for s in parts}
+    out = np.empty((len(cases), 0))
+    rows: dict[int, np.ndarray] = {}
+    done = 0
+    for fut in cf.as_completed(futures):
+        s = futures[fut]
+        rows[s.start] = fut.result()
+        done += s.stop - s.start
+        if progress:
+            progress(done, len(cases), time.perf_counter() - t0)
+    if rows:
+        out = np.vstack([rows[s.start] for s in parts])
+    return out
+
+
+def stderr_progress(label: str) -> Progress:
+    """A progress line on stderr, at most a few a second and always the last."""
+    import sys
+
+    last = [0.0]
+
+    def show(done: int, total: int, seconds: float) -> None:
+        if done < total and seconds - last[0] < 0.5:
+            return
+        last[0] = seconds
+        rate = done / seconds if seconds > 0 else 0.0
+        print(f"  {label}: {done}/{total} runs, {seconds:.1f} s ({rate:.0f} runs/s)",
+              file=sys.stderr, flush=True)
+
+    return show

@@ -1,0 +1,126 @@
+"""Gain sweeps and Monte Carlo over parameter spread, as cases for `batch`, rows for a table.
+
+Gain (or any) sweep: `--vary name=lo:hi:n` (n values, evenly spaced) or `name=a,b,c`, several
+of them crossed into a full grid; names as in `batch` (gains.vel_gain_A_s_per_m, ...).
+
+Monte Carlo over the spread a rig shows, each sample one case:
+- moving mass: normal, relative standard deviation `mass_sd`;
+- coil resistance with temperature: coil temperature uniform in `temp_c`, R = R_file·(1 + α·
+  (T − T_ref)), α = 0.00393 /K (copper), T_ref = 20 °C (*assumed*: the paper gives R without a
+  temperature);
+- force constant: normal, relative sd `kf_sd`, applied to kf and kb alike (one constant);
+- gas load: pressure difference at opening uniform within ±`gas_spread` of the scenario's.
+Seeded, so a spread run is reproducible and can be rerun on another executor for the same rows.
+"""
+
+from __future__ import annotations
+
+import csv
+import itertools
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from lvvactl.errors import ConfigError
+from lvvactl.tuning.batch import Case
+from lvvactl.tuning.search import Constraints, violations
+from lvvactl.tuning.strokes import as_figures
+
+ALPHA_CU_PER_K = 0.00393
+T_REF_C = 20.0
+
+
+def parse_vary(spec: str) -> tuple[str, list[float]]:
+    """'name=lo:hi:n' or 'name=a,b,c' -> (name, values)."""
+    name, eq, values = spec.partition("=")
+    if not eq or not name or not values:
+        raise ConfigError(f"--vary {spec}", "expected name=lo:hi:n or name=a,b,c")
+    try:
+        if ":" in values:
+            lo, hi, n = values.split(":")
+            count = int(n)
+            if count < 1:
+                raise ValueError
+            return name, [float(v) for v in np.linspace(float(lo), float(hi), count)]
+        return name, [float(v) for v in values.split(",")]
+    except ValueError:
+        raise ConfigError(f"--vary {spec}", "values must be numbers: lo:hi:n (n a whole "
+                          "number >= 1) or a,b,c") from None
+
+
+def grid(varies: list[tuple[str, list[float]]]) -> list[Case]:
+    names = [n for n, _ in varies]
+    if len(set(names)) != len(names):
+        raise ConfigError("--vary", "each name may be varied once")
+    return [dict(zip(names, combo, strict=True))
+            for combo in itertools.product(*(v for _, v in varies))]
+
+
+@dataclass(frozen=True)
+class Spread:
+    mass_sd: float = 0.02
+    temp_c: tuple[float, float] = (20.0, 120.0)
+    kf_sd: float = 0.03
+    gas_spread: float = 0.2
+
+
+def spread_cases(n: int, s: Spread, seed: int = 0) -> tuple[list[Case], list[dict]]:
+    """(cases, the drawn parameters of each: mass factor, coil temperature, kf factor, gas
+    factor)."""
+    if n < 1:
+        raise ConfigError("--samples", f"need at least 1, got {n}")
+    if s.temp_c[0] > s.temp_c[1]:
+        raise ConfigError("--temp", "give the range low:high")
+    rng = np.random.default_rng(seed)
+    mass = rng.normal(1.0, s.mass_sd, n)
+    temp = rng.uniform(s.temp_c[0], s.temp_c[1], n)
+    kf = rng.normal(1.0, s.kf_sd, n)
+    gas = rng.uniform(1.0 - s.gas_spread, 1.0 + s.gas_spread, n)
+    cases, drawn = [], []
+    for m, t, k, g in zip(mass, temp, kf, gas, strict=True):
+        r = 1.0 + ALPHA_CU_PER_K * (t - T_REF_C)
+        cases.append({"mechanics.moving_mass_kg*": float(m), "coils.resistance_ohm*": float(r),
+                      "coils.force_constant_N_per_A*": float(k),
+                      "coils.back_emf_V_s_per_m*": float(k),
+                      "gas.pressure_difference_Pa*": float(g)})
+        drawn.append({"mass_factor": float(m), "coil_temp_C": float(t),
+                      "resistance_factor": float(r), "kf_factor": float(k),
+                      "gas_factor": float(g)})
+    return cases, drawn
+
+
+def rows(columns: list[dict], figures: np.ndarray, c: Constraints) -> list[dict]:
+    out = []
+    for col, row in zip(columns, figures, strict=True):
+        f = as_figures(row)
+        broken = violations(f, c)
+        out.append({**col, **f, "feasible": not broken, "broken": "; ".join(broken)})
+    return out
+
+
+def write_csv(table: list[dict], path: Path) -> Path:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    with path.open("w", newline="") as fh:
+        w = csv.DictWriter(fh, fieldnames=list(table[0]))
+        w.writeheader()
+        for r in table:
+            w.writerow({k: (f"{v:.9g}" if isinstance(v, float) else v) for k, v in r.items()})
+    return path
+
+
+def summary(table: list[dict]) -> dict:
+    """Share meeting every constraint, and 5/50/95 % points of the main figures."""
+    out = {"runs": len(table), "feasible_share": sum(r["feasible"] for r in table) / len(table)}
+    for key in ("lift_time_s", "energy_cycle_J", "peak_current_A", "peak_voltage_V",
+                "seating_velocity_m_per_s", "overshoot_m"):
+        v = np.array([r[key] for r in table], float)
+        v = v[np.isfinite(v)]
+        out[key] = ({f"p{q}": float(np.percentile(v, q)) for q in (5, 50, 95)} if v.size
+                    else None)
+    broken: dict[str, int] = {}
+    for r in table:
+        for b in filter(None, r["broken"].split("; ")):
+            broken[b] = broken.get(b, 0) + 1
+    out["broken_by"] = broken
+    return out

@@ -1,0 +1,41 @@
+"""`lvvactl sweep` through the dispatcher (registered here until cli.COMMANDS lists it)."""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+
+import pytest
+
+from lvvactl import cli
+from lvvactl.commands import sweep
+
+
+@pytest.fixture
+def run_cli(monkeypatch):
+    parser = cli.build_parser()
+    sub = next(a for a in parser._actions if isinstance(a, argparse._SubParsersAction))
+    if "sweep" not in sub.choices:
+        sweep.register(sub)
+    monkeypatch.setattr(cli, "build_parser", lambda: parser)
+    return cli.main
+
+
+def test_gain_sweep_writes_a_row_a_point(run_cli, tmp_path, capsys):
+    code = run_cli(["sweep", "gains", "exhaust", "--vary", "gains.pos_gain_1_per_s=150:250:3",
+                    "--vary", "gains.vel_gain_A_s_per_m=6,9", "--executor", "serial",
+                    "--out", str(tmp_path), "--json"])
+    assert code == 0
+    rows = list(csv.DictReader((tmp_path / "gains.csv").open()))
+    assert len(rows) == 6
+    assert {r["gains.pos_gain_1_per_s"] for r in rows} == {"150", "200", "250"}
+    summary = json.loads(capsys.readouterr().out)
+    assert summary["runs"] == 6 and (tmp_path / "gains.png").exists()
+
+
+def test_sweep_bad_input_is_one_line(run_cli, tmp_path, capsys):
+    code = run_cli(["sweep", "gains", "exhaust", "--vary", "gains.pos_gain=1:2:2",
+                    "--executor", "serial", "--out", str(tmp_path)])
+    assert code == 2
+    assert "did you mean 'pos_gain_1_per_s'" in capsys.readouterr().err
