@@ -8,6 +8,7 @@ STOPPED heartbeat, on which the others stop too. SIGINT/SIGTERM end any loop cle
 
 from __future__ import annotations
 
+import os
 import signal
 import time
 from collections.abc import Callable, Iterable
@@ -143,14 +144,19 @@ def _realtime_tick(node: PlantNode, deadline: float, dt: float, report: Realtime
 
 
 def run_controller(node: ControllerNode, stop: Stop, plant_ids: Iterable[int],
-                   wait_s: float = 30.0) -> None:
-    """Answer feedback until the plant stops (its STOPPED heartbeat) or a signal."""
+                   wait_s: float = 30.0, spin: bool = False) -> None:
+    """Answer feedback until the plant stops (its STOPPED heartbeat) or a signal.
+
+    `spin` (real time): poll without sleeping, yielding the core between polls; a select()
+    that sleeps costs ≈ 150-200 µs of wake-up per frame on this machine's idle cores."""
     plants = set(plant_ids)
     started = False
     next_announce = 0.0
     node.warm_up()
     while not stop.requested:
-        msg = node.bus.recv(0.001 if node.lockstep else 0.0002)
+        msg = node.bus.recv(0.0 if spin else 0.001 if node.lockstep else 0.0002)
+        if spin and msg is None:
+            os.sched_yield()
         now = time.perf_counter()
         if msg is not None:
             hb = _heartbeat(msg)

@@ -144,6 +144,13 @@ class PlantNode:
         if back != 0:
             if d.command_tick >= 0 and back == (self.tick - d.command_tick) % MOD:
                 c.repeated += 1
+            elif back == 1 and d.command_tick < self.tick - 1 and math.isfinite(current):
+                # the answer to the previous feedback, late: a drive keeps the newest command
+                # it received, so it stands in if this tick's command does not come
+                c.late += 1
+                c.accepted += 1
+                d.command = current if enable else 0.0
+                d.command_tick = self.tick - 1
             else:
                 c.stale += 1  # an answer to an older feedback: too late to use
                 c.late += 1
@@ -172,7 +179,9 @@ class PlantNode:
             if d.command_tick != self.tick:
                 self.counters.late += 1
                 dt = d.setup.ctrl_consts.dt
-                if (self.tick - d.last_fresh_tick) * dt >= d.command_timeout_s:
+                # the timeout arms with the first command, as a heartbeat consumer's does
+                armed = d.last_fresh_tick >= 0
+                if armed and (self.tick - d.last_fresh_tick) * dt >= d.command_timeout_s:
                     d.disabled = True
             d.advance()
         self.tick += 1

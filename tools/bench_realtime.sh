@@ -1,18 +1,19 @@
 #!/bin/sh
 # Benchmark: real time across processes on udp_multicast, one valve at 1 kHz.
 #   tools/bench_realtime.sh [SECONDS]        (default 60; 600 for the memory-flat check)
-# Runs controller, sequencer and plant as three processes inside a private network namespace
+# Runs controller (with --spin), sequencer and plant as three processes inside a private namespace
 # (tools/netns-run.sh) and prints the plant's report: command latency (median, p99, max),
 # missed deadlines, late/lost/stale frames, start and end RSS. The last line is JSON.
 set -eu
 here=$(cd "$(dirname "$0")" && pwd)
 seconds=${1:-60}
+spin=${LVVA_SPIN---spin}  # the controller polls without sleeping; LVVA_SPIN= to let it sleep
 python=${LVVA_PYTHON:-python3}
 work=$(mktemp -d)
 cat > "$work/run.sh" <<SH
 B=udp_multicast:239.74.163.2
 S=exhaust-1khz
-$python -m lvvactl.cli controller --bus \$B --realtime --scenario \$S --json > ctrl.json 2>/dev/null &
+$python -m lvvactl.cli controller --bus \$B --realtime --scenario \$S $spin --json > ctrl.json 2>/dev/null &
 $python -m lvvactl.cli sequence --bus \$B --realtime --scenario \$S --json > seq.json 2>/dev/null &
 $python -m lvvactl.cli plant --bus \$B --realtime --scenario \$S --duration $seconds --json > plant.json
 wait

@@ -37,6 +37,16 @@ def test_missing_commands_reuse_the_last_then_disable_the_drive(leg):
     a.shutdown(), b.shutdown()
 
 
+def test_the_command_timeout_arms_with_the_first_command(leg):
+    setups = assemble.setups_for(leg)[1:]
+    (a,) = _buses(1)
+    plant = assemble.plant_node(a, setups, 100)
+    for _ in range(60):  # 20 ms before any controller answers: start-up, not a timeout
+        plant.advance()
+    assert not plant.drives[2].disabled
+    a.shutdown()
+
+
 def test_lost_feedback_faults_the_controller_and_zeroes_the_current(leg):
     setups = assemble.setups_for(leg)[1:]
     a, b = _buses(2)

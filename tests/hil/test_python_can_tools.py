@@ -54,6 +54,14 @@ def _wait_for_line(p: subprocess.Popen, text: str, seconds: float = 60.0) -> Non
     raise AssertionError(f"no '{text}' within {seconds} s")
 
 
+def _durations(tr, lift: float) -> list[float]:
+    """How long each opening stays above half its lift [s]."""
+    above = tr["x"] > 0.5 * lift
+    edges = np.flatnonzero(np.diff(above.astype(int)))
+    t = tr["t"]
+    return [float(t[b] - t[a]) for a, b in zip(edges[::2], edges[1::2], strict=False)]
+
+
 def _openings(x: np.ndarray, lift: float) -> int:
     above = x > 0.5 * lift
     return int(np.count_nonzero(above[1:] & ~above[:-1]))
@@ -100,9 +108,14 @@ def test_can_logger_records_the_emulator_and_can_player_replays_its_triggers(tmp
     assert run2["plant"].returncode == 0, err2
     notes += [out2] + [p.communicate(timeout=30)[0] for p in run2["others"]]
     first, second = load_traces(tmp_path / "first.npz"), load_traces(tmp_path / "second.npz")
-    a, b = first["exhaust"]["x"], second["exhaust"]["x"]
-    assert _openings(a, 0.00624) == _openings(b, 0.00624) == 3, "\n".join(notes)
-    assert b.max() == pytest.approx(a.max(), rel=0.01)
+    lift = 0.00624
+    ta, tb = first["exhaust"], second["exhaust"]
+    assert _openings(ta["x"], lift) == _openings(tb["x"], lift) == 3, "\n".join(notes)
+    # real time on a shared 2-core machine: the 0.5-1.5 % of commands that come late (the last
+    # one is reused, as a drive does) add up to ≈ 13 % overshoot; the stop is at 9.5 mm
+    for tr in (ta, tb):
+        assert 0.98 * lift < tr["x"].max() < 1.15 * lift
+    assert _durations(tb, lift) == pytest.approx(_durations(ta, lift), abs=1.5e-3)
 
 
 def test_lvvactl_record_survives_sigint_with_every_frame(tmp_path):

@@ -12,6 +12,8 @@ def register(sub: argparse._SubParsersAction) -> None:
                        description="Answer each drive's feedback with a current command, play "
                        "LEG triggers, send status and heartbeats. Stops when the plant stops.")
     add_bus_args(p)
+    p.add_argument("--spin", action="store_true",
+                   help="real time: poll the bus without sleeping (lower latency, one core)")
     p.set_defaults(func=run)
 
 
@@ -29,7 +31,7 @@ def run(args: argparse.Namespace) -> int:
     try:
         node = assemble.controller_node(bus, setups, lockstep=not args.realtime)
         say(f"lvvactl controller: {len(setups)} valve(s) on {args.bus}")
-        run_controller(node, stop, [s.valve.node for s in setups])
+        run_controller(node, stop, [s.valve.node for s in setups], spin=args.spin)
     finally:
         bus.shutdown()
     emit({"counters": node.counters.as_dict(),

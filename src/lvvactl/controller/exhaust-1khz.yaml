@@ -20,7 +20,7 @@ continuous_current_A:
   value: 6.0
   assumed: ACJ-055-18 datasheet continuous rating (6 A), not in the paper
 peak_current_time_s: {value: 1.0, assumed: "I2t time at peak, a typical drive setting"}
-following_error_limit_m: {value: 0.001, assumed: "1 mm, a fifth of the lift"}
+following_error_limit_m: {value: 0.002, assumed: "2 mm: at 1 kHz the valve moves 0.8 mm a period at full speed"}
 position_limit_m: {value: 0.0092, assumed: "just below the assumed open stop at 9.5 mm"}
 holding_current_A: 0.04
 seat_band_m: 2.0e-5           # the paper's position error, 0.02 mm

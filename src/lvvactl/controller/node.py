@@ -10,8 +10,8 @@ Timing rules (see hil/lockstep.py):
   arrives after its tick is applied at once and counted late;
 - real time: a trigger takes effect at the first control tick after it arrives.
 A repeated or stale feedback frame is dropped (the loop never steps twice on one sample); with
-no feedback for the gains' feedback timeout the cascade latches FEEDBACK_LOST and the node
-keeps commanding zero current (the watchdog, real time only).
+no feedback for the gains' feedback timeout the watchdog (real time only) latches
+FEEDBACK_LOST and the node commands zero current.
 """
 
 from __future__ import annotations
@@ -67,9 +67,15 @@ class ControllerNode:
         self._i_range = (frames.CURRENT_MIN_A, frames.CURRENT_MAX_A)
 
     def warm_up(self) -> None:
-        """Load the compiled cascade before the first feedback arrives."""
+        """Load every compiled path (step, trigger, the moving loops) before the first feedback
+        arrives: loading one at the first trigger stalls the loop for milliseconds."""
         for v in self.valves.values():
-            cascade.step(cascade.new_state(), v.consts, 0, True)
+            s = cascade.new_state()
+            cascade.step(s, v.consts, 0, True)
+            cascade.trigger(s, v.consts, OPEN_ACTION, 0.5 * v.consts.pos_limit, 0.01, 0.0)
+            cascade.step(s, v.consts, 0, True)
+            cascade.trigger(s, v.consts, CLOSE_ACTION, 0.0, 0.01, 0.0)
+            cascade.step(s, v.consts, 0, False)
 
     def announce(self, state: frames.NmtState = frames.NmtState.OPERATIONAL) -> None:
         for n in self.valves:
@@ -147,12 +153,16 @@ class ControllerNode:
         return 1
 
     def watchdog(self, now: float) -> int:
-        """Real time: step valves whose feedback is overdue (fresh=False); returns commands."""
+        """Real time: latch FEEDBACK_LOST for valves without feedback for the gains' feedback
+        timeout, and command zero current; returns commands sent. Only then: stepping on mere
+        jitter would run the trajectory's clock ahead of the valve."""
         sent = 0
         for v in self.valves.values():
-            dt = v.consts.dt
-            if v.tick >= 0 and now - v.last_feedback_wall > 1.5 * dt:
-                v.last_feedback_wall += dt
+            c = v.consts
+            if v.tick < 0 or now - v.last_feedback_wall < c.fb_timeout_ticks * c.dt:
+                continue
+            v.last_feedback_wall = now
+            for _ in range(c.fb_timeout_ticks):  # the cascade counts the missing periods
                 v.tick += 1
                 sent += self._step(v, v.last_counts, False, v.tick)
         return sent
