@@ -21,16 +21,19 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Literal
 
+import numpy as np
+
 from hil import assemble
 from hil.bus import BusSettings, open_bus
 from hil.recorder import Recorder
 from hil.scenario import Scenario
-from hil.trace import Trace
+from hil.trace import INDEX, Trace
 from lvvactl.errors import FaultError
 
 # The sequencer looks at the bus every 16 ticks: its triggers go out `LEAD_TICKS` (96) ahead,
 # so they still arrive ≥ 80 ticks early, and 15 empty polls a 16 ticks are saved.
 SEQUENCER_POLL_TICKS = 16
+CONTROLLER_CHANNELS = ("x_ref", "v_ref", "mode", "flags")  # the order of the controller record
 
 
 @dataclass
@@ -66,6 +69,8 @@ def run_over_bus(sc: Scenario, bus: str | BusSettings = "virtual", record: Path 
         opened += [plant_bus, ctrl_bus]
         plant = assemble.plant_node(plant_bus, setups, n_ticks, every)
         ctrl = assemble.controller_node(ctrl_bus, setups, lockstep=True)
+        for v in ctrl.valves.values():  # the controller's own record, merged below
+            v.record = np.zeros((n_ticks, 4))
         if sequencer_bus == "own":
             opened.append(open_bus(settings))
             seq = assemble.sequencer_node(opened[-1], sc, setups, lockstep=True, log=log)
@@ -99,7 +104,19 @@ def run_over_bus(sc: Scenario, bus: str | BusSettings = "virtual", record: Path 
     finally:
         for b in opened:
             b.shutdown()
-    traces = {d.setup.valve.name: d.trace() for d in plant.drives.values()}
+    traces = {}
+    for node, d in plant.drives.items():
+        traces[d.setup.valve.name] = _merge(d.trace(), ctrl.valves[node].record,
+                                            d.setup.periods_per_tick, every)
     counters = {"plant": plant.counters.as_dict(), "controller": ctrl.counters.as_dict(),
                 "sequencer": seq.counters.as_dict()}
     return BusRun(traces, counters, frames_by_id, wall, n_ticks * dt, record)
+
+
+def _merge(tr: Trace, record: np.ndarray, periods_per_tick: int, every: int) -> Trace:
+    """Fill the trace's controller channels from the controller's per-tick record (each row
+    belongs to the tick whose current periods it samples), as the in-process trace has them."""
+    ticks = np.arange(len(tr)) * every // periods_per_tick
+    for k, name in enumerate(CONTROLLER_CHANNELS):
+        tr.data[:, INDEX[name]] = record[ticks, k]
+    return tr

@@ -19,13 +19,14 @@ from hil.scenario import load_scenario
 from hil.trace import INDEX, load_traces
 from lvvactl.protocol import frames
 
-# The plant node does not see the controller's internals (x_ref, mode, ...): compare the rest.
+# One-process runs merge the controller's own record into the trace: compare every channel.
+# A plant in its own process does not see the controller's internals: compare the rest there.
 PLANT = [INDEX[c] for c in INDEX if c not in ("x_ref", "v_ref", "mode", "flags")]
 GROUP = "239.74.163.2"
 
 
-def _equal(a, b) -> bool:
-    return all(np.array_equal(a[k].data[:, PLANT], b[k].data[:, PLANT]) for k in a)
+def _equal(a, b, channels=slice(None)) -> bool:
+    return all(np.array_equal(a[k].data[:, channels], b[k].data[:, channels]) for k in a)
 
 
 @pytest.mark.parametrize("sequencer_bus", ["shared", "own"])
@@ -82,7 +83,7 @@ def test_lockstep_across_processes_on_udp_multicast(leg, tmp_path):
     for p in procs:
         p.wait(timeout=30)
     assert plant.returncode == 0, err
-    assert _equal(run_scenario(leg), load_traces(tmp_path / "trace.npz"))
+    assert _equal(run_scenario(leg), load_traces(tmp_path / "trace.npz"), PLANT)
 
 
 @pytest.mark.vcan

@@ -20,6 +20,7 @@ import time
 from dataclasses import dataclass, field
 
 import can
+import numpy as np
 
 from lvvactl.controller import cascade
 from lvvactl.controller.cascade import CLOSE_ACTION, OPEN_ACTION, CtrlConsts
@@ -42,6 +43,14 @@ class ValveController:
     feedback_seq: SequenceTracker = field(default_factory=SequenceTracker)
     last_counts: int = 0
     last_feedback_wall: float = 0.0
+    record: np.ndarray | None = None  # per tick after its step: x_ref, v_ref, mode, flags
+
+    def keep(self) -> None:
+        """Note this tick's reference, mode and faults, if a record was asked for."""
+        if self.record is not None and 0 <= self.tick < self.record.shape[0]:
+            s = self.state
+            self.record[self.tick] = (s[cascade.X_REF], s[cascade.V_REF], s[cascade.MODE],
+                                      s[cascade.FLAGS])
 
     def due_tick(self, seq: int) -> tuple[int, bool]:
         """Full tick a lockstep trigger names, and whether it is already past."""
@@ -139,6 +148,7 @@ class ControllerNode:
             _, action, lift, rise, hold = v.pending.pop(0)
             cascade.trigger(v.state, v.consts, action, lift, rise, hold)
         i_cmd = cascade.step(v.state, v.consts, counts, fresh)
+        v.keep()
         i_cmd = min(max(i_cmd, self._i_range[0]), self._i_range[1])
         self.bus.send(layout(FK.COMMAND, v.node).pack(seq % MOD, i_cmd, 1, 0))
         if self.status_every and v.tick % self.status_every == 0:
