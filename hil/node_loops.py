@@ -8,6 +8,7 @@ STOPPED heartbeat, on which the others stop too. SIGINT/SIGTERM end any loop cle
 
 from __future__ import annotations
 
+import gc
 import os
 import signal
 import time
@@ -25,6 +26,14 @@ from lvvactl.protocol import frames
 
 FK = frames.FrameKind
 ANNOUNCE_S = 0.1
+
+
+def settle_heap() -> None:
+    """Move everything allocated at start-up (numba, scipy, the DBC: ~150 MB) out of the
+    collector's sight, so that a full collection during the run does not walk it and stall the
+    loop for milliseconds; what the loop allocates is still collected."""
+    gc.collect()
+    gc.freeze()
 
 
 class Stop:
@@ -90,6 +99,7 @@ def run_plant(node: PlantNode, n_ticks: int, dt: float, lockstep: bool, stop: St
               ) -> RealtimeReport | None:
     """The plant's loop; lockstep waits for every command, real time keeps the clock."""
     report = None if lockstep else RealtimeReport()
+    settle_heap()
     t0 = time.perf_counter() + 0.01
     try:
         for k in range(n_ticks):
@@ -153,6 +163,7 @@ def run_controller(node: ControllerNode, stop: Stop, plant_ids: Iterable[int],
     started = False
     next_announce = 0.0
     node.warm_up()
+    settle_heap()
     while not stop.requested:
         msg = node.bus.recv(0.0 if spin else 0.001 if node.lockstep else 0.0002)
         if spin and msg is None:
@@ -174,6 +185,7 @@ def run_controller(node: ControllerNode, stop: Stop, plant_ids: Iterable[int],
 def run_sequencer(node: SequencerNode, stop: Stop, controller_ids: Iterable[int],
                   plant_ids: Iterable[int], wait_s: float = 30.0) -> None:
     wait_for_nodes(node.bus, controller_ids, wait_s, stop=stop)
+    settle_heap()
     node.start()
     plants = set(plant_ids)
     next_announce = time.perf_counter() + ANNOUNCE_S
