@@ -82,6 +82,8 @@ def run_over_bus(sc: Scenario, bus: str | BusSettings = "virtual", record: Path 
             rec_bus = open_bus(settings)
             opened.append(rec_bus)
             recorder = Recorder(rec_bus, record, clock=lambda: plant.tick * dt)
+        plant.warm_up()  # load the compiled code before the clock starts
+        ctrl.warm_up()
         t0 = time.perf_counter()
         seq.start()
         ctrl.poll()
