@@ -151,6 +151,7 @@ class PlantNode:
                 c.accepted += 1
                 d.command = current if enable else 0.0
                 d.command_tick = self.tick - 1
+                d.last_fresh_tick = self.tick  # late, but the controller is alive
             else:
                 c.stale += 1  # an answer to an older feedback: too late to use
                 c.late += 1

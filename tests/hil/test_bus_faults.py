@@ -37,6 +37,22 @@ def test_missing_commands_reuse_the_last_then_disable_the_drive(leg):
     a.shutdown(), b.shutdown()
 
 
+def test_a_controller_one_tick_behind_keeps_the_drive_enabled(leg):
+    """Every command a tick late: each stands in as the newest, and the drive stays on."""
+    setups = assemble.setups_for(leg)[1:]
+    a, b = _buses(2)
+    plant = assemble.plant_node(a, setups, 100)
+    cmd = layout(frames.FrameKind.COMMAND, 2)
+    for k in range(60):  # 20 ms, longer than the 10 ms command timeout
+        plant.poll()
+        plant.advance()
+        b.send(cmd.pack(k % 256, 0.3, 1, 0))  # answers tick k, arrives during tick k+1
+    d = plant.drives[2]
+    assert not d.disabled and d.command == 0.3
+    assert plant.counters.late >= 59
+    a.shutdown(), b.shutdown()
+
+
 def test_the_command_timeout_arms_with_the_first_command(leg):
     setups = assemble.setups_for(leg)[1:]
     (a,) = _buses(1)

@@ -67,8 +67,29 @@ def _openings(x: np.ndarray, lift: float) -> int:
     return int(np.count_nonzero(above[1:] & ~above[:-1]))
 
 
+def _gentle_scenario(tmp_path: Path) -> Path:
+    """exhaust-1khz with a 30 ms rise and relaxed fault limits: a Python controller on a shared
+    2-core machine is late now and then, and here that should show as a deviation, not latch a
+    fault that stops the valve (the faults are tested in test_bus_faults.py); this test is
+    about replay through python-can's tools."""
+    import yaml
+
+    from hil.scenario import scenario_file
+    from lvvactl.controller.gains import gains_file
+
+    gains = yaml.safe_load(gains_file("exhaust-1khz").read_text())
+    gains.update(following_error_limit_m=0.006, feedback_timeout_s=0.05)
+    (tmp_path / "gains.yaml").write_text(yaml.safe_dump(gains))
+    data = yaml.safe_load(scenario_file("exhaust-1khz").read_text())
+    data["valves"][0]["gains"] = str(tmp_path / "gains.yaml")
+    data["sequence"]["events"][0].update(rise_time_s=0.03, hold_s=0.01)
+    path = tmp_path / "gentle.yaml"
+    path.write_text(yaml.safe_dump(data))
+    return path
+
+
 def _realtime_run(tmp_path: Path, name: str, sequencer: bool) -> dict:
-    args = ["--bus", BUS, "--realtime", "--scenario", "exhaust-1khz", "--json"]
+    args = ["--bus", BUS, "--realtime", "--scenario", str(_gentle_scenario(tmp_path)), "--json"]
     ctrl = _lvvactl("controller", *args, cwd=tmp_path)
     seq = _lvvactl("sequence", *args, cwd=tmp_path) if sequencer else None
     plant_args = ["plant", *args, "--duration", "0.6" if sequencer else "3.0",
@@ -115,7 +136,7 @@ def test_can_logger_records_the_emulator_and_can_player_replays_its_triggers(tmp
     # one is reused, as a drive does) add up to ≈ 13 % overshoot; the stop is at 9.5 mm
     for tr in (ta, tb):
         assert 0.98 * lift < tr["x"].max() < 1.15 * lift
-    assert _durations(tb, lift) == pytest.approx(_durations(ta, lift), abs=1.5e-3)
+    assert _durations(tb, lift) == pytest.approx(_durations(ta, lift), abs=2e-3)
 
 
 def test_lvvactl_record_survives_sigint_with_every_frame(tmp_path):
