@@ -105,13 +105,18 @@ def current_bound(setup: ValveSetup, paper: dict, p_open: float) -> float:
     return force / kf
 
 
-def _one_valve(setup: ValveSetup, events: list[Event], sc: Scenario, cycles: int = 2
-               ) -> list[CycleMetrics]:
+def _cycles(setup: ValveSetup, events: list[Event], sc: Scenario, cycles: int = 2
+            ) -> tuple[list[CycleMetrics], Trace, list[Event]]:
+    """The valve's first opening repeated `cycles` periods: metrics, trace and events."""
     period = sc.sequence.period_s
     evs = [dataclasses.replace(ev, time_s=ev.time_s % period + k * period)
            for k in range(cycles) for ev in events[:1]]
     tr = run_setup(setup, evs, cycles * period)
-    return valve_cycles(tr, evs, period)
+    return valve_cycles(tr, evs, period), tr, evs
+
+
+def _one_valve(setup: ValveSetup, events: list[Event], sc: Scenario) -> list[CycleMetrics]:
+    return _cycles(setup, events, sc)[0]
 
 
 def stroke_sweep(sc: Scenario, paper: dict) -> list[dict]:
@@ -153,12 +158,9 @@ def _at_pressure(valve, p: float):  # noqa: ANN001, ANN202
 def _run_variant(sc: Scenario, valve, plant_overrides: dict | None) -> tuple[CycleMetrics,
                                                                               Trace, Event]:
     plant = load_plant(valve.plant, plant_overrides) if plant_overrides else None
-    setup = setup_valve(valve, sc.path, plant=plant)
-    period = sc.sequence.period_s
-    evs = [dataclasses.replace(e, time_s=e.time_s % period + k * period)
-           for k in range(2) for e in sc.events_for(valve.name)[:1]]
-    tr = run_setup(setup, evs, 2 * period)
-    return valve_cycles(tr, evs, period)[-1], tr, evs[-1]
+    cycles, tr, evs = _cycles(setup_valve(valve, sc.path, plant=plant),
+                              sc.events_for(valve.name), sc)
+    return cycles[-1], tr, evs[-1]
 
 
 def _drawn_ratio(tr: Trace) -> float:
