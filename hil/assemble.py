@@ -3,7 +3,7 @@ and sequencer nodes on a bus, for the one-process run and for each node's own pr
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Iterable
 from pathlib import Path
 
 import can
@@ -12,9 +12,11 @@ from lvvactl.controller.node import ControllerNode, ValveController
 from lvvactl.errors import ConfigError
 from lvvactl.hil.budget import bus_load, loop_schedule
 from lvvactl.hil.plant_node import HostedDrive, PlantNode
+from lvvactl.hil.replay import triggers_from_log
 from lvvactl.hil.scenario import Scenario
-from lvvactl.hil.sequencer import SequencerNode, triggers_from_log, triggers_from_scenario
+from lvvactl.hil.sequencer import SequencerNode, Trigger, triggers_from_scenario
 from lvvactl.hil.setup import ValveSetup, check_events, setup_valve
+from lvvactl.protocol import frames, nmt
 
 STATUS_EVERY = 30  # controller status frames: one a 30 control periods (100 Hz at 3 kHz)
 
@@ -36,28 +38,61 @@ def control_dt(setups: list[ValveSetup]) -> float:
 
 
 def plant_node(bus: can.BusABC, setups: list[ValveSetup], n_ticks: int,
-               record_every: int = 1) -> PlantNode:
-    return PlantNode(bus, [HostedDrive(s, n_ticks if record_every else 0, max(record_every, 1))
-                           for s in setups], n_ticks)
+               record_every: int = 1, lockstep: bool = True,
+               command_timeout_s: float = 0.01) -> PlantNode:
+    drives = [HostedDrive(s, n_ticks if record_every else 0, max(record_every, 1),
+                          command_timeout_s) for s in setups]
+    return PlantNode(bus, drives, n_ticks, lockstep)
 
 
-def controller_node(bus: can.BusABC, setups: list[ValveSetup], lockstep: bool) -> ControllerNode:
+def controller_node(bus: can.BusABC, setups: list[ValveSetup], lockstep: bool,
+                    own_process: bool = False) -> ControllerNode:
+    """`own_process`: heartbeats by the wall clock (hil.node_loops), not one a simulated
+    second from the tick (which keeps a one-process recording reproducible)."""
     return ControllerNode(bus, [ValveController(s.valve.node, s.ctrl_consts) for s in setups],
                           lockstep=lockstep, status_every=STATUS_EVERY,
-                          heartbeat_every=setups[0].timebase.ticks(1.0))
+                          heartbeat_every=0 if own_process else setups[0].timebase.ticks(1.0))
+
+
+def scenario_triggers(sc: Scenario, setups: list[ValveSetup], log: Path | None = None,
+                      repeat: bool = False) -> Callable[[], list[Trigger] | object]:
+    """What the sequencer plays, made afresh on each call: the log's triggers, or the
+    scenario's (`repeat`: its cycle without end); ConfigError for a node the scenario lacks."""
+    dt = control_dt(setups)
+    nodes = {s.valve.node for s in setups}
+    if log is not None:
+        replay = triggers_from_log(log, dt)
+        stray = sorted({t.node for t in replay} - nodes)
+        if stray:
+            raise ConfigError(str(log), f"triggers for node(s) {stray}, which the scenario "
+                              f"does not have (nodes {sorted(nodes)})")
+        return lambda: replay
+    return lambda: triggers_from_scenario(sc, dt, 0 if repeat else None)
 
 
 def sequencer_node(bus: can.BusABC, sc: Scenario, setups: list[ValveSetup], lockstep: bool,
-                   log: Path | None = None, clock: Callable[[], int] | None = None
-                   ) -> SequencerNode:
-    triggers = triggers_from_log(log) if log is not None else triggers_from_scenario(sc)
-    nodes = {s.valve.node for s in setups}
-    stray = sorted({t.node for t in triggers} - nodes)
-    if stray:
-        raise ConfigError(str(log or sc.path), f"triggers for node(s) {stray}, which the "
-                          f"scenario does not have (nodes {sorted(nodes)})")
-    return SequencerNode(bus, triggers, control_dt(setups), setups[0].valve.node, lockstep,
-                         clock=clock)
+                   log: Path | None = None, clock: Callable[[], int] | None = None,
+                   repeat: bool = False) -> SequencerNode:
+    return SequencerNode(bus, scenario_triggers(sc, setups, log, repeat), control_dt(setups),
+                         setups[0].valve.node, lockstep, clock=clock,
+                         nodes=tuple(s.valve.node for s in setups))
+
+
+def peer_names(plant_nodes: Iterable[int], controller_valves: Iterable[int],
+               sequencer: bool = True) -> dict[int, str]:
+    """Heartbeat node ids of the peers of a run, with the names a message gives them."""
+    out = {n: f"plant (drive {n})" for n in plant_nodes}
+    out |= {frames.controller_node_id(n): f"controller of valve {n}" for n in controller_valves}
+    if sequencer:
+        out[frames.SEQUENCER_NODE_ID] = "sequencer"
+    return out
+
+
+def peer_watch(setups: list[ValveSetup], timeout_s: float = nmt.PEER_TIMEOUT_S,
+               sequencer: bool = True) -> nmt.PeerWatch:
+    """The heartbeat consumer of any node of this scenario: every other node is a peer."""
+    nodes = [s.valve.node for s in setups]
+    return nmt.PeerWatch(peer_names(nodes, nodes, sequencer), timeout_s)
 
 
 def budget_warning(setups: list[ValveSetup], bitrate: float = 1e6, max_load: float = 0.7

@@ -3,12 +3,16 @@
 `interface[:channel][,key=value...]`, e.g. `virtual` (in-process, channel "lvva"),
 `udp_multicast:239.74.163.2` (several processes on one host, no kernel CAN), `socketcan:vcan0`,
 `pcan:PCAN_USBBUS1,bitrate=500000`. Any python-can interface name passes through; option values
-are read as int, float or true/false where they look like one.
+are read as int, float or true/false where they look like one. The interface must be one
+python-can knows, and for the software interfaces every option one the interface takes
+(a misspelt option is refused with the closest name, not silently ignored).
 
 Notes per interface:
 - virtual: buses with the same channel in one process see each other's frames, not their own.
 - udp_multicast: every bus also receives the frames it sent (filter by id). The default group is
-  IPv4 because the IPv6 default delivers nothing on lo. The group must route via loopback
+  IPv4 because the IPv6 default delivers nothing on lo. It is opened with CAN FD on, though
+  the LVVA bus is classic, so that an FD frame reaches the node and is counted (with fd off
+  the interface drops it unseen). The group must route via loopback
   (`tools/netns-run.sh` arranges it) unless `allow_network=true`: frames then go onto the LAN.
 - socketcan: needs a kernel with CAN; `tools/setup-vcan.sh` makes vcan0, `tools/vcan-qemu.sh`
   runs the tests in a VM when this kernel has no CAN.
@@ -17,6 +21,7 @@ Notes per interface:
 
 from __future__ import annotations
 
+import difflib
 import socket
 import struct
 from collections.abc import Mapping
@@ -31,6 +36,14 @@ from lvvactl.errors import ConfigError
 DEFAULT_CHANNELS: dict[str, str] = {"virtual": "lvva", "udp_multicast": "239.74.163.2",
                                     "socketcan": "vcan0"}
 SOFTWARE_INTERFACES = frozenset({"virtual", "udp_multicast", "socketcan"})
+# What each takes (its __init__'s named options, python-can 4.x), and ours: allow_network.
+OPTIONS: dict[str, frozenset[str]] = {
+    "virtual": frozenset({"receive_own_messages", "rx_queue_size", "preserve_timestamps",
+                          "protocol", "can_filters"}),
+    "udp_multicast": frozenset({"port", "hop_limit", "fd", "can_filters", "allow_network"}),
+    "socketcan": frozenset({"receive_own_messages", "local_loopback", "fd", "can_filters",
+                            "ignore_rx_error_frames"}),
+}
 DEFAULT_BITRATE = 1_000_000
 NO_CAN_REASON = "kernel has no CAN (AF_CAN socket failed)"
 _VCAN_REMEDY = "run sudo tools/setup-vcan.sh, or tools/vcan-qemu.sh to test in a VM"
@@ -75,6 +88,7 @@ class BusSettings:
         channel: str | int | None = channel_text or DEFAULT_CHANNELS.get(interface)
         if isinstance(channel, str) and channel.isdigit():
             channel = int(channel)  # numbered adapters (kvaser:0) want an int
+        _check_names(text, interface, options)
         return cls(interface, channel, options)
 
     def __str__(self) -> str:
@@ -87,12 +101,29 @@ class BusSettings:
         """Keyword arguments for `can.Bus`, with this module's defaults filled in."""
         kwargs: dict[str, Any] = {"interface": self.interface, "channel": self.channel}
         if self.interface == "udp_multicast":
-            kwargs["fd"] = False  # the LVVA bus is classic CAN
+            kwargs["fd"] = True  # so an FD frame arrives, to be counted (see above)
         elif self.interface not in SOFTWARE_INTERFACES:
             kwargs["bitrate"] = DEFAULT_BITRATE
         kwargs.update(self.options)
         kwargs.pop("allow_network", None)
         return kwargs
+
+
+def _check_names(text: str, interface: str, options: Mapping[str, Any]) -> None:
+    from can.interfaces import BACKENDS
+
+    where = f"bus {text!r}"
+    if interface not in BACKENDS:
+        close = difflib.get_close_matches(interface, list(BACKENDS), 1)
+        hint = f" (did you mean {close[0]}?)" if close else ""
+        raise ConfigError(where, f"python-can has no interface {interface!r}{hint}")
+    known = OPTIONS.get(interface)
+    for key in options:
+        if known is not None and key not in known:
+            close = difflib.get_close_matches(key, sorted(known), 1)
+            hint = f"did you mean {close[0]}?" if close else "it takes " + ", ".join(
+                sorted(known))
+            raise ConfigError(where, f"{interface} has no option {key!r}; {hint}")
 
 
 def socketcan_problem(channel: str = "vcan0") -> str | None:
@@ -153,5 +184,5 @@ def open_bus(settings: BusSettings | str = "virtual") -> can.BusABC:
                 "allow_network=true to send onto the network")
     try:
         return can.Bus(**settings.bus_kwargs())
-    except (can.CanError, ImportError, OSError, ValueError) as exc:
-        raise BusUnavailableError(where, str(exc)) from exc
+    except Exception as exc:  # an adapter's driver may raise anything when it is missing
+        raise BusUnavailableError(where, f"{type(exc).__name__}: {exc}") from exc

@@ -78,6 +78,10 @@ def run_over_bus(sc: Scenario, bus: str | BusSettings = "virtual", record: Path 
         else:
             seq = assemble.sequencer_node(plant_bus, sc, setups, lockstep=True, log=log,
                                           clock=lambda: plant.tick)
+            # one connection for the rig side: the plant reads it, hands the controllers'
+            # status to the sequencer, and no one else may send on the sequencer's ids
+            plant.forward.update(dict.fromkeys(seq._status, seq.handle))
+            plant.own.ids = plant.own.ids | seq.own.ids
         recorder = None
         if record is not None:
             recorder = buses.enter_context(Recorder(buses.enter_context(open_bus(settings)),

@@ -1,9 +1,16 @@
 """Each node as its own process: the loops behind `lvvactl plant|controller|sequence`.
 
-Start-up is by heartbeat: controllers announce themselves until they see feedback; the
-sequencer waits for the controllers it serves, sends what falls due within its lead, then
-announces itself; the plant waits for all of them, then runs. The plant ends the run with a
-STOPPED heartbeat, on which the others stop too. SIGINT/SIGTERM end any loop cleanly.
+Every node sends its heartbeat every 0.1 s of wall time from start to end (boot-up first:
+peers that knew it forget its counters) and watches its peers' (`lvvactl.protocol.nmt`).
+Start-up: the sequencer waits for the controllers it serves, sends what falls due within its
+lead, then announces itself; the plant waits for all of them, then runs. The plant ends a run
+with a STOPPED heartbeat, on which the others stop too (only the plant's drives' ids count).
+
+Lockstep: a peer silent for longer than `peer_timeout_s` (default 1 s) ends the node with
+`PeerSilent`, naming the peer; a node that ends on an error sends no STOPPED, so every other
+node ends the same way, naming the first peer that went silent. Real time: silence is met
+by the fault paths (feedback lost, command timeout) and a restarted node rejoins.
+SIGINT/SIGTERM end any loop cleanly.
 """
 
 from __future__ import annotations
@@ -15,17 +22,19 @@ import time
 from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field
 
-import can
-
 from lvvactl.controller.node import ControllerNode
 from lvvactl.errors import FaultError
 from lvvactl.hil.plant_node import PlantNode
 from lvvactl.hil.sequencer import SequencerNode
 from lvvactl.hil.timing import LatencyStats, wait_until
-from lvvactl.protocol import frames
+from lvvactl.protocol import frames, nmt
 
 FK = frames.FrameKind
-ANNOUNCE_S = 0.1
+WATCH_EVERY_S = 0.05  # how often a loop looks at its peers' silence
+
+
+class PeerSilent(FaultError):
+    """Lockstep: an expected peer has been silent for longer than the peer timeout."""
 
 
 def settle_heap() -> None:
@@ -37,7 +46,7 @@ def settle_heap() -> None:
 
 
 class Stop:
-    """Set by SIGINT/SIGTERM or by the plant's STOPPED heartbeat."""
+    """Set by SIGINT/SIGTERM."""
 
     def __init__(self) -> None:
         self.requested = False
@@ -48,33 +57,51 @@ class Stop:
         return self
 
 
-def _heartbeat(msg: can.Message) -> tuple[int, int] | None:
-    node = frames.heartbeat_node(msg.arbitration_id)
-    if node is not None and len(msg.data) == 1 and not msg.is_extended_id:
-        return node, msg.data[0]
-    return None
+@dataclass
+class NodeRun:
+    """How a node's loop ended: normally, stopped by the plant or a signal, or on an error."""
+
+    report: RealtimeReport | None = None
+    stopped_by: str | None = None
+    error: FaultError | None = None
+    peer_restarts: int = 0
+
+    def as_dict(self) -> dict:
+        out: dict = {"stopped_by": self.stopped_by, "peer_restarts": self.peer_restarts}
+        if self.error is not None:
+            out["error"] = str(self.error)
+        if self.report is not None:
+            out["realtime"] = self.report.as_dict()
+        return out
 
 
-def wait_for_nodes(bus: can.BusABC, node_ids: Iterable[int], timeout_s: float,
-                   announce: Callable[[], None] | None = None, stop: Stop | None = None) -> None:
-    """Block until a heartbeat of every node id has been seen (announcing ourselves)."""
-    missing = set(node_ids)
+def _check_peers(watch: nmt.PeerWatch, now: float) -> None:
+    quiet = watch.silent(now)
+    if quiet is not None:
+        node, seconds = quiet
+        raise PeerSilent(f"{watch.name(node)} silent for {seconds:.1f} s (peer timeout "
+                         f"{watch.timeout_s:g} s): lockstep cannot go on")
+
+
+def wait_for_nodes(node: PlantNode | SequencerNode, producer: nmt.Producer,
+                   among: Iterable[int], timeout_s: float, stop: Stop | None = None) -> None:
+    """Handle frames until a heartbeat of every node in `among` has been seen (announcing
+    ourselves meanwhile)."""
+    assert node.watch is not None
+    among = list(among)
     t_end = time.perf_counter() + timeout_s
-    next_announce = 0.0
-    while missing:
+    while missing := node.watch.missing(among):
         now = time.perf_counter()
         if stop is not None and stop.requested:
             raise KeyboardInterrupt
         if now > t_end:
-            names = ", ".join(f"0x{n:02X}" for n in sorted(missing))
-            raise FaultError(f"no heartbeat from node(s) {names} within {timeout_s:g} s: "
-                             "start them on the same bus (lvvactl controller / sequence)")
-        if announce is not None and now >= next_announce:
-            announce()
-            next_announce = now + ANNOUNCE_S
-        msg = bus.recv(0.02)
-        if msg is not None and (hb := _heartbeat(msg)) is not None:
-            missing.discard(hb[0])
+            names = ", ".join(node.watch.name(n) for n in missing)
+            raise FaultError(f"no heartbeat from {names} within {timeout_s:g} s: start them "
+                             "on the same bus (lvvactl controller / sequence)")
+        producer.tick(now)
+        msg = node.rx.recv(0.02)
+        if msg is not None:
+            node.handle(msg)
 
 
 @dataclass
@@ -85,54 +112,75 @@ class RealtimeReport:
     missed_deadlines: int = 0
     late_commands: int = 0
     stalls: int = 0
+    stalls_s: float = 0.0  # time lost in them
 
     def as_dict(self) -> dict:
         return {"ticks": self.ticks, "command_latency": self.latency.summary(),
                 "tick_lateness": self.lateness.summary(),
                 "missed_deadlines": self.missed_deadlines,
                 "missed_pct": 100.0 * self.missed_deadlines / max(self.ticks, 1),
-                "late_commands": self.late_commands, "stalls": self.stalls}
+                "late_commands": self.late_commands,
+                "late_pct": 100.0 * self.late_commands / max(self.ticks, 1),
+                "stalls": self.stalls, "stalls_s": self.stalls_s}
 
 
 def run_plant(node: PlantNode, n_ticks: int, dt: float, lockstep: bool, stop: Stop,
-              answer_timeout_s: float = 2.0, progress: Callable[[int], None] | None = None
-              ) -> RealtimeReport | None:
+              producer: nmt.Producer, peer_timeout_s: float = nmt.PEER_TIMEOUT_S,
+              progress: Callable[[int], None] | None = None) -> NodeRun:
     """The plant's loop; lockstep waits for every command, real time keeps the clock."""
-    report = None if lockstep else RealtimeReport()
+    run = NodeRun(report=None if lockstep else RealtimeReport())
+    assert node.watch is not None
+    node.watch.timeout_s = peer_timeout_s
     settle_heap()
     t0 = time.perf_counter() + 0.01
     try:
         for k in range(n_ticks):
             if stop.requested:
+                run.stopped_by = "signal"
                 break
             if progress is not None and k % 3000 == 0:
                 progress(k)
-            if report is None:
-                _lockstep_tick(node, answer_timeout_s)
+            if run.report is None:
+                if k % 256 == 0:  # ≤ 50 ms at lockstep's pace: the peers' silence
+                    _check_peers(node.watch, time.perf_counter())
+                _lockstep_tick(node, producer, peer_timeout_s)
             else:
-                late = _realtime_tick(node, t0 + k * dt, dt, report)
+                late = _realtime_tick(node, t0 + k * dt, dt, run.report, producer)
                 if late > 2 * dt:  # a stall: time moves on, as on a real drive (no burst)
                     t0 += late
-                    report.stalls += 1
-    finally:
-        node.announce(frames.NmtState.STOPPED)
-    return report
+                    run.report.stalls += 1
+                    run.report.stalls_s += late
+    except FaultError as exc:
+        run.error = exc  # no STOPPED: the peers' watches name the silent one
+    else:
+        producer.stop()
+    run.peer_restarts = node.watch.restarts
+    return run
 
 
-def _lockstep_tick(node: PlantNode, answer_timeout_s: float) -> None:
+def _lockstep_tick(node: PlantNode, producer: nmt.Producer, peer_timeout_s: float) -> None:
     node.publish()
-    t_end = time.perf_counter() + answer_timeout_s
+    start = time.perf_counter()
+    next_watch = start + WATCH_EVERY_S
     while node.waiting_for():
-        left = t_end - time.perf_counter()
-        if left <= 0:
-            raise FaultError(f"tick {node.tick}: no command from the controller of node(s) "
-                             f"{node.waiting_for()} within {answer_timeout_s:g} s")
-        node.poll(min(left, 0.05))
+        now = time.perf_counter()
+        producer.tick(now)
+        if now - start > peer_timeout_s:
+            names = ", ".join(node.watch.name(frames.controller_node_id(n))
+                              for n in node.waiting_for())
+            raise PeerSilent(f"tick {node.tick}: no command from the {names} for "
+                             f"{now - start:.1f} s (peer timeout {peer_timeout_s:g} s): "
+                             "lockstep cannot go on")
+        if now >= next_watch:
+            _check_peers(node.watch, now)
+            next_watch = now + WATCH_EVERY_S
+        node.poll(WATCH_EVERY_S)
+    producer.tick(time.perf_counter())
     node.advance()
 
 
-def _realtime_tick(node: PlantNode, deadline: float, dt: float, report: RealtimeReport
-                   ) -> float:
+def _realtime_tick(node: PlantNode, deadline: float, dt: float, report: RealtimeReport,
+                   producer: nmt.Producer) -> float:
     late = wait_until(deadline)
     report.lateness.add(late)
     if late > 0.5 * dt:
@@ -149,55 +197,83 @@ def _realtime_tick(node: PlantNode, deadline: float, dt: float, report: Realtime
         if node.poll(0.0) and not node.waiting_for():
             report.latency.add(time.perf_counter() - t_pub)
     node.advance()
+    producer.tick(time.perf_counter())
     report.ticks += 1
     return late
 
 
-def run_controller(node: ControllerNode, stop: Stop, plant_ids: Iterable[int],
-                   spin: bool = False) -> None:
+def run_controller(node: ControllerNode, stop: Stop, producer: nmt.Producer,
+                   plant_ids: Iterable[int], spin: bool = False,
+                   peer_timeout_s: float = nmt.PEER_TIMEOUT_S) -> NodeRun:
     """Answer feedback until the plant stops (its STOPPED heartbeat) or a signal.
 
     `spin` (real time): poll without sleeping, yielding the core between polls; a select()
     that sleeps costs ≈ 150-200 µs of wake-up per frame on this machine's idle cores."""
+    run = NodeRun()
     plants = set(plant_ids)
-    started = False
-    next_announce = 0.0
+    watch = node.watch
+    assert watch is not None
+    watch.timeout_s = peer_timeout_s
     node.warm_up()
     settle_heap()
-    while not stop.requested:
-        msg = node.bus.recv(0.0 if spin else 0.001 if node.lockstep else 0.0002)
-        if spin and msg is None:
-            os.sched_yield()
-        now = time.perf_counter()
-        if msg is not None:
-            hb = _heartbeat(msg)
-            if hb is not None and hb[0] in plants and hb[1] == frames.NmtState.STOPPED:
-                return
-            if node.handle(msg):
-                started = True
-        if not started and now >= next_announce:
-            node.announce()
-            next_announce = now + ANNOUNCE_S
-        if started and not node.lockstep:
-            node.watchdog(now)
+    producer.boot()
+    next_watch = time.perf_counter() + WATCH_EVERY_S
+    timeout = 0.0 if spin else 0.001 if node.lockstep else 0.0002
+    try:
+        while not stop.requested:
+            msg = node.rx.recv(timeout)
+            if spin and msg is None:
+                os.sched_yield()
+            now = time.perf_counter()
+            if msg is not None:
+                node.handle(msg)
+                if watch.stopped_by in plants:
+                    run.stopped_by = watch.name(watch.stopped_by)
+                    break
+            producer.tick(now)
+            if not node.lockstep:
+                node.watchdog(now)
+            elif now >= next_watch:
+                _check_peers(watch, now)
+                next_watch = now + WATCH_EVERY_S
+        else:
+            run.stopped_by = "signal"
+    except FaultError as exc:
+        run.error = exc
+    run.peer_restarts = watch.restarts
+    return run
 
 
-def run_sequencer(node: SequencerNode, stop: Stop, controller_ids: Iterable[int],
-                  plant_ids: Iterable[int], wait_s: float = 30.0) -> None:
-    wait_for_nodes(node.bus, controller_ids, wait_s, stop=stop)
+def run_sequencer(node: SequencerNode, stop: Stop, producer: nmt.Producer,
+                  controller_ids: Iterable[int], plant_ids: Iterable[int],
+                  wait_s: float = 30.0, peer_timeout_s: float = nmt.PEER_TIMEOUT_S
+                  ) -> NodeRun:
+    run = NodeRun()
+    watch = node.watch
+    assert watch is not None
+    watch.timeout_s = peer_timeout_s
+    plants = set(plant_ids)
+    producer.boot()
+    wait_for_nodes(node, producer, controller_ids, wait_s, stop=stop)
     settle_heap()
     node.start()
-    plants = set(plant_ids)
-    next_announce = time.perf_counter() + ANNOUNCE_S
-    while not stop.requested:
-        msg = node.bus.recv(0.001)
-        if msg is not None:
-            hb = _heartbeat(msg)
-            if hb is not None and hb[0] in plants and hb[1] == frames.NmtState.STOPPED:
-                return
-            node.handle(msg)
-        if node.tick < 0 and time.perf_counter() >= next_announce:
-            node.bus.send(frames.encode_heartbeat(frames.SEQUENCER_NODE_ID,
-                                                  frames.NmtState.OPERATIONAL))
-            next_announce = time.perf_counter() + ANNOUNCE_S
-        node.keep_time()
+    next_watch = time.perf_counter() + WATCH_EVERY_S
+    try:
+        while not stop.requested:
+            msg = node.rx.recv(0.001)
+            now = time.perf_counter()
+            if msg is not None:
+                node.handle(msg)
+                if watch.stopped_by in plants:
+                    run.stopped_by = watch.name(watch.stopped_by)
+                    break
+            producer.tick(now)
+            if node.lockstep and now >= next_watch:
+                _check_peers(watch, now)
+                next_watch = now + WATCH_EVERY_S
+        else:
+            run.stopped_by = "signal"
+    except FaultError as exc:
+        run.error = exc
+    run.peer_restarts = watch.restarts
+    return run

@@ -6,30 +6,43 @@ collect command k for each; advance every drive one control period with the shar
 tick (`lvvactl.hil.inprocess.advance_tick`), so a lockstep run reproduces the in-process trace.
 The plant cannot know the controller's reference, mode or flags: its own trace has them as NaN
 (a one-process lockstep run merges the controller's record in).
-A missing command k is, in real time, replaced by the last one and counted late; commands
-missing for `command_timeout_s` disable the drive (as a heartbeat-consumer timeout would)
-until a command with fault_reset arrives.
+A missing command k is, in real time, replaced by the last one and counted (`missed`);
+commands missing for `command_timeout_s` disable the drive (as a heartbeat-consumer timeout
+would) until a command with fault_reset arrives.
+
+A command is taken only for the tick it answers: its 16-bit `seq` must equal the plant's tick
+modulo 65536 (the answer to the previous tick is still taken, late, if this tick's has not
+come; anything older is stale). In lockstep a second, different command for a tick, or a
+frame on an id only this node sends, means another sender on the bus: the run cannot be
+trusted, and it ends with `ConflictError` instead of diverging silently.
 """
 
 from __future__ import annotations
 
 import math
+from collections.abc import Iterable
 from dataclasses import dataclass, field
 
 import can
 import numpy as np
 
 from lvvactl.controller import cascade
+from lvvactl.errors import FaultError
 from lvvactl.hil.inprocess import advance_tick
 from lvvactl.hil.setup import ValveSetup
 from lvvactl.hil.trace import CHANNELS, Trace
 from lvvactl.plant import model
-from lvvactl.protocol import frames
+from lvvactl.protocol import frames, nmt
 from lvvactl.protocol.counters import FrameCounters
 from lvvactl.protocol.fastcodec import layout
+from lvvactl.protocol.receive import OwnFrames, Receiver
 
 FK = frames.FrameKind
-MOD = frames.COUNTER_MODULO
+MOD = frames.TICK_MODULO
+
+
+class ConflictError(FaultError):
+    """Lockstep: two senders on one id (a forged, replayed or duplicated frame that differs)."""
 
 
 @dataclass
@@ -46,10 +59,13 @@ class HostedDrive:
     period: int = 0
     command: float = 0.0
     command_tick: int = -1  # tick of the last accepted command
+    command_data: bytes = b""  # that command's payload (a repeat must be identical)
     last_fresh_tick: int = -1
     disabled: bool = False
     counts: int = 0
     current: float = 0.0
+    current_limited: bool = False  # the drive clipped the command during the last tick
+    voltage_limited: bool = False  # the output sat at the supply rail during the last tick
 
     def __post_init__(self) -> None:
         self.state = model.plant_state()
@@ -68,16 +84,20 @@ class HostedDrive:
         """Feedback frame for `tick`: seq, counts, current, status bits (enabled, current
         limited, voltage limited, fault, timeout-disabled)."""
         i = min(max(self.current, self._i_range[0]), self._i_range[1])
+        # the drive's only latched fault here is the command timeout: fault and its cause
         return layout(FK.FEEDBACK, self.node).pack(
-            tick % MOD, self.counts, i, not self.disabled, abs(self.current) >= self._limit, 0,
-            0, self.disabled)
+            tick % MOD, self.counts, i, not self.disabled, self.current_limited,
+            self.voltage_limited, self.disabled, self.disabled)
 
     def advance(self) -> None:
         ps, pe, pcnt = self.state
         i_cmd = 0.0 if self.disabled else self.command
+        clips = (pcnt[model.CURRENT_CLIPS], pcnt[model.VOLTAGE_CLIPS])
         self.row, self.period, self.counts, self.current = advance_tick(
             self.setup.plant_consts, ps, pe, pcnt, self._ctrl, i_cmd, self.setup.periods_per_tick,
             self.out, self.row, self.period, self.record_every, self._scratch)
+        self.current_limited = bool(pcnt[model.CURRENT_CLIPS] > clips[0])
+        self.voltage_limited = bool(pcnt[model.VOLTAGE_CLIPS] > clips[1])
 
     def trace(self) -> Trace:
         pc = self.setup.plant_consts
@@ -93,18 +113,33 @@ class HostedDrive:
 class PlantNode:
     """Drives of one or more valves on one bus."""
 
-    def __init__(self, bus: can.BusABC, drives: list[HostedDrive], n_ticks: int = 0) -> None:
+    def __init__(self, bus: can.BusABC, drives: list[HostedDrive], n_ticks: int = 0,
+                 lockstep: bool = True, also_own: Iterable[int] = ()) -> None:
+        """`also_own`: ids of a node sharing this connection (the one-process sequencer), which
+        no one else may send either."""
         self.bus = bus
         self.n_ticks = n_ticks  # the run's length, for the loop that drives this node
+        self.lockstep = lockstep
         self.drives = {d.node: d for d in drives}
         self.counters = FrameCounters()
+        self.rx = Receiver(bus, self.counters)
         self._cmd = {frames.frame_id(FK.COMMAND, n): n for n in self.drives}
         self._known = frames.known_ids()
+        own = [frames.frame_id(FK.FEEDBACK, n) for n in self.drives]
+        own += [frames.frame_id(FK.HEARTBEAT, n) for n in self.drives]
+        self.own = OwnFrames(bus, [*own, *also_own])
+        self.watch: nmt.PeerWatch | None = None  # the node's heartbeat consumer, if any
+        self.forward: dict[int, object] = {}  # id -> handler of a node sharing this bus
+        self.rss_start = math.nan  # resident memory at the run's start (a process node)
         self.tick = 0
+
+    def send(self, msg: can.Message) -> None:
+        self.own.sent(msg)
+        self.bus.send(msg)
 
     def announce(self, state: frames.NmtState = frames.NmtState.OPERATIONAL) -> None:
         for n in self.drives:
-            self.bus.send(frames.encode_heartbeat(n, state))
+            self.send(frames.encode_heartbeat(n, state))
 
     def warm_up(self) -> None:
         """Load the compiled tick before the clock starts (a first call costs ~0.3 s)."""
@@ -115,64 +150,73 @@ class PlantNode:
 
     def publish(self) -> None:
         for d in self.drives.values():
-            self.bus.send(d.feedback(self.tick))
+            self.send(d.feedback(self.tick))
 
     def poll(self, timeout: float = 0.0) -> int:
         """Handle waiting frames (the first may be waited for); returns commands accepted."""
         got = 0
-        msg = self.bus.recv(timeout)
+        msg = self.rx.recv(timeout)
         while msg is not None:
             got += self.handle(msg)
-            msg = self.bus.recv(0)
+            msg = self.rx.recv(0)
         return got
 
     def handle(self, msg: can.Message) -> int:
         c = self.counters
         if not c.screen(msg, self._known):
             return 0
-        node = self._cmd.get(msg.arbitration_id)
+        fid = msg.arbitration_id
+        node = self._cmd.get(fid)
         if node is None:
-            c.ignored += 1
+            if nmt.is_heartbeat_id(fid):
+                foreign = nmt.take(msg, c, self.own, self.watch) == "foreign"
+            elif self.own.foreign(msg):
+                c.wrong_sender += 1
+                foreign = True
+            else:
+                c.ignored += 1
+                foreign = False
+                if fid in self.forward:
+                    self.forward[fid](msg)  # type: ignore[operator]
+            if foreign and self.lockstep:
+                raise ConflictError(f"tick {self.tick}: a frame on 0x{fid:03X}, which only "
+                                    "this plant sends: another sender on the bus")
             return 0
         d = self.drives[node]
-        values = layout(FK.COMMAND, node).unpack(msg.data)
+        cmd = layout(FK.COMMAND, node)
+        values = cmd.unpack(msg.data)
         if values is None:
-            d_ = frames.decode(msg)
-            if isinstance(d_, frames.Rejected) and d_.reason == "wrong_length":
-                c.wrong_length += 1
-            else:
-                c.out_of_range += 1
+            c.reject("wrong_length" if len(msg.data) != cmd.length else "out_of_range")
             return 0
         seq, current, enable, fault_reset = values
         back = (self.tick - int(seq)) % MOD  # 0: answers the feedback just published
-        if back != 0:
-            if d.command_tick >= 0 and back == (self.tick - d.command_tick) % MOD:
-                c.repeated += 1
-            elif back == 1 and d.command_tick < self.tick - 1 and math.isfinite(current):
-                # the answer to the previous feedback, late: a drive keeps the newest command
-                # it received, so it stands in if this tick's command does not come
-                c.late += 1
-                c.accepted += 1
-                d.command = current if enable else 0.0
-                d.command_tick = self.tick - 1
-                d.last_fresh_tick = self.tick  # late, but the controller is alive
-            else:
-                c.stale += 1  # an answer to an older feedback: too late to use
-                c.late += 1
+        if back == 0 and d.command_tick != self.tick:
+            self._take(d, msg, current, enable, fault_reset, self.tick)
+            return 1
+        if back == (self.tick - d.command_tick) % MOD and d.command_tick >= 0:
+            c.repeated += 1  # the seq of the command in force: a duplicate
+            if self.lockstep and bytes(msg.data) != d.command_data:
+                raise ConflictError(f"tick {d.command_tick}: two different commands for "
+                                    f"node {node}: another sender on 0x{fid:03X}")
             return 0
-        if d.command_tick == self.tick:
-            c.repeated += 1
+        if back == 1 and d.command_tick < self.tick - 1:
+            # the answer to the previous feedback, late: a drive keeps the newest command it
+            # received, so it stands in if this tick's command does not come
+            c.late += 1
+            self._take(d, msg, current, enable, fault_reset, self.tick - 1)
             return 0
-        if not math.isfinite(current):
-            c.out_of_range += 1
-            return 0
-        c.accepted += 1
+        c.stale += 1  # an answer to an older feedback (or none): too late to use
+        return 0
+
+    def _take(self, d: HostedDrive, msg: can.Message, current: float, enable: float,
+              fault_reset: float, tick: int) -> None:
+        self.counters.accepted += 1
         d.command = current if enable else 0.0
-        d.command_tick = self.tick
-        d.last_fresh_tick = self.tick
+        d.command_tick = tick
+        d.command_data = bytes(msg.data)
+        d.last_fresh_tick = self.tick  # the controller is alive
         if fault_reset:
             d.disabled = False
-        return 1
 
     def waiting_for(self) -> list[int]:
         """Drives whose command for the current tick has not arrived."""
@@ -182,7 +226,7 @@ class PlantNode:
         """End the tick: a drive without its command reuses the last (counted) or times out."""
         for d in self.drives.values():
             if d.command_tick != self.tick:
-                self.counters.late += 1
+                self.counters.missed += 1
                 dt = d.setup.ctrl_consts.dt
                 # the timeout arms with the first command, as a heartbeat consumer's does
                 armed = d.last_fresh_tick >= 0

@@ -7,6 +7,10 @@ until `stop()`, a deadline, or SIGINT/SIGTERM (`install_signal_handlers()`). Sto
 what the bus already holds and closes the writer, so the file ends with every frame received
 before the stop. Note .blf and .asc readers give times relative to the first frame.
 
+Nothing received is lost silently: a datagram the interface cannot decode is counted
+(`undecodable`), a frame the format cannot hold is counted (`unwritable`), and `summary()`
+gives the counts per id, the time span and the bus load for any traffic, one frame included.
+
     python -m lvvactl.hil.recorder --bus udp_multicast out.blf     # stops on SIGINT or SIGTERM
 """
 
@@ -26,10 +30,43 @@ import can
 
 from lvvactl.errors import ConfigError
 from lvvactl.hil.bus import open_bus
+from lvvactl.protocol.counters import FrameCounters
 from lvvactl.protocol.frames import Decoded, Rejected, decode
+from lvvactl.protocol.receive import Receiver
 
 Clock = Callable[[], float]
 _SIGNALS = (signal.SIGINT, signal.SIGTERM)
+WRITE_SUFFIXES = (".blf", ".asc", ".log", ".csv", ".trc")  # each also with .gz
+READ_SUFFIXES = (*WRITE_SUFFIXES, ".db")
+
+
+def log_suffix(path: Path) -> str:
+    """The format suffix of a log path (`.asc` for run.asc.gz)."""
+    suffixes = [s.lower() for s in path.suffixes]
+    if suffixes and suffixes[-1] == ".gz":
+        suffixes.pop()
+    return suffixes[-1] if suffixes else ""
+
+
+def check_log_path(path: str | Path, write: bool) -> Path:
+    """A log path fit to write (its folder exists and is writable, its suffix a format) or to
+    read (a file, of a format python-can reads); ConfigError with the reason otherwise."""
+    import os
+
+    p = Path(path)
+    formats = WRITE_SUFFIXES if write else READ_SUFFIXES
+    if log_suffix(p) not in formats:
+        raise ConfigError(str(p), f"unknown log format {log_suffix(p) or '(no suffix)'!r}; "
+                          f"use one of {', '.join(formats)} (optionally .gz)")
+    if write:
+        folder = p.parent if str(p.parent) else Path(".")
+        if not folder.is_dir():
+            raise ConfigError(str(p), f"folder {folder} does not exist")
+        if not os.access(folder, os.W_OK) or (p.exists() and not os.access(p, os.W_OK)):
+            raise ConfigError(str(p), "not writable")
+    elif not p.is_file():
+        raise ConfigError(str(p), "no such file" if not p.exists() else "not a file")
+    return p
 
 
 class Recorder:
@@ -37,16 +74,23 @@ class Recorder:
 
     def __init__(self, bus: can.BusABC, path: str | Path, clock: Clock | None = None) -> None:
         self.bus = bus
-        self.path = Path(path)
+        self.path = check_log_path(path, write=True)
         self.clock = clock
         self.frames = 0
+        self.unwritable = 0  # frames the format refused (counted, not written)
         self.counts: Counter[int] = Counter()  # frames per identifier, for the bus budget
+        self.dlc: dict[int, int] = {}  # the largest dlc seen per identifier
+        self.span: tuple[float, float] | None = None  # first and last time stamp
+        self.counters = FrameCounters()  # received: written, unwritable or undecodable
+        self.rx = Receiver(bus, self.counters)
         self._stop_requested = False
         self._old_handlers: dict[int, Any] = {}
         try:
             self._writer = can.Logger(self.path)
-        except ValueError as exc:  # unknown suffix
+        except (ValueError, NotImplementedError, ImportError) as exc:  # a format not here
             raise ConfigError(str(self.path), str(exc)) from exc
+        except OSError as exc:
+            raise ConfigError(str(self.path), exc.strerror or str(exc)) from exc
         self._closed = False
 
     def write(self, msg: can.Message) -> None:
@@ -56,14 +100,44 @@ class Recorder:
         number = can.util.channel2int(msg.channel)
         if number is not None and not 0 <= number < 0xFFFF:
             msg.channel = None  # BLF takes trailing digits as a 16-bit channel number
-        self._writer.on_message_received(msg)
+        self.counters.received += 1
+        try:
+            self._writer.on_message_received(msg)
+        except OSError:
+            raise  # the disk, not the frame: the recording cannot go on
+        except Exception:  # a frame this format cannot hold: count it, go on
+            self.unwritable += 1
+            self.counters.out_of_range += 1
+            return
+        self.counters.accepted += 1
         self.frames += 1
-        self.counts[msg.arbitration_id] += 1
+        fid = msg.arbitration_id
+        self.counts[fid] += 1
+        self.dlc[fid] = max(self.dlc.get(fid, 0), min(msg.dlc, 8))
+        ts = float(msg.timestamp)
+        self.span = (ts, ts) if self.span is None else (min(self.span[0], ts),
+                                                         max(self.span[1], ts))
+
+    def summary(self) -> dict[str, Any]:
+        """Frames written per id, what was not written and why, the time span, and the load
+        the traffic puts on a classic 1 Mbit/s bus (over the whole span)."""
+        from lvvactl.hil.budget import bus_load
+
+        span_s = self.span[1] - self.span[0] if self.span else 0.0
+        out: dict[str, Any] = {
+            "frames": self.frames, "log": str(self.path),
+            "undecodable": self.counters.undecodable, "unwritable": self.unwritable,
+            "span_s": span_s,
+            "frames_by_id": {f"0x{k:03X}": v for k, v in sorted(self.counts.items())}}
+        if span_s > 0:
+            schedule = {fid: (self.dlc[fid], n / span_s) for fid, n in self.counts.items()}
+            out["bus_load_1Mbit_pct"] = round(100 * bus_load(schedule, 1e6).load, 2)
+        return out
 
     def poll(self) -> int:
         """Write every frame waiting on the bus, without blocking; returns how many."""
         n = 0
-        while (msg := self.bus.recv(0)) is not None:
+        while (msg := self.rx.recv(0)) is not None:
             self.write(msg)
             n += 1
         return n
@@ -78,7 +152,7 @@ class Recorder:
             timeout = poll_s if deadline is None else min(poll_s, deadline - time.monotonic())
             if timeout <= 0:
                 break
-            msg = self.bus.recv(timeout)
+            msg = self.rx.recv(timeout)
             if msg is not None:
                 self.write(msg)
         self.poll()  # frames that arrived before the stop are still in the queue
@@ -121,18 +195,34 @@ class DecodedLog:
     """Iterate a log file as (message, Decoded); undecodable frames are counted by reason."""
 
     def __init__(self, path: str | Path) -> None:
-        self.path = Path(path)
+        self.path = check_log_path(path, write=False)
         self.total = 0
         self.rejected: Counter[str] = Counter()
 
     def __iter__(self) -> Iterator[tuple[can.Message, Decoded]]:
-        for msg in can.LogReader(self.path):
+        reader = self._reader()
+        while True:
+            try:
+                msg = next(reader)
+            except StopIteration:
+                return
+            except Exception as exc:  # whatever a reader raises on a bad file
+                raise ConfigError(str(self.path), f"not a readable {log_suffix(self.path)} log "
+                                  f"after {self.total} frame(s): {type(exc).__name__}: "
+                                  f"{exc}") from exc
             self.total += 1
             result = decode(msg)
             if isinstance(result, Rejected):
                 self.rejected[result.reason] += 1
                 continue
             yield msg, result
+
+    def _reader(self) -> Iterator[can.Message]:
+        try:
+            return iter(can.LogReader(self.path))
+        except Exception as exc:  # whatever the reader raises
+            raise ConfigError(str(self.path), f"cannot read as a {log_suffix(self.path)} log: "
+                              f"{type(exc).__name__}: {exc}") from exc
 
     @property
     def undecodable(self) -> int:

@@ -1,34 +1,52 @@
-"""The sequencer node: plays LEG triggers from a scenario or from a recorded log.
+"""The sequencer node (the LEG's master): plays triggers, and resets faults.
 
-Lockstep: time is the control tick, read from the feedback frames' sequence numbers of one
-drive (no SYNC per tick is needed, which saves a frame a tick); each trigger is sent `lead`
-ticks ahead with its due tick (mod 256) as `seq`. Real time: each trigger is sent at its wall
-time, counted from the first feedback frame seen, and takes effect on arrival.
+Time is the control tick, read off one drive's feedback frames (their 16-bit seq is the tick;
+no SYNC per tick is needed, which saves a frame a tick). Each trigger is sent `lead` ticks
+ahead with its due tick (mod 256) as `seq`, in lockstep and in real time alike, so it takes
+effect on its tick (see lvvactl.controller.node). Only a well-formed feedback frame of the
+clock drive moves the clock; in lockstep it must move by one tick at a time (a jump means a
+second sender, and the run ends with `ConflictError` rather than send triggers off their
+ticks).
+
+The sequencer watches the controllers' status frames: a controller in FAULT is reported with
+its cause (the fault flags by name) and sent a fault reset (controlword bit 7) every
+`reset_every` ticks until it is out of FAULT; the LEG then resumes with the next trigger.
+Until the CANopen issue's CiA 402 state machine, this is the fault-reset path.
+
+Triggers come from a scenario (`repeat`: its cycle again and again, for a run of any length)
+or from a recorded log (`triggers_from_log`).
 """
 
 from __future__ import annotations
 
-import time
-from collections.abc import Callable
-from dataclasses import dataclass
-from pathlib import Path
+from collections.abc import Callable, Iterable, Iterator
+from dataclasses import dataclass, replace
 
 import can
 
-from lvvactl.errors import ConfigError
+from lvvactl.controller import faults
+from lvvactl.errors import FaultError
 from lvvactl.hil.scenario import Scenario
-from lvvactl.protocol import frames
+from lvvactl.protocol import frames, nmt
 from lvvactl.protocol.counters import FrameCounters
+from lvvactl.protocol.fastcodec import layout
+from lvvactl.protocol.receive import OwnFrames, Receiver
 from lvvactl.protocol.sequence import SequenceTracker
 
 FK = frames.FrameKind
 MOD = frames.COUNTER_MODULO
 LEAD_TICKS = 96  # < 128, so a due tick mod 256 is never ambiguous
+FAULT_LOG_MAX = 1000  # faults kept for the report (all are counted)
+
+
+class ConflictError(FaultError):
+    """Lockstep: the clock moved other than one tick at a time, or a frame on the sequencer's
+    own ids came from someone else."""
 
 
 @dataclass(frozen=True)
 class Trigger:
-    time_s: float
+    tick: int  # the control tick it takes effect at
     node: int
     action: frames.TriggerAction
     lift_m: float
@@ -36,104 +54,216 @@ class Trigger:
     hold_s: float
     cycle: int
 
-    def frame(self, seq: int) -> can.Message:
-        return frames.encode_trigger(self.node, seq, self.action, self.lift_m,
+    def frame(self) -> can.Message:
+        return frames.encode_trigger(self.node, self.tick % MOD, self.action, self.lift_m,
                                      self.rise_time_s, self.hold_s, self.cycle % MOD)
 
 
-def triggers_from_scenario(sc: Scenario) -> list[Trigger]:
-    out = []
-    for v in sc.valves:
-        for ev in sc.events_for(v.name):
+def triggers_from_scenario(sc: Scenario, control_dt: float, cycles: int | None = None
+                           ) -> Iterator[Trigger]:
+    """The scenario's triggers in tick order, for `cycles` cycles (the scenario's by default;
+    0: without end)."""
+    seq = sc.sequence
+    n = seq.cycles if cycles is None else cycles
+    one = sorted(((ev, v.node) for v in sc.valves for ev in seq.events if ev.valve == v.name),
+                 key=lambda e: (e[0].time_s, e[1]))
+    k = 0
+    while n == 0 or k < n:
+        for ev, node in one:
+            t = ev.time_s + k * seq.period_s
             action = frames.TriggerAction.OPEN if ev.action == "open" else \
                 frames.TriggerAction.CLOSE
-            out.append(Trigger(ev.time_s, v.node, action, ev.lift_m, ev.rise_time_s, ev.hold_s,
-                               int(ev.time_s // sc.sequence.period_s)))
-    return sorted(out, key=lambda t: (t.time_s, t.node))
+            yield Trigger(round(t / control_dt), node, action, ev.lift_m, ev.rise_time_s,
+                          ev.hold_s, k)
+        k += 1
 
 
-def triggers_from_log(path: str | Path) -> list[Trigger]:
-    """LEG_TRIGGER frames of a python-can log, times relative to the first trigger."""
-    from lvvactl.hil.recorder import DecodedLog
+@dataclass
+class FaultEvent:
+    tick: int
+    node: int
+    flags: int
 
-    log = DecodedLog(path)
-    raw = [(msg.timestamp, d) for msg, d in log if d.kind is FK.TRIGGER]
-    if not raw:
-        raise ConfigError(str(path), "no LEG trigger frames in this log")
-    t0 = raw[0][0]
-    return [Trigger(ts - t0, d.node, d.signals["action"], d.signals["lift"],
-                    d.signals["rise_time"], d.signals["hold"], d.signals["cycle"])
-            for ts, d in raw]
+    def as_dict(self) -> dict:
+        return {"tick": self.tick, "node": self.node, "flags": self.flags,
+                "causes": faults.describe(self.flags)}
 
 
 class SequencerNode:
-    def __init__(self, bus: can.BusABC, triggers: list[Trigger], control_dt: float,
-                 clock_node: int, lockstep: bool = True, lead_ticks: int = LEAD_TICKS,
-                 clock: Callable[[], int] | None = None) -> None:
+    def __init__(self, bus: can.BusABC, triggers: Callable[[], Iterable[Trigger]],
+                 control_dt: float, clock_node: int, lockstep: bool = True,
+                 lead_ticks: int = LEAD_TICKS, clock: Callable[[], int] | None = None,
+                 nodes: tuple[int, ...] = (), reset_every_s: float = 0.05) -> None:
         """`clock`: the control tick, when the sequencer shares a process and a bus connection
-        with the plant (lockstep in one process); without it, time comes off the bus."""
+        with the plant (lockstep in one process); without it, time comes off the bus.
+        `triggers` makes the sequence afresh (in tick order): a plant that restarts starts
+        its ticks over, and the sequence with them. `nodes`: the valves it serves."""
         self.bus = bus
         self.clock = clock
         self.lockstep = lockstep
         self.lead = lead_ticks
         self.dt = control_dt
-        self.queue = sorted(triggers, key=lambda t: t.time_s)
-        self.due = [round(t.time_s / control_dt) for t in self.queue]
-        self.next = 0
+        self._make = triggers
+        self._source: Iterator[Trigger] = iter(triggers())
+        self._next: Trigger | None = next(self._source, None)
+        self._rejoin = True  # align the sequence with the first clock tick seen
+        self._restart = False
+        self.sent = 0
+        self.skipped = 0
         self.tick = -1
-        self.t0: float | None = None
         self.counters = FrameCounters()
+        self.rx = Receiver(bus, self.counters)
+        self._clock_node = clock_node
         self._clock_id = frames.frame_id(FK.FEEDBACK, clock_node)
-        self._seq = SequenceTracker()
+        self._clock = layout(FK.FEEDBACK, clock_node)
+        self._seq = SequenceTracker(modulo=frames.TICK_MODULO)
+        self.nodes = tuple(nodes)
+        self._status = {frames.frame_id(FK.STATUS, n): n for n in self.nodes}
+        self.reset_every = max(1, round(reset_every_s / control_dt))
+        self.in_fault: dict[int, int] = {}  # node -> tick of its last reset sent
+        self.fault_events: list[FaultEvent] = []
+        self.faults_seen = 0
+        self.resets_sent = 0
+        self.recoveries = 0
+        self.watch: nmt.PeerWatch | None = None  # the node's heartbeat consumer, if any
+        own = [frames.frame_id(k, n) for n in self.nodes for k in (FK.TRIGGER, FK.CONTROL)]
+        self.own = OwnFrames(bus, [*own, frames.frame_id(FK.HEARTBEAT,
+                                                         frames.SEQUENCER_NODE_ID)])
 
     @property
     def done(self) -> bool:
-        return self.next >= len(self.queue)
+        return self._next is None
+
+    def send(self, msg: can.Message) -> None:
+        self.own.sent(msg)
+        self.bus.send(msg)
 
     def start(self) -> None:
-        """Lockstep: send what falls due within the lead of tick 0, then announce (so a plant
-        that has seen our heartbeat knows the first triggers are out)."""
+        """Lockstep: send what falls due within the lead of tick 0 (the plant starts only once
+        it has our heartbeat), then announce. In real time the plant may be running already:
+        the first clock tick says where the sequence stands."""
         if self.lockstep:
             self._send_due(self.lead - 1)
-        self.bus.send(frames.encode_heartbeat(frames.SEQUENCER_NODE_ID,
-                                              frames.NmtState.OPERATIONAL))
+        self.send(frames.encode_heartbeat(frames.SEQUENCER_NODE_ID,
+                                          frames.NmtState.OPERATIONAL))
 
     def poll(self) -> int:
         """Handle every waiting frame, then send what is due; returns triggers sent."""
         if self.clock is not None:
             self.tick = self.clock()
-            return self._send_due(self.tick + self.lead) if self.lockstep else 0
+            return self._send_due(self.tick + self.lead)
         sent = 0
-        while (msg := self.bus.recv(0)) is not None:
+        while (msg := self.rx.recv(0)) is not None:
             sent += self.handle(msg)
-        return sent + self.keep_time()
+        return sent
 
     def handle(self, msg: can.Message) -> int:
-        """Time comes from the clock drive's feedback sequence numbers."""
-        self.counters.received += 1
-        if msg.arbitration_id != self._clock_id or len(msg.data) < 1:
-            self.counters.ignored += 1
+        """A frame off the bus: the clock drive's feedback moves time; status frames tell
+        faults. Returns triggers sent."""
+        c = self.counters
+        if not c.screen(msg, frames.known_ids()):
             return 0
-        verdict = self._seq.classify(msg.data[0])
-        if not verdict.fresh:
-            self.counters.count_stale(verdict.verdict)
-            return 0
-        self.counters.accepted += 1
-        self.tick = self.tick + 1 + verdict.missing
-        if self.t0 is None:
-            self.t0 = time.perf_counter() - self.tick * self.dt
-        return self._send_due(self.tick + self.lead) if self.lockstep else 0
+        fid = msg.arbitration_id
+        if fid == self._clock_id:
+            return self._on_clock(msg)
+        foreign = False
+        if fid in self._status:
+            self.on_status(msg)
+        elif nmt.is_heartbeat_id(fid):
+            foreign = nmt.take(msg, c, self.own, self.watch) == "foreign"
+            if self.watch is not None and self._clock_node in self.watch.booted:
+                self.watch.booted.clear()
+                self.clock_restarted()
+        elif self.own.foreign(msg):
+            c.wrong_sender += 1
+            foreign = True
+        else:
+            c.ignored += 1
+        if foreign and self.lockstep:
+            raise ConflictError(f"tick {self.tick}: a frame on 0x{fid:03X}, which only the "
+                                "sequencer sends: another sender on the bus")
+        return 0
 
-    def keep_time(self) -> int:
-        """Real time: send the triggers whose wall time has come."""
-        if self.lockstep or self.t0 is None:
+    def clock_restarted(self) -> None:
+        """The clock drive booted again (a restarted plant): its ticks start over, and the
+        sequence is taken up again at the same phase of its cycle."""
+        self._seq.reset()
+        self.tick = -1
+        self._rejoin = self._restart = True
+
+    def _on_clock(self, msg: can.Message) -> int:
+        c = self.counters
+        values = self._clock.unpack(msg.data)
+        if values is None:
+            c.reject("wrong_length" if len(msg.data) != self._clock.length else "out_of_range")
             return 0
-        return self._send_due(int((time.perf_counter() - self.t0) / self.dt))
+        verdict = self._seq.classify(int(values[0]))
+        if not verdict.fresh:
+            c.count_stale(verdict.verdict)
+            return 0
+        if self.lockstep and verdict.missing:
+            raise ConflictError(f"tick {self.tick}: the clock (0x{self._clock_id:03X}) jumped "
+                                f"{verdict.missing + 1} ticks: a lockstep plant never skips "
+                                "one (another sender on the bus?)")
+        c.accepted += 1
+        c.lost += verdict.missing
+        self.tick = self.tick + 1 + verdict.missing if self.tick >= 0 else int(values[0])
+        if self._rejoin:
+            self._align()
+        return self._send_due(self.tick + self.lead)
+
+    def _align(self) -> None:
+        """Joining a running clock (a restarted plant or sequencer): what fell due before now
+        is skipped, so the sequence goes on at its phase instead of sending a late burst."""
+        self._rejoin = False
+        if self._restart:  # the clock started over: so does the sequence
+            self._restart = False
+            self._source = iter(self._make())
+            self._next = next(self._source, None)
+        while self._next is not None and self._next.tick <= self.tick:
+            self._next = next(self._source, None)
+            self.skipped += 1
+
+    def on_status(self, msg: can.Message) -> None:
+        """A controller's status: report a fault with its cause, reset it until it clears."""
+        d = frames.decode(msg)
+        if isinstance(d, frames.Rejected):
+            self.counters.reject(d.reason)
+            return
+        self.counters.accepted += 1
+        node, state = d.node, d.signals["state"]
+        if state != frames.ControllerState.FAULT:
+            if self.in_fault.pop(node, None) is not None:
+                self.recoveries += 1
+            return
+        if node not in self.in_fault:
+            self.faults_seen += 1
+            if len(self.fault_events) < FAULT_LOG_MAX:
+                self.fault_events.append(FaultEvent(self.tick, node, d.signals["fault_flags"]))
+            self.in_fault[node] = self.tick - self.reset_every
+        if self.tick >= 0 and self.tick - self.in_fault[node] >= self.reset_every:
+            # like a trigger, the reset names its tick: it lands there in lockstep too
+            self.send(frames.encode_control(node, (self.tick + self.lead) % MOD, True))
+            self.in_fault[node] = self.tick
+            self.resets_sent += 1
 
     def _send_due(self, upto_tick: int) -> int:
         sent = 0
-        while self.next < len(self.queue) and self.due[self.next] <= upto_tick:
-            self.bus.send(self.queue[self.next].frame(self.due[self.next] % MOD))
-            self.next += 1
+        while self._next is not None and self._next.tick <= upto_tick:
+            self.send(self._next.frame())
+            self._next = next(self._source, None)
             sent += 1
+        self.sent += sent
         return sent
+
+    def report(self) -> dict:
+        return {"sent": self.sent, "skipped": self.skipped, "done": self.done, "tick": self.tick,
+                "counters": self.counters.as_dict(), "faults_seen": self.faults_seen,
+                "faults": [f.as_dict() for f in self.fault_events],
+                "resets_sent": self.resets_sent, "recoveries": self.recoveries,
+                "in_fault": sorted(self.in_fault)}
+
+
+def shifted(triggers: list[Trigger], ticks: int) -> list[Trigger]:
+    """The triggers `ticks` later (a replay started elsewhere in the cycle)."""
+    return [replace(t, tick=t.tick + ticks) for t in triggers]

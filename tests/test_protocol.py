@@ -39,6 +39,7 @@ def test_dbc_has_every_frame_at_its_canopen_id() -> None:
     for n in (1, 2, 3, 4):
         expected |= {0x180 + n: f"DRIVE_FEEDBACK_{n}", 0x200 + n: f"CURRENT_COMMAND_{n}",
                      0x280 + n: f"CONTROLLER_STATUS_{n}", 0x300 + n: f"LEG_TRIGGER_{n}",
+                     0x400 + n: f"CONTROLWORD_{n}",
                      0x700 + n: f"HEARTBEAT_DRIVE_{n}", 0x710 + n: f"HEARTBEAT_CTRL_{n}"}
     expected[0x720] = "HEARTBEAT_SEQUENCER"
     assert names == expected
@@ -79,8 +80,8 @@ def test_drive_status_bits_are_the_dbc_bits() -> None:
         assert flag.value == 1 << (sig.start - 56)
 
 
-@given(node=st.sampled_from(frames.VALVE_NODES), seq=st.integers(0, 10_000),
-       counts=st.integers(-(2**31), 2**31 - 1), current=st.floats(-20, 20),
+@given(node=st.sampled_from(frames.VALVE_NODES), seq=st.integers(0, 200_000),
+       counts=st.integers(-(2**23), 2**23 - 1), current=st.floats(-20, 20),
        status=st.integers(0, 31))
 def test_feedback_round_trip(node: int, seq: int, counts: int, current: float,
                              status: int) -> None:
@@ -88,7 +89,7 @@ def test_feedback_round_trip(node: int, seq: int, counts: int, current: float,
     assert msg.arbitration_id == 0x180 + node and msg.dlc == 8 and not msg.is_extended_id
     kind, got_node, sig = decode(msg)
     assert (kind, got_node) == (FrameKind.FEEDBACK, node)
-    assert sig["seq"] == seq % 256 and sig["encoder_counts"] == counts
+    assert sig["seq"] == seq % 65536 and sig["encoder_counts"] == counts  # the tick, 16 bits
     assert sig["current_measured"] == frames.quantize(FrameKind.FEEDBACK, "current_measured",
                                                       current)
     assert abs(sig["current_measured"] - current) <= frames.CURRENT_LSB_A / 2 + 1e-12
@@ -106,8 +107,8 @@ def test_quantize_current_is_what_the_drive_receives(current: float) -> None:
 
 
 def test_other_frames_round_trip() -> None:
-    got = decode(frames.encode_command(4, 300, -1.5, enable=True, fault_reset=True))
-    assert got == Decoded(FrameKind.COMMAND, 4, {"seq": 44, "current_command": -1.5,
+    got = decode(frames.encode_command(4, 65836, -1.5, enable=True, fault_reset=True))
+    assert got == Decoded(FrameKind.COMMAND, 4, {"seq": 300, "current_command": -1.5,
                                                  "enable": True, "fault_reset": True})
     got = decode(frames.encode_status(3, 9, ControllerState.OPENING, 0x8001, -20e-6))
     assert got.signals["state"] is ControllerState.OPENING

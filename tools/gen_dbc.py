@@ -22,13 +22,18 @@ NODES = ["DRIVE_1", "DRIVE_2", "DRIVE_3", "DRIVE_4", "CTRL_1", "CTRL_2", "CTRL_3
 Sig = tuple[str, int, int, bool, str, str, str, str, str, dict[int, str] | None]
 
 SEQ: Sig = ("seq", 0, 8, False, "1", "0", "255", "",
-            "Sender's frame counter, modulo 256 (a command echoes the seq of the feedback it "
-            "answers).", None)
+            "Sender's frame counter, modulo 256.", None)
+# The cyclic pair carries a 16-bit counter: the control tick modulo 65536. A command echoes the
+# feedback's, and a drive takes a command only for the tick it answers, so a replayed command
+# matches only 65536 ticks later (22 s at 3 kHz, not the 85 ms an 8-bit counter gives).
+SEQ16: Sig = ("seq", 0, 16, False, "1", "0", "65535", "",
+              "Control tick modulo 65536 (a command echoes the seq of the feedback it answers).",
+              None)
 NMT = {0: "boot_up", 4: "stopped", 5: "operational", 127: "pre_operational"}
 
 FEEDBACK: list[Sig] = [
-    SEQ,
-    ("encoder_counts", 8, 32, True, "1", "-2147483648", "2147483647", "counts",
+    SEQ16,
+    ("encoder_counts", 16, 24, True, "1", "-8388608", "8388607", "counts",
      "Linear encoder position, counts from the seat.", None),
     ("current_measured", 40, 16, True, "0.001", "-20", "20", "A",
      "Coil current measured by the drive (ACJ-055-18 peak 18 A).", None),
@@ -42,11 +47,11 @@ FEEDBACK: list[Sig] = [
      "Drive disabled itself: commands stopped arriving.", None),
 ]
 COMMAND: list[Sig] = [
-    SEQ,
-    ("current_command", 8, 16, True, "0.001", "-20", "20", "A",
+    SEQ16,
+    ("current_command", 16, 16, True, "0.001", "-20", "20", "A",
      "Current set-point for the drive's current loop.", None),
-    ("enable", 24, 1, False, "1", "0", "1", "", "Enable the power stage.", None),
-    ("fault_reset", 25, 1, False, "1", "0", "1", "",
+    ("enable", 32, 1, False, "1", "0", "1", "", "Enable the power stage.", None),
+    ("fault_reset", 33, 1, False, "1", "0", "1", "",
      "Clear a latched drive fault (like CiA 402 controlword bit 7).", None),
 ]
 STATUS: list[Sig] = [
@@ -70,6 +75,13 @@ TRIGGER: list[Sig] = [
     ("hold", 49, 15, False, "1e-05", "0", "0.32767", "s",
      "Time held open before closing by itself; 0: stay open until a close trigger.", None),
 ]
+CONTROL: list[Sig] = [
+    ("seq", 0, 8, False, "1", "0", "255", "",
+     "Control tick (mod 256) at which it takes effect, as a trigger's.", None),
+    ("fault_reset", 15, 1, False, "1", "0", "1", "",
+     "Controlword bit 7 (CiA 402 fault reset): clear the controller's latched faults once the "
+     "valve is seated, and the drive's.", None),
+]
 HEARTBEAT: list[Sig] = [
     ("nmt_state", 0, 8, False, "1", "0", "127", "", "CANopen NMT state of the node.", NMT),
 ]
@@ -86,9 +98,11 @@ def messages() -> list[Msg]:
                        "Start of a control period (CANopen SYNC).")]
     for base, stem, dlc, sigs, tx, rx, what in (
         (0x180, "DRIVE_FEEDBACK", 8, FEEDBACK, "DRIVE_{n}", "CTRL_{n}", "Drive feedback"),
-        (0x200, "CURRENT_COMMAND", 4, COMMAND, "CTRL_{n}", "DRIVE_{n}", "Current command"),
+        (0x200, "CURRENT_COMMAND", 5, COMMAND, "CTRL_{n}", "DRIVE_{n}", "Current command"),
         (0x280, "CONTROLLER_STATUS", 6, STATUS, "CTRL_{n}", "SEQUENCER", "Controller status"),
         (0x300, "LEG_TRIGGER", 8, TRIGGER, "SEQUENCER", "CTRL_{n}", "LEG trigger"),
+        (0x400, "CONTROLWORD", 2, CONTROL, "SEQUENCER", "CTRL_{n}",
+         "Controlword (bits other than 7 reserved, 0)"),
     ):
         for n in VALVES:
             out.append((base + n, f"{stem}_{n}", dlc, tx.format(n=n), rx.format(n=n), sigs,

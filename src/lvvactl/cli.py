@@ -1,8 +1,9 @@
 """The `lvvactl` command: a thin dispatcher over one module per subcommand.
 
 Each module in `lvvactl.commands` offers `register(subparsers)`; heavy imports happen inside
-the subcommand's run function, so `lvvactl --help` stays quick. A ConfigError becomes one line
-on stderr and exit status 2, never a traceback.
+the subcommand's run function, so `lvvactl --help` stays quick. A bad flag value (argparse)
+or a ConfigError becomes one line on stderr and exit status 2, never a traceback; a fault of a
+running node (LvvaError) exit 1; an interrupt 130.
 """
 
 from __future__ import annotations
@@ -10,14 +11,22 @@ from __future__ import annotations
 import argparse
 import importlib
 import sys
+from typing import NoReturn
 
 from lvvactl.errors import ConfigError, LvvaError
 
 COMMANDS = ("run", "tune", "sweep", "validate", "plant", "controller", "sequence", "record")
 
 
+class Parser(argparse.ArgumentParser):
+    """argparse with its errors on one line (`lvvactl plant: --duration: ...`), exit 2."""
+
+    def error(self, message: str) -> NoReturn:
+        self.exit(2, f"{self.prog}: {message.replace(chr(10), ' ')} (see {self.prog} --help)\n")
+
+
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
+    parser = Parser(
         prog="lvvactl",
         description="Firmware-in-the-loop emulator for voice coil valve actuators (LVVA).",
         epilog="Start with: lvvactl run leg-10hz   (the paper's bench on the embedded virtual bus)",

@@ -8,17 +8,34 @@ import sys
 from collections.abc import Callable
 from typing import Any
 
+from lvvactl.commands.checks import seconds
+
 BUS_HELP = ("bus: virtual[:channel] (in-process), udp_multicast[:group] (processes on one "
             "host), socketcan[:vcan0] (Linux), or any python-can interface[:channel][,k=v...]")
 
 
+def bus_settings(text: str) -> Any:
+    """argparse type: the bus string parsed and its interface and options checked."""
+    from lvvactl.errors import ConfigError
+    from lvvactl.hil.bus import BusSettings
+
+    try:
+        return BusSettings.parse(text)
+    except ConfigError as exc:
+        raise argparse.ArgumentTypeError(exc.reason) from None
+
+
 def add_bus_args(p: argparse.ArgumentParser, scenario: bool = True) -> None:
-    p.add_argument("--bus", default="virtual", help=BUS_HELP + " (default: virtual)")
+    p.add_argument("--bus", default="virtual", type=bus_settings,
+                   help=BUS_HELP + " (default: virtual)")
     if scenario:
         p.add_argument("--scenario", default="leg-10hz",
                        help="scenario naming the valves, plants and gains (default: leg-10hz)")
     p.add_argument("--realtime", action="store_true",
                    help="wall-clock pacing instead of lockstep (virtual time)")
+    p.add_argument("--peer-timeout", type=seconds(0.0, 3600.0), default=1.0, metavar="S",
+                   help="lockstep: end with an error when a peer is silent this long "
+                   "(default: 1 s)")
     p.add_argument("--json", action="store_true", help="print the summary as JSON")
 
 
@@ -40,7 +57,9 @@ def run_node(args: argparse.Namespace, command: str,
              summary: Callable[[Any, Any], dict]) -> int:
     """The life of one bus node: scenario and valve setups (their notes said), signals
     caught, the bus opened as a context manager, `build(bus, scenario, setups)` the node,
-    `loop(node, stop, setups)` until done, then `summary(node, result)` printed."""
+    `loop(node, stop, setups)` until done (a `NodeRun`), then `summary(node, run)` printed.
+    A run that ended on an error still prints its summary (and writes what it has), then
+    says the error in one line and exits 1."""
     from lvvactl.hil import assemble
     from lvvactl.hil.bus import open_bus
     from lvvactl.hil.node_loops import Stop
@@ -54,6 +73,13 @@ def run_node(args: argparse.Namespace, command: str,
     stop = Stop().install()
     with open_bus(args.bus) as bus:
         node = build(bus, sc, setups)
-        result = loop(node, stop, setups)
-    emit(summary(node, result), args.json)
+        run = loop(node, stop, setups)
+    out = summary(node, run)
+    out.update(run.as_dict())
+    emit(out, args.json)
+    if run.error is not None:
+        say(f"lvvactl {command}: {run.error}")
+        return 1
+    if run.stopped_by not in (None, "signal"):
+        say(f"lvvactl {command}: stopped by the {run.stopped_by} (its STOPPED heartbeat)")
     return 0

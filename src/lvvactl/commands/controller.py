@@ -18,19 +18,30 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from lvvactl.controller.cascade import FLAGS
+    from lvvactl.controller import faults
     from lvvactl.hil import assemble
     from lvvactl.hil.node_loops import run_controller
+    from lvvactl.protocol import frames, nmt
 
     def build(bus, sc, setups):  # noqa: ANN001, ANN202
         say(f"lvvactl controller: {len(setups)} valve(s) on {args.bus}")
-        return assemble.controller_node(bus, setups, lockstep=not args.realtime)
+        node = assemble.controller_node(bus, setups, lockstep=not args.realtime,
+                                        own_process=True)
+        node.watch = assemble.peer_watch(setups, args.peer_timeout)
+        return node
 
     def loop(node, stop, setups):  # noqa: ANN001, ANN202
-        return run_controller(node, stop, [s.valve.node for s in setups], spin=args.spin)
+        nodes = [s.valve.node for s in setups]
+        producer = nmt.Producer(node.send, [frames.controller_node_id(n) for n in nodes])
+        return run_controller(node, stop, producer, nodes, spin=args.spin,
+                              peer_timeout_s=args.peer_timeout)
 
-    def summary(node, _result) -> dict:  # noqa: ANN001
+    def summary(node, _run) -> dict:  # noqa: ANN001
         return {"counters": node.counters.as_dict(),
-                "faults": {n: int(v.state[1][FLAGS]) for n, v in node.valves.items()}}
+                "faults": {n: v.flags for n, v in node.valves.items()},
+                "fault_names": {n: faults.describe(v.flags) for n, v in node.valves.items()},
+                "modes": {n: frames.ControllerState(v.mode).name for n, v in node.valves.items()},
+                "resets": {n: v.resets for n, v in node.valves.items()},
+                "refused_triggers": {n: v.refused_triggers for n, v in node.valves.items()}}
 
     return run_node(args, "controller", build, loop, summary)

@@ -3,8 +3,8 @@
 from __future__ import annotations
 
 import argparse
-from pathlib import Path
 
+from lvvactl.commands.checks import TRACE_SUFFIXES, count, seconds, writable_file
 from lvvactl.commands.common import add_bus_args, run_node, say
 
 
@@ -14,23 +14,29 @@ def register(sub: argparse._SubParsersAction) -> None:
                        "feedback, take current commands, advance the emulator. Lockstep by "
                        "default (waits for every command); --realtime keeps the wall clock.")
     add_bus_args(p)
-    p.add_argument("--duration", type=float, default=None,
-                   help="simulated seconds (default: the scenario's)")
-    p.add_argument("--trace", type=Path, default=None, help="write the trace (.npz or .csv)")
-    p.add_argument("--record-every", type=int, default=1,
+    p.add_argument("--duration", type=seconds(), default=None, metavar="S",
+                   help="simulated seconds, at most 3600 (default: the scenario's)")
+    p.add_argument("--trace", type=writable_file(TRACE_SUFFIXES), default=None,
+                   help="write the trace (.npz or .csv), also when the run ends on an error")
+    p.add_argument("--record-every", type=count(1), default=1, metavar="N",
                    help="keep one current-loop period in N in the trace (default: 1)")
     p.add_argument("--no-sequencer", action="store_true",
                    help="do not wait for a sequencer's heartbeat before starting")
-    p.add_argument("--wait", type=float, default=30.0,
+    p.add_argument("--wait", type=seconds(0.0, 3600.0), default=30.0, metavar="S",
                    help="seconds to wait for the other nodes (default: 30)")
+    p.add_argument("--command-timeout", type=seconds(0.0, 10.0), default=0.01, metavar="S",
+                   help="real time: disable a drive whose commands stop this long, until a "
+                   "fault reset (default: 0.01)")
     p.set_defaults(func=run)
 
 
 def run(args: argparse.Namespace) -> int:
+    from lvvactl.commands.checks import MAX_TRACE_BYTES, trace_bytes
+    from lvvactl.errors import ConfigError
     from lvvactl.hil import assemble
     from lvvactl.hil.node_loops import run_plant, wait_for_nodes
-    from lvvactl.hil.trace import save_traces
-    from lvvactl.protocol import frames
+    from lvvactl.hil.trace import CHANNELS, save_traces
+    from lvvactl.protocol import frames, nmt
 
     def build(bus, sc, setups):  # noqa: ANN001, ANN202
         _, warning = assemble.budget_warning(setups)
@@ -38,7 +44,21 @@ def run(args: argparse.Namespace) -> int:
             say(f"lvvactl plant: warning: {warning}")
         tb = setups[0].timebase
         n_ticks = tb.ticks(args.duration or sc.duration_s)
-        node = assemble.plant_node(bus, setups, n_ticks, args.record_every if args.trace else 0)
+        if n_ticks < 1:
+            raise ConfigError("--duration", f"{args.duration:g} s is less than one control "
+                              f"period ({tb.control_dt_s:g} s)")
+        if args.trace:
+            size = trace_bytes(n_ticks, tb.periods_per_tick, args.record_every, len(CHANNELS),
+                               len(setups))
+            if size > MAX_TRACE_BYTES:
+                need = -(-args.record_every * size // MAX_TRACE_BYTES)
+                raise ConfigError("--trace", f"the trace would take {size / 2**30:.1f} GiB "
+                                  f"(limit {MAX_TRACE_BYTES / 2**30:g}); give "
+                                  f"--record-every {need} or more, or a shorter --duration")
+        node = assemble.plant_node(bus, setups, n_ticks, args.record_every if args.trace else 0,
+                                   lockstep=not args.realtime,
+                                   command_timeout_s=args.command_timeout)
+        node.watch = assemble.peer_watch(setups, args.peer_timeout, not args.no_sequencer)
         node.warm_up()
         return node
 
@@ -49,23 +69,22 @@ def run(args: argparse.Namespace) -> int:
             wait.append(frames.SEQUENCER_NODE_ID)
         say(f"lvvactl plant: {len(setups)} drive(s) on {args.bus}; waiting for node(s) "
             + ", ".join(f"0x{n:02X}" for n in wait))
-        wait_for_nodes(node.bus, wait, args.wait, announce=node.announce, stop=stop)
-        rss_start = _rss_mb()
-        n_ticks = node.n_ticks
+        producer = nmt.Producer(node.send, list(node.drives))
+        producer.boot()
+        wait_for_nodes(node, producer, wait, args.wait, stop=stop)
+        node.rss_start = _rss_mb()
         mode = "real time" if args.realtime else "lockstep"
-        say(f"lvvactl plant: running {n_ticks * tb.control_dt_s:g} s ({mode})")
-        report = run_plant(node, n_ticks, tb.control_dt_s, not args.realtime, stop,
-                           progress=lambda k: say(f"  t = {k * tb.control_dt_s:.2f} s"))
-        return rss_start, report, tb
+        say(f"lvvactl plant: running {node.n_ticks * tb.control_dt_s:g} s ({mode})")
+        return run_plant(node, node.n_ticks, tb.control_dt_s, not args.realtime, stop,
+                         producer, args.peer_timeout,
+                         progress=lambda k: say(f"  t = {k * tb.control_dt_s:.2f} s"))
 
-    def summary(node, result) -> dict:  # noqa: ANN001
-        rss_start, report, tb = result
-        out = {"ticks": node.tick, "simulated_s": node.tick * tb.control_dt_s,
+    def summary(node, run) -> dict:  # noqa: ANN001
+        dt = next(iter(node.drives.values())).setup.timebase.control_dt_s
+        out = {"ticks": node.tick, "simulated_s": node.tick * dt,
                "counters": node.counters.as_dict(),
                "finite": all(d.finite() for d in node.drives.values()),
-               "rss_start_MB": rss_start, "rss_end_MB": _rss_mb()}
-        if report is not None:
-            out["realtime"] = report.as_dict()
+               "rss_start_MB": node.rss_start, "rss_end_MB": _rss_mb()}
         if args.trace:
             traces = {d.setup.valve.name: d.trace() for d in node.drives.values()}
             out["trace"] = str(save_traces(traces, args.trace))

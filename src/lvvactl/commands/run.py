@@ -7,6 +7,8 @@ import sys
 import time
 from pathlib import Path
 
+from lvvactl.commands.checks import positive
+from lvvactl.commands.common import bus_settings
 from lvvactl.errors import ConfigError
 
 
@@ -25,16 +27,19 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="operating point only: skip the stroke sweep, pressure runs, hypotheses")
     p.add_argument("--trace-format", choices=("npz", "csv"), default="npz",
                    help="trace file format (default: npz)")
-    p.add_argument("--step", type=float, default=None, help="plant step [s] (default: the "
+    p.add_argument("--step", type=positive, default=None, help="plant step [s] (default: the "
                    "plant file's, chosen by the convergence test)")
     p.add_argument("--no-figure", action="store_true", help="skip the PNG figures")
     p.add_argument("--loop", choices=("bus", "inprocess"), default="bus",
                    help="bus: controller, plant and sequencer as nodes exchanging CAN frames "
                    "in lockstep (default); inprocess: the compiled loop, same trace, faster")
-    p.add_argument("--bus", default="virtual",
+    p.add_argument("--bus", default="virtual", type=bus_settings,
                    help="bus for --loop bus (default: virtual, in-process)")
     p.add_argument("--record", type=Path, default=None,
                    help="also record the bus traffic to a python-can log (.blf .asc .log .csv)")
+    p.add_argument("--log", type=Path, default=None,
+                   help="replay the LEG triggers of a recorded python-can log (at the ticks "
+                   "they took effect) instead of the scenario's sequence")
     p.set_defaults(func=run)
 
 
@@ -53,6 +58,14 @@ def run(args: argparse.Namespace) -> int:
     sc = load_scenario(args.scenario)
     out = args.out or Path("lvvactl-out") / sc.name
     over_bus = args.loop == "bus"
+    if args.record is not None:
+        if not over_bus:
+            raise ConfigError("--record", "goes with --loop bus (the compiled loop has no bus)")
+        from lvvactl.hil.recorder import check_log_path
+
+        check_log_path(args.record, write=True)
+    if args.log is not None:
+        sc = _replay(sc, args.log)
     where = f"over the {args.bus} bus in lockstep" if over_bus else "in the compiled loop"
     _say(f"lvvactl run: {sc.name}: {len(sc.valves)} valve(s), {sc.duration_s:g} s simulated "
          f"{where} (the first run compiles the emulator, ~20 s; later runs load it from cache)")
@@ -92,7 +105,23 @@ def run(args: argparse.Namespace) -> int:
     return 0
 
 
-def _run_over_bus(sc, bus: str, record: Path | None) -> tuple[dict, dict]:  # noqa: ANN001
+def _replay(sc, log: Path):  # noqa: ANN001, ANN202
+    """The scenario playing the log's triggers at their ticks (in process and over the bus
+    alike: the bus run's sequencer is given the same triggers)."""
+    from lvvactl.hil import assemble
+    from lvvactl.hil.replay import replay_scenario
+    from lvvactl.hil.setup import check_events
+
+    setups = assemble.setups_for(sc)
+    triggers = list(assemble.scenario_triggers(sc, setups, log)())
+    rsc = replay_scenario(sc, triggers, assemble.control_dt(setups))
+    for s in setups:
+        check_events(rsc.events_for(s.valve.name), s, str(log))
+    _say(f"lvvactl run: replaying {len(triggers)} trigger(s) from {log}")
+    return rsc
+
+
+def _run_over_bus(sc, bus, record: Path | None) -> tuple[dict, dict]:  # noqa: ANN001
     from lvvactl.hil import assemble
     from lvvactl.hil.lockstep import run_over_bus
 
@@ -100,7 +129,7 @@ def _run_over_bus(sc, bus: str, record: Path | None) -> tuple[dict, dict]:  # no
     if warning:
         _say(f"lvvactl run: warning: {warning}")
     res = run_over_bus(sc, bus, record)
-    return res.traces, {"bus": {"interface": bus, "counters": res.counters,
+    return res.traces, {"bus": {"interface": str(bus), "counters": res.counters,
                                 "realtime_factor": res.simulated_s / res.wall_s,
                                 "budget_1Mbit": table, "budget_warning": warning,
                                 "log": str(record) if record else None}}

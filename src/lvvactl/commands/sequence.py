@@ -5,35 +5,49 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+from lvvactl.commands.checks import seconds
 from lvvactl.commands.common import add_bus_args, run_node, say
 
 
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("sequence", help="play a LEG trigger sequence onto a bus",
                        description="Send the scenario's triggers (or those of a recorded log, "
-                       "with their original timing) to the controllers. Lockstep sends each "
-                       "ahead, stamped with the tick it takes effect; --realtime on time.")
+                       "at the ticks they took effect) to the controllers, each sent ahead and "
+                       "stamped with its tick; reset a controller that reports a fault.")
     add_bus_args(p)
     p.add_argument("--log", type=Path, default=None,
                    help="replay the LEG_TRIGGER frames of this python-can log instead")
+    p.add_argument("--repeat", action="store_true",
+                   help="repeat the scenario's cycle until the plant stops")
+    p.add_argument("--wait", type=seconds(0.0, 3600.0), default=30.0, metavar="S",
+                   help="seconds to wait for the controllers (default: 30)")
     p.set_defaults(func=run)
 
 
 def run(args: argparse.Namespace) -> int:
+    from lvvactl.errors import ConfigError
     from lvvactl.hil import assemble
     from lvvactl.hil.node_loops import run_sequencer
-    from lvvactl.protocol import frames
+    from lvvactl.protocol import frames, nmt
+
+    if args.log is not None and args.repeat:
+        raise ConfigError("--repeat", "goes with a scenario's sequence, not with --log")
 
     def build(bus, sc, setups):  # noqa: ANN001, ANN202
-        node = assemble.sequencer_node(bus, sc, setups, not args.realtime, args.log)
-        say(f"lvvactl sequence: {len(node.queue)} trigger(s) on {args.bus}")
+        node = assemble.sequencer_node(bus, sc, setups, not args.realtime, args.log,
+                                       repeat=args.repeat)
+        node.watch = assemble.peer_watch(setups, args.peer_timeout)
+        say(f"lvvactl sequence: {'repeating ' if args.repeat else ''}triggers on {args.bus}")
         return node
 
     def loop(node, stop, setups):  # noqa: ANN001, ANN202
         nodes = [s.valve.node for s in setups]
-        return run_sequencer(node, stop, [frames.controller_node_id(n) for n in nodes], nodes)
+        producer = nmt.Producer(node.send, [frames.SEQUENCER_NODE_ID])
+        return run_sequencer(node, stop, producer,
+                             [frames.controller_node_id(n) for n in nodes], nodes,
+                             wait_s=args.wait, peer_timeout_s=args.peer_timeout)
 
-    def summary(node, _result) -> dict:  # noqa: ANN001
-        return {"sent": node.next, "of": len(node.queue), "counters": node.counters.as_dict()}
+    def summary(node, _run) -> dict:  # noqa: ANN001
+        return node.report()
 
     return run_node(args, "sequence", build, loop, summary)

@@ -143,12 +143,58 @@ def trigger(s: np.ndarray, si: np.ndarray, c: CtrlConsts, action: int, lift: flo
 
 
 @njit(cache=True)
+def _close_from_here(s: np.ndarray, c: CtrlConsts, t: float) -> None:
+    """The fault's close: from the valve's position now to below the seat, slowly."""
+    s[X_REF] = s[X_EST]
+    s[CLOSE_AT] = NEVER
+    _plan(s, -c.landing_depth, t, c.fault_close_time)
+
+
+@njit(cache=True)
 def _latch(s: np.ndarray, si: np.ndarray, c: CtrlConsts, flag: int, t: float) -> None:
     si[FLAGS] |= flag
     if si[MODE] != FAULT:
         si[MODE] = FAULT
-        s[X_REF] = s[X_EST]
-        _plan(s, -c.landing_depth, t, c.fault_close_time)
+        _close_from_here(s, c, t)
+
+
+@njit(cache=True)
+def latch_fault(s: np.ndarray, si: np.ndarray, c: CtrlConsts, flag: int) -> None:
+    """Latch a fault seen outside the tick (the drive reporting itself disabled): the valve is
+    closed along the fault's slow profile and held on its seat until a reset."""
+    _latch(s, si, c, flag, si[TICK] * c.dt)
+
+
+@njit(cache=True)
+def _seated(s: np.ndarray, si: np.ndarray, c: CtrlConsts) -> bool:
+    """The close has run its course and the valve is on its seat."""
+    return si[TICK] * c.dt >= s[TJ_T0] + s[TJ_T] and s[X_EST] <= c.seat_band
+
+
+@njit(cache=True)
+def reset(s: np.ndarray, si: np.ndarray, c: CtrlConsts) -> bool:
+    """Fault reset (CiA 402 controlword bit 7): clears the flags and returns to SEATED once the
+    fault's close has landed, with fresh feedback; True if the controller is out of FAULT.
+    Before that it is refused (False); a close that ended off the seat starts again from
+    where the valve is, so repeated resets bring it down."""
+    if si[MODE] != FAULT:
+        si[FLAGS] &= faults.LATCHING  # warnings go; nothing latched outside FAULT
+        return True
+    if si[FB_AGE] >= c.fb_timeout_ticks:
+        return False
+    if not _seated(s, si, c):
+        if si[TICK] * c.dt >= s[TJ_T0] + s[TJ_T]:
+            _close_from_here(s, c, si[TICK] * c.dt)
+        return False
+    si[FLAGS] = 0
+    si[MODE] = SEATED
+    s[INTEG] = 0.0
+    s[CLOSE_AT] = NEVER
+    s[X_REF] = 0.0
+    s[V_REF] = 0.0
+    s[A_REF] = 0.0
+    s[FOLLOW] = 0.0
+    return True
 
 
 @njit(cache=True)
@@ -156,14 +202,21 @@ def step(s: np.ndarray, si: np.ndarray, c: CtrlConsts, counts: int, fresh: bool)
     """One control period; returns the current command [A]."""
     t = si[TICK] * c.dt
     si[TICK] += 1
-    # 1. feedback and its age
+    # 1. feedback and its age: without it there is nothing to close on, so no current, and the
+    # fault's close is planned again from wherever the valve is when feedback returns
+    was_lost = si[FB_AGE] >= c.fb_timeout_ticks
     si[FB_AGE] = 0 if fresh else si[FB_AGE] + 1
     if si[FB_AGE] >= c.fb_timeout_ticks:
-        si[FLAGS] |= faults.FEEDBACK_LOST
-        si[MODE] = FAULT
+        _latch(s, si, c, faults.FEEDBACK_LOST, t)
         s[I_CMD] = 0.0
         return 0.0
     x = counts * c.enc_res
+    if was_lost:
+        si[PRIMED] = 0  # the old position says nothing about the velocity now
+        s[INTEG] = 0.0
+        s[V_EST] = 0.0
+        s[X_EST] = x
+        _close_from_here(s, c, t)
     # 2. velocity from count differences (the first sample only primes the difference)
     if si[PRIMED] == 0:
         si[PRIMED] = 1

@@ -7,7 +7,8 @@ FOLLOWING_ERROR = 1 << 0
 and the load; lengthen the rise time. The valve is brought to its seat and held."""
 FEEDBACK_LOST = 1 << 1
 """No fresh encoder feedback for feedback_timeout_s. Remedy: check the bus and the drive.
-Current command is set to zero (the gas load and holding spring of a real rig close it)."""
+Current command is zero while there is no feedback; when it returns the valve is closed from
+where it is along the fault's profile and held seated."""
 POSITION_LIMIT = 1 << 2
 """Position beyond position_limit_m. Remedy: check the trigger's lift and the encoder zero."""
 TRIGGER_REJECTED = 1 << 3
@@ -15,8 +16,15 @@ TRIGGER_REJECTED = 1 << 3
 ignored. Remedy: correct the sequence."""
 CURRENT_FOLDBACK = 1 << 4
 """Warning, not latched: the I²t limiter folded the current back to the continuous limit."""
+DRIVE_FAULT = 1 << 5
+"""The drive reports itself disabled (its command timeout: commands stopped arriving, e.g. a
+restarted controller). Remedy: a fault reset, which also resets the drive; the valve is closed
+and held seated once the drive is enabled again."""
 
-LATCHING = FOLLOWING_ERROR | FEEDBACK_LOST | POSITION_LIMIT
+LATCHING = FOLLOWING_ERROR | FEEDBACK_LOST | POSITION_LIMIT | DRIVE_FAULT
+"""Every fault ends in FAULT mode: the valve closed along the fault's slow profile
+(fault_close_time_s) and held seated; only a fault reset (`cascade.reset`) clears it, once
+seated. Triggers are refused in FAULT."""
 
 NAMES = {
     FOLLOWING_ERROR: "following_error",
@@ -24,6 +32,7 @@ NAMES = {
     POSITION_LIMIT: "position_limit",
     TRIGGER_REJECTED: "trigger_rejected",
     CURRENT_FOLDBACK: "current_foldback",
+    DRIVE_FAULT: "drive_fault",
 }
 
 

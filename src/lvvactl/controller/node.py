@@ -4,14 +4,19 @@ The firmware side of the harness; it takes any `can.BusABC` and never imports th
 One node can host the controllers of several valves (one per drive node number).
 
 Timing rules (see hil/lockstep.py):
-- a command answers a feedback frame and carries its sequence number;
-- lockstep: a trigger's `seq` is the control tick (mod 256) at which it takes effect, sent
-  ahead by the sequencer, so it lands on the same tick as in the in-process loop; one that
-  arrives after its tick is applied at once and counted late;
-- real time: a trigger takes effect at the first control tick after it arrives.
-A repeated or stale feedback frame is dropped (the loop never steps twice on one sample); with
-no feedback for the gains' feedback timeout the watchdog (real time only) latches
-FEEDBACK_LOST and the node commands zero current.
+- a command answers a feedback frame and carries its 16-bit sequence number (the tick);
+- a trigger's (or a fault reset's) `seq` is the control tick (mod 256) at which it takes
+  effect, sent ahead by the sequencer, so in lockstep it lands on the same tick as in the
+  in-process loop, and in real time on its tick too unless it comes late; a late one is
+  applied at once and counted in real time, and ends a lockstep run (`ConflictError`: it
+  cannot land where the in-process loop puts it).
+A repeated or stale feedback frame is dropped (the loop never steps twice on one sample, nor
+on an old one); in lockstep a repeat that differs from the frame stepped on, or a frame on an
+id only this node sends, means a second sender: `ConflictError`. With no feedback for the
+gains' feedback timeout the watchdog (real time only) latches FEEDBACK_LOST and the node
+commands zero current. A drive reporting itself disabled latches DRIVE_FAULT. Every fault
+closes the valve and holds it seated; a controlword with fault reset (from the sequencer)
+clears it once seated, and resets the drive with the next commands.
 """
 
 from __future__ import annotations
@@ -22,15 +27,30 @@ from dataclasses import dataclass, field
 import can
 import numpy as np
 
-from lvvactl.controller import cascade
+from lvvactl.controller import cascade, faults
 from lvvactl.controller.cascade import CLOSE_ACTION, OPEN_ACTION, CtrlConsts
-from lvvactl.protocol import frames
+from lvvactl.errors import FaultError
+from lvvactl.protocol import frames, nmt
 from lvvactl.protocol.counters import FrameCounters
 from lvvactl.protocol.fastcodec import layout
+from lvvactl.protocol.receive import OwnFrames, Receiver
 from lvvactl.protocol.sequence import SequenceTracker
 
 FK = frames.FrameKind
-MOD = frames.COUNTER_MODULO
+MOD = frames.COUNTER_MODULO  # triggers' and status frames' 8-bit seq
+TICK_MOD = frames.TICK_MODULO  # feedback and command seq
+DRIVE_OFF = frames.DriveStatus.FAULT | frames.DriveStatus.TIMEOUT_DISABLED
+RESET_TICKS = 20  # a reset request stays in force this long: the drive's answer takes a tick
+RESET_ACTION = -1  # a queued fault reset, beside the triggers' OPEN and CLOSE
+
+
+class ConflictError(FaultError):
+    """Lockstep: a frame that cannot be from the peer the run expects (a forged, replayed or
+    late one), so the run cannot go on reproducibly."""
+
+
+def _feedback_tracker() -> SequenceTracker:
+    return SequenceTracker(modulo=TICK_MOD)
 
 
 @dataclass
@@ -40,9 +60,14 @@ class ValveController:
     state: tuple[np.ndarray, np.ndarray] = field(default_factory=cascade.ctrl_state)
     tick: int = -1  # control tick of the last feedback stepped on
     pending: list = field(default_factory=list)  # (due tick, action, lift, rise, hold)
-    feedback_seq: SequenceTracker = field(default_factory=SequenceTracker)
+    feedback_seq: SequenceTracker = field(default_factory=_feedback_tracker)
+    feedback_data: bytes = b""  # the frame last stepped on (a repeat must be identical)
     last_counts: int = 0
     last_feedback_wall: float = 0.0
+    drive_status: int = 0
+    reset_ticks: int = 0  # ticks a fault-reset request stays in force
+    resets: int = 0  # fault resets that returned the valve to SEATED
+    refused_triggers: int = 0  # triggers the cascade refused (in FAULT, or out of range)
     record: np.ndarray | None = None  # per tick after its step: cascade.RECORD channels
 
     def keep(self) -> None:
@@ -56,29 +81,50 @@ class ValveController:
         ahead = (seq - nxt) % MOD
         return (nxt + ahead, False) if ahead < MOD // 2 else (nxt, True)
 
+    @property
+    def mode(self) -> int:
+        return int(self.state[1][cascade.MODE])
+
+    @property
+    def flags(self) -> int:
+        return int(self.state[1][cascade.FLAGS])
+
 
 class ControllerNode:
     """Controllers of one or more valves on one bus."""
 
     def __init__(self, bus: can.BusABC, valves: list[ValveController], lockstep: bool = True,
                  status_every: int = 30, heartbeat_every: int = 3000) -> None:
+        """`heartbeat_every`: ticks between heartbeats sent from the tick (0: none; a node in
+        its own process sends them by the wall clock instead, see hil/nmt.py)."""
         self.bus = bus
         self.valves = {v.node: v for v in valves}
         self.lockstep = lockstep
         self.status_every = status_every
         self.heartbeat_every = heartbeat_every
         self.counters = FrameCounters()
+        self.rx = Receiver(bus, self.counters)
         self._fb = {frames.frame_id(FK.FEEDBACK, n): n for n in self.valves}
         self._trig = {frames.frame_id(FK.TRIGGER, n): n for n in self.valves}
+        self._ctl = {frames.frame_id(FK.CONTROL, n): n for n in self.valves}
         self._known = frames.known_ids()
+        self.own = OwnFrames(bus, [frames.frame_id(kind, n) for n in self.valves
+                                   for kind in (FK.COMMAND, FK.STATUS)] +
+                             [frames.frame_id(FK.HEARTBEAT, frames.controller_node_id(n))
+                              for n in self.valves])
+        self.watch: nmt.PeerWatch | None = None  # the node's heartbeat consumer, if any
         # The frames' own ranges: what a command or status field can carry. The valve setup
         # clamps the controller's current limit inside the first, so it never bites there.
         self._i_range = (frames.CURRENT_MIN_A, frames.CURRENT_MAX_A)
         self._follow_range = (frames.FOLLOWING_ERROR_MIN_M, frames.FOLLOWING_ERROR_MAX_M)
 
+    def send(self, msg: can.Message) -> None:
+        self.own.sent(msg)
+        self.bus.send(msg)
+
     def warm_up(self) -> None:
-        """Load every compiled path (step, trigger, the moving loops) before the first feedback
-        arrives: loading one at the first trigger stalls the loop for milliseconds."""
+        """Load every compiled path (step, trigger, faults, the moving loops) before the first
+        feedback arrives: loading one at the first trigger stalls the loop for milliseconds."""
         for v in self.valves.values():
             s = cascade.ctrl_state()
             cascade.step(*s, v.consts, 0, True)
@@ -86,16 +132,19 @@ class ControllerNode:
             cascade.step(*s, v.consts, 0, True)
             cascade.trigger(*s, v.consts, CLOSE_ACTION, 0.0, 0.01, 0.0)
             cascade.step(*s, v.consts, 0, False)
+            cascade.latch_fault(*s, v.consts, faults.DRIVE_FAULT)
+            cascade.reset(*s, v.consts)
             cascade.record(*s, np.zeros(len(cascade.RECORD)))
+        layout(FK.FEEDBACK, next(iter(self.valves))).unpack(bytes(8))
 
     def announce(self, state: frames.NmtState = frames.NmtState.OPERATIONAL) -> None:
         for n in self.valves:
-            self.bus.send(frames.encode_heartbeat(frames.controller_node_id(n), state))
+            self.send(frames.encode_heartbeat(frames.controller_node_id(n), state))
 
     def poll(self) -> int:
         """Handle every frame waiting; returns how many commands were sent."""
         sent = 0
-        while (msg := self.bus.recv(0)) is not None:
+        while (msg := self.rx.recv(0)) is not None:
             sent += self.handle(msg)
         return sent
 
@@ -108,61 +157,130 @@ class ControllerNode:
             return self._on_feedback(self.valves[self._fb[fid]], msg)
         if fid in self._trig:
             self._on_trigger(self.valves[self._trig[fid]], msg)
-            return 0
-        c.ignored += 1
+        elif fid in self._ctl:
+            self._on_control(self.valves[self._ctl[fid]], msg)
+        elif nmt.is_heartbeat_id(fid):
+            if nmt.take(msg, c, self.own, self.watch) == "foreign":
+                self._foreign(fid)
+            elif self.watch is not None and self.watch.booted:
+                for node in self.watch.booted:
+                    self.peer_restarted(node)
+                self.watch.booted.clear()
+        elif self.own.foreign(msg):
+            c.wrong_sender += 1
+            self._foreign(fid)
+        else:
+            c.ignored += 1
         return 0
 
-    def _on_trigger(self, v: ValveController, msg: can.Message) -> None:
+    def _foreign(self, fid: int) -> None:
+        if self.lockstep:
+            raise ConflictError(f"a frame on 0x{fid:03X}, which only this controller sends: "
+                                "another sender on the bus")
+
+    def _decoded(self, msg: can.Message) -> frames.Decoded | None:
         d = frames.decode(msg)
         if isinstance(d, frames.Rejected):
-            self._count_rejected(d)
+            self.counters.reject(d.reason)
+            return None
+        return d
+
+    def _due(self, v: ValveController, seq: int, what: str) -> int:
+        """The tick a trigger or controlword takes effect at: the one its seq names, within
+        the next 128; one that comes after it is late: real time applies it now (counted),
+        lockstep cannot (it would land elsewhere than in the in-process loop)."""
+        due, late = v.due_tick(seq)
+        if late:
+            if self.lockstep:
+                raise ConflictError(f"valve {v.node}: a {what} for tick ≡ {seq} (mod 256) "
+                                    f"arrived at tick {v.tick}, after it: sent late, or by "
+                                    "another sender")
+            self.counters.late += 1
+        return due
+
+    def _on_trigger(self, v: ValveController, msg: can.Message) -> None:
+        d = self._decoded(msg)
+        if d is None:
             return
         s = d.signals
-        if self.lockstep:
-            due, late = v.due_tick(s["seq"])
-            self.counters.late += late
-        else:
-            due = v.tick + 1
+        due = self._due(v, s["seq"], "trigger")
         action = int(s["action"])  # the protocol's numbers are the cascade's
-        v.pending.append((due, action, s["lift"], s["rise_time"], s["hold"]))
-        v.pending.sort(key=lambda p: p[0])
+        self._queue(v, (due, action, s["lift"], s["rise_time"], s["hold"]))
+
+    def _on_control(self, v: ValveController, msg: can.Message) -> None:
+        d = self._decoded(msg)
+        if d is None:
+            return
+        if d.signals["fault_reset"]:
+            self._queue(v, (self._due(v, d.signals["seq"], "fault reset"), RESET_ACTION, 0.0,
+                            0.0, 0.0))
+        else:
+            self.counters.accepted += 1
+
+    def _queue(self, v: ValveController, item: tuple) -> None:
+        v.pending.append(item)
+        v.pending.sort(key=lambda p: p[0])  # stable: one tick's items keep their order
         self.counters.accepted += 1
 
     def _on_feedback(self, v: ValveController, msg: can.Message) -> int:
-        values = layout(FK.FEEDBACK, v.node).unpack(msg.data)
+        fb = layout(FK.FEEDBACK, v.node)
+        values = fb.unpack(msg.data)
         if values is None:
-            self._count_rejected(frames.decode(msg))
+            self.counters.reject("wrong_length" if len(msg.data) != fb.length
+                                 else "out_of_range")
             return 0
         seq, counts = int(values[0]), int(values[1])
         verdict = v.feedback_seq.classify(seq)
         if not verdict.fresh:
             self.counters.count_stale(verdict.verdict)
+            if self.lockstep and verdict.verdict == "repeated" and \
+                    bytes(msg.data) != v.feedback_data:
+                raise ConflictError(f"valve {v.node}: two different feedback frames for tick "
+                                    f"{v.tick}: another sender on 0x{msg.arbitration_id:03X}")
             return 0
         self.counters.lost += verdict.missing
         self.counters.accepted += 1
         v.tick = v.tick + 1 + verdict.missing if v.tick >= 0 or seq == 0 else seq
+        v.feedback_data = bytes(msg.data)
         v.last_counts = counts
         v.last_feedback_wall = time.perf_counter()
+        status = sum(int(f) << k for k, f in enumerate(values[3:]))
+        if status & DRIVE_OFF and not v.drive_status & DRIVE_OFF and not v.reset_ticks:
+            cascade.latch_fault(*v.state, v.consts, faults.DRIVE_FAULT)
+        v.drive_status = status
         return self._step(v, counts, True, seq)
 
     def _step(self, v: ValveController, counts: int, fresh: bool, seq: int) -> int:
         while v.pending and v.pending[0][0] <= v.tick:
             _, action, lift, rise, hold = v.pending.pop(0)
-            cascade.trigger(*v.state, v.consts, action, lift, rise, hold)
+            if action == RESET_ACTION:
+                v.reset_ticks = RESET_TICKS
+            elif not cascade.trigger(*v.state, v.consts, action, lift, rise, hold):
+                v.refused_triggers += 1
+        reset = v.reset_ticks > 0
+        if reset:
+            v.reset_ticks -= 1
+            was_fault = v.mode == cascade.FAULT
+            # the drive's answer to the reset shows in the next feedback: wait for it
+            if not v.drive_status & DRIVE_OFF and cascade.reset(*v.state, v.consts):
+                v.reset_ticks = 0
+                v.resets += was_fault
         i_cmd = cascade.step(*v.state, v.consts, counts, fresh)
         v.keep()
         i_cmd = min(max(i_cmd, self._i_range[0]), self._i_range[1])
-        self.bus.send(layout(FK.COMMAND, v.node).pack(seq % MOD, i_cmd, 1, 0))
+        self.send(layout(FK.COMMAND, v.node).pack(seq % TICK_MOD, i_cmd, 1, reset))
         if self.status_every and v.tick % self.status_every == 0:
-            s, si = v.state
-            err = max(min(s[cascade.FOLLOW], self._follow_range[1]), self._follow_range[0])
-            self.bus.send(frames.encode_status(v.node, seq % MOD,
-                                               frames.ControllerState(si[cascade.MODE]),
-                                               int(si[cascade.FLAGS]) & 0xFFFF, err))
+            self.send(self.status(v, seq))
         if self.heartbeat_every and v.tick % self.heartbeat_every == 0:
-            self.bus.send(frames.encode_heartbeat(frames.controller_node_id(v.node),
-                                                  frames.NmtState.OPERATIONAL))
+            self.send(frames.encode_heartbeat(frames.controller_node_id(v.node),
+                                              frames.NmtState.OPERATIONAL))
         return 1
+
+    def status(self, v: ValveController, seq: int) -> can.Message:
+        s, si = v.state
+        err = max(min(s[cascade.FOLLOW], self._follow_range[1]), self._follow_range[0])
+        return frames.encode_status(v.node, seq % MOD, frames.ControllerState(si[cascade.MODE]),
+                                    int(si[cascade.FLAGS]) & 0xFFFF, err)
 
     def watchdog(self, now: float) -> int:
         """Real time: latch FEEDBACK_LOST for valves without feedback for the gains' feedback
@@ -179,8 +297,11 @@ class ControllerNode:
                 sent += self._step(v, v.last_counts, False, v.tick)
         return sent
 
-    def _count_rejected(self, d: frames.Decoded | frames.Rejected) -> None:
-        if isinstance(d, frames.Rejected):
-            name = d.reason if d.reason in ("unknown_id", "wrong_length") else "out_of_range"
-            setattr(self.counters, name, getattr(self.counters, name) + 1)
-
+    def peer_restarted(self, node_id: int) -> None:
+        """A drive sent its boot-up heartbeat: its counter starts again, so does our view of
+        it (the valve's state is what the feedback will say; a fault stays latched)."""
+        for n, v in self.valves.items():
+            if n == node_id:
+                v.feedback_seq.reset()
+                v.tick = -1
+                v.pending.clear()

@@ -14,7 +14,10 @@ from enum import IntEnum, IntFlag, StrEnum
 VALVE_NODES = (1, 2, 3, 4)  # 1 intake-A, 2 exhaust-A, 3 intake-B, 4 exhaust-B
 SEQUENCER_NODE_ID = 0x20
 NODE_ID_MAX = 0x7F  # CANopen node ids are 1..127
-COUNTER_MODULO = 256  # every seq/cycle/sync counter is 8 bits
+COUNTER_MODULO = 256  # the 8-bit counters: status and trigger seq, cycle, sync
+# Feedback and command carry the control tick modulo 65536 (their 16-bit seq): the freshness
+# window a drive checks a command against, 256 times longer than an 8-bit counter's.
+TICK_MODULO = 1 << 16
 
 
 class FrameKind(StrEnum):
@@ -23,11 +26,13 @@ class FrameKind(StrEnum):
     COMMAND = "command"  # controller -> drive, 0x200 + n
     STATUS = "status"  # controller -> sequencer, 0x280 + n
     TRIGGER = "trigger"  # sequencer -> controller, 0x300 + n
+    CONTROL = "control"  # sequencer -> controller, 0x400 + n: controlword (fault reset)
     HEARTBEAT = "heartbeat"  # any node, 0x700 + node-id
 
 
 BASE_ID = {FrameKind.SYNC: 0x080, FrameKind.FEEDBACK: 0x180, FrameKind.COMMAND: 0x200,
-           FrameKind.STATUS: 0x280, FrameKind.TRIGGER: 0x300, FrameKind.HEARTBEAT: 0x700}
+           FrameKind.STATUS: 0x280, FrameKind.TRIGGER: 0x300, FrameKind.CONTROL: 0x400,
+           FrameKind.HEARTBEAT: 0x700}
 
 
 def controller_node_id(valve: int) -> int:
@@ -37,8 +42,8 @@ def controller_node_id(valve: int) -> int:
 
 def frame_kind_of(frame_id: int) -> FrameKind | None:
     """The kind an 11-bit id falls in by its function code (base id), or None."""
-    for kind in (FrameKind.HEARTBEAT, FrameKind.TRIGGER, FrameKind.STATUS, FrameKind.COMMAND,
-                 FrameKind.FEEDBACK):
+    for kind in (FrameKind.HEARTBEAT, FrameKind.CONTROL, FrameKind.TRIGGER, FrameKind.STATUS,
+                 FrameKind.COMMAND, FrameKind.FEEDBACK):
         if 0 < frame_id - BASE_ID[kind] <= NODE_ID_MAX:
             return kind
     return FrameKind.SYNC if frame_id == BASE_ID[FrameKind.SYNC] else None

@@ -41,6 +41,9 @@ class Layout:
                    float(s.minimum), float(s.maximum)) for s in msg.signals)
         if any(s.byte_order != "little_endian" or s.is_float for s in msg.signals):
             raise ValueError(f"{msg.name}: only little-endian integer signals are supported")
+        self.used = 0  # bits some signal owns; a frame setting any other is refused
+        for f in self.fields:
+            self.used |= ((1 << f.length) - 1) << f.start
 
     def pack(self, *values: float) -> can.Message:
         """Values in DBC signal order; raises FrameValueError outside the DBC range."""
@@ -54,10 +57,13 @@ class Layout:
                            data=word.to_bytes(self.length, "little"))
 
     def unpack(self, data: bytes | bytearray) -> tuple[float, ...] | None:
-        """Scaled values in signal order, or None if the length or a range is wrong."""
+        """Scaled values in signal order, or None if the length, a reserved bit or a range is
+        wrong."""
         if len(data) != self.length:
             return None
         word = int.from_bytes(data, "little")
+        if word & ~self.used:
+            return None
         out = []
         for f in self.fields:
             raw = (word >> f.start) & ((1 << f.length) - 1)

@@ -2,9 +2,10 @@
 
 Encoding raises `FrameValueError` for a value outside the DBC's [min, max] (it never clamps
 or wraps), except the counters `seq`, `cycle` and `sync_counter`, which are modular by design
-and taken modulo 256. Decoding never raises: a frame that is not ours, has the wrong length or
-carries an out-of-range value comes back as `Rejected` with a reason, so a node can count and
-drop it. Quantisation constants (`CURRENT_LSB_A`, ...) are read from the DBC on first use.
+and taken modulo their field (2**16 for the feedback and command `seq`, 2**8 elsewhere).
+Decoding never raises: a frame that is not ours, has the wrong length, sets a bit no signal
+owns or carries an out-of-range value comes back as `Rejected` with a reason, so a node can
+count and drop it. Quantisation constants (`CURRENT_LSB_A`, ...) are read from the DBC on first use.
 
 >>> kind, node, sig = decode(encode_command(1, seq=7, current_A=1.2345, enable=True))
 >>> kind, node, sig["current_command"], sig["enable"]
@@ -31,6 +32,7 @@ from lvvactl.protocol.enums import (  # noqa: F401  (re-exported: frames is the 
     COUNTER_MODULO,
     NODE_ID_MAX,
     SEQUENCER_NODE_ID,
+    TICK_MODULO,
     VALVE_NODES,
     ControllerState,
     DriveStatus,
@@ -44,7 +46,8 @@ from lvvactl.protocol.enums import (  # noqa: F401  (re-exported: frames is the 
 
 _STEMS = {"SYNC": FrameKind.SYNC, "DRIVE_FEEDBACK": FrameKind.FEEDBACK,
           "CURRENT_COMMAND": FrameKind.COMMAND, "CONTROLLER_STATUS": FrameKind.STATUS,
-          "LEG_TRIGGER": FrameKind.TRIGGER, "HEARTBEAT": FrameKind.HEARTBEAT}
+          "LEG_TRIGGER": FrameKind.TRIGGER, "CONTROLWORD": FrameKind.CONTROL,
+          "HEARTBEAT": FrameKind.HEARTBEAT}
 _ALL_STATUS = sum(DriveStatus)
 
 
@@ -159,7 +162,7 @@ def _encode(kind: FrameKind, node: int, values: dict[str, Any]) -> can.Message:
         if sig.name in _COUNTERS:
             if not isinstance(value, int) or value < 0:
                 raise FrameValueError(f"{sig.name} = {value} is not a non-negative integer")
-            value %= COUNTER_MODULO
+            value %= 1 << sig.length
         elif sig.choices and value not in sig.choices:
             raise FrameValueError(f"{sig.name} = {value!r} is not one of {dict(sig.choices)}")
         _check(sig, value)
@@ -203,6 +206,12 @@ def encode_trigger(node: int, seq: int, action: TriggerAction, lift_m: float = 0
                                              "rise_time": rise_time_s, "hold": hold_s})
 
 
+def encode_control(node: int, seq: int, fault_reset: bool) -> can.Message:
+    """The controlword to valve `node`'s controller (bit 7: fault reset), taking effect at the
+    tick `seq` names (mod 256), as a trigger does."""
+    return _encode(FrameKind.CONTROL, node, {"seq": seq, "fault_reset": fault_reset})
+
+
 def encode_heartbeat(node_id: int, state: NmtState) -> can.Message:
     return _encode(FrameKind.HEARTBEAT, node_id, {"nmt_state": state})
 
@@ -222,6 +231,9 @@ def decode(msg: can.Message) -> Decoded | Rejected:
     if len(msg.data) != dbc_msg.length:
         return Rejected(fid, "wrong_length",
                         f"{dbc_msg.name}: {len(msg.data)} bytes, expected {dbc_msg.length}")
+    stray = int.from_bytes(bytes(msg.data), "little") & ~_used_bits(fid)
+    if stray:
+        return Rejected(fid, "out_of_range", f"{dbc_msg.name}: reserved bits {stray:#x} set")
     raw = dbc_msg.decode(bytes(msg.data), decode_choices=False, scaling=False)
     out: dict[str, Any] = {}
     for sig in dbc_msg.signals:
@@ -246,6 +258,16 @@ def decode(msg: can.Message) -> Decoded | Rejected:
                 status |= f
         out["drive_status"] = status
     return Decoded(kind, node, out)
+
+
+@cache
+def _used_bits(frame_id: int) -> int:
+    """The bits of a frame some signal owns (little-endian, bit k of the data as an integer);
+    the rest are reserved and must be 0."""
+    mask = 0
+    for sig in _by_id()[frame_id][2].signals:
+        mask |= ((1 << sig.length) - 1) << sig.start
+    return mask
 
 
 def known_ids() -> frozenset[int]:
