@@ -1,9 +1,11 @@
 """The sequencer node (the LEG's master): plays triggers, and resets faults.
 
 Time is the control tick, read off one drive's feedback frames (their 16-bit seq is the tick;
-no SYNC per tick is needed, which saves a frame a tick). Each trigger is sent `lead` ticks
-ahead with its due tick (mod 256) as `seq`, in lockstep and in real time alike, so it takes
-effect on its tick (see lvvactl.controller.node). Only a well-formed feedback frame of the
+no SYNC per tick is needed, which saves a frame a tick). Each trigger carries its due tick
+(mod 256) as `seq` and is sent ahead of it: `lead` (96) ticks in lockstep, where it takes
+effect exactly there; two ticks in real time, where a controller acts on arrival but waits
+for a tick named that close (see lvvactl.controller.node), so it lands on its tick unless the
+bus is late. Only a well-formed feedback frame of the
 clock drive moves the clock; in lockstep it must move by one tick at a time (a jump means a
 second sender, and the run ends with `ConflictError` rather than send triggers off their
 ticks).
@@ -36,6 +38,7 @@ from lvvactl.protocol.sequence import SequenceTracker
 FK = frames.FrameKind
 MOD = frames.COUNTER_MODULO
 LEAD_TICKS = 96  # < 128, so a due tick mod 256 is never ambiguous
+RT_LEAD_TICKS = 2  # real time: as far ahead as a controller waits for a trigger's tick
 FAULT_LOG_MAX = 1000  # faults kept for the report (all are counted)
 
 
@@ -101,7 +104,7 @@ class SequencerNode:
         self.bus = bus
         self.clock = clock
         self.lockstep = lockstep
-        self.lead = lead_ticks
+        self.lead = lead_ticks if lockstep else min(lead_ticks, RT_LEAD_TICKS)
         self.dt = control_dt
         self._make = triggers
         self._source: Iterator[Trigger] = iter(triggers())

@@ -102,12 +102,13 @@ def test_bus_load_report() -> None:
 
 def test_loop_schedule_takes_dlcs_from_the_dbc() -> None:
     sched = loop_schedule([1, 2], 1000.0, status_hz=50.0, sync=True)
-    assert sched[0x181] == (8, 1000.0) and sched[0x202] == (4, 1000.0)
+    assert sched[0x181] == (8, 1000.0) and sched[0x202] == (5, 1000.0)
     assert sched[0x281] == (6, 50.0) and sched[0x080] == (1, 1000.0)
     assert sched[0x701] == (1, 1.0) and sched[0x712] == (1, 1.0)
     assert len(sched) == 1 + 2 * 5
     one_valve = bus_load(loop_schedule([1], 3000.0, heartbeat_hz=0))
-    assert one_valve.load == pytest.approx(3000 * (135 + 95) / 1e6)  # 69 %: fits at 3 kHz
+    # feedback 8 bytes, command 5 (16-bit tick): 135 + 105 bits, 72 %: fits at 3 kHz
+    assert one_valve.load == pytest.approx(3000 * (135 + 105) / 1e6)
     four = bus_load(loop_schedule([1, 2, 3, 4], 3000.0))
     assert four.warning() is not None  # four valves at 3 kHz do not fit on one 1 Mbit/s bus
 

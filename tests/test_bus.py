@@ -68,7 +68,8 @@ def test_bus_kwargs_defaults() -> None:
     assert BusSettings.parse("pcan:PCAN_USBBUS1,bitrate=500000").bus_kwargs()["bitrate"] == 500000
     assert "bitrate" not in BusSettings.parse("virtual").bus_kwargs()
     udp = BusSettings.parse("udp_multicast,allow_network=true").bus_kwargs()
-    assert udp["fd"] is False and "allow_network" not in udp
+    # fd on, so that an FD frame reaches the node and is counted (off, the interface drops it)
+    assert udp["fd"] is True and "allow_network" not in udp
 
 
 def test_route_device_reads_the_routing_table(tmp_path: Path) -> None:
@@ -156,7 +157,7 @@ def _exchange(settings: str, n: int) -> None:
                             stdout=subprocess.PIPE, text=True)
     try:
         assert proc.stdout is not None and proc.stdout.readline().strip() == "ready"
-        tracker = SequenceTracker()
+        tracker = SequenceTracker(modulo=frames.TICK_MODULO)
         with open_bus(settings) as bus:
             for k in range(n):
                 bus.send(frames.encode_feedback(2, k, k, 0.002 * k))

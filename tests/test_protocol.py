@@ -217,6 +217,19 @@ def test_sequence_resyncs_after_a_sender_restart() -> None:
     assert t.classify(99).verdict is SeqVerdict.OK
 
 
+def test_scattered_stale_frames_never_resync() -> None:
+    """A replayer mixing old frames in cannot take the tracker over: only a stream of stale
+    frames that follow each other is a restarted sender."""
+    t = SequenceTracker(last=50)
+    assert _verdicts(t, [7, 30, 12, 3, 40, 9]) == [("stale", 0)] * 6
+    assert t.resyncs == 0 and t.last == 50
+    t = SequenceTracker(last=50)
+    for k in range(10):  # the old stream goes on, the real one too: never resynced
+        assert t.classify(k).verdict is SeqVerdict.STALE
+        assert t.classify(51 + k).verdict is SeqVerdict.OK
+    assert t.resyncs == 0
+
+
 def test_repeats_do_not_trigger_a_resync() -> None:
     t = SequenceTracker(last=10)
     assert [t.classify(10).verdict for _ in range(6)] == [SeqVerdict.REPEATED] * 6

@@ -96,24 +96,26 @@ def test_lockstep_over_a_real_vcan0(leg):
     assert os.path.exists("/sys/class/net/vcan0")
 
 
-def test_a_recorded_trigger_log_replays_with_its_original_timing(leg, tmp_path):
-    """A rig's log (triggers stamped when they crossed its bus) drives the sequencer."""
-    from lvvactl.hil.sequencer import triggers_from_log, triggers_from_scenario
+@pytest.mark.parametrize("stamps", ["lockstep", "rig"])
+def test_a_recorded_trigger_log_replays_at_its_ticks(leg, tmp_path, stamps):
+    """A log of the triggers alone (as the sequencer sent them: `seq` the tick they take
+    effect, stamped when they crossed the bus, 80-96 ticks ahead in lockstep's simulated time,
+    or on a rig's wall clock) replays each at its tick, first trigger's phase included: the
+    replayed run equals the scenario's, sample for sample."""
+    from lvvactl.hil import assemble
+    from lvvactl.hil.replay import triggers_from_log
+    from lvvactl.hil.sequencer import triggers_from_scenario
 
-    original = triggers_from_scenario(leg)
+    dt = assemble.control_dt(assemble.setups_for(leg))
+    original = list(triggers_from_scenario(leg, dt))
     log = tmp_path / "rig.asc"
     with can.Logger(log) as w:
         for k, t in enumerate(original):
-            msg = t.frame(k)
-            msg.timestamp = 1000.0 + t.time_s  # a wall clock of the rig
+            msg = t.frame()
+            sent = t.tick - 80 - (k * 7) % 17 if stamps == "lockstep" else t.tick - 96
+            msg.timestamp = max(sent, 0) * dt + (0.0 if stamps == "lockstep" else 1000.0)
             w.on_message_received(msg)
-    replayed = triggers_from_log(log)
-    t0 = original[0].time_s
-    assert [round(t.time_s, 6) for t in replayed] == [round(t.time_s - t0, 6) for t in original]
-    res = run_over_bus(leg, log=log)
-    ref = run_scenario(leg)
-    for valve in ("intake", "exhaust"):
-        a, b = ref[valve], res.traces[valve]
-        rise = lambda tr: tr["t"][np.argmax(tr["x"] > 0.003)]  # noqa: E731
-        assert rise(b) == pytest.approx(rise(a) - t0, abs=2e-4)  # shifted by the first time
-        assert b["x"].max() == pytest.approx(a["x"].max(), rel=1e-3)
+    replayed = triggers_from_log(log, dt)
+    assert [t.tick for t in replayed] == [t.tick for t in original]
+    assert replayed[0].tick == round(0.010 / dt)  # the first opening keeps its phase (10 ms)
+    assert _equal(run_scenario(leg), run_over_bus(leg, log=log).traces)

@@ -18,8 +18,9 @@ CURRENT_FOLDBACK = 1 << 4
 """Warning, not latched: the I²t limiter folded the current back to the continuous limit."""
 DRIVE_FAULT = 1 << 5
 """The drive reports itself disabled (its command timeout: commands stopped arriving, e.g. a
-restarted controller). Remedy: a fault reset, which also resets the drive; the valve is closed
-and held seated once the drive is enabled again."""
+restarted controller, or feedback lost so long that no command answered). The controller
+re-enables a drive disabled by that timeout with its next commands (their cause is gone), so
+the valve is closed along the fault's profile and held seated. Remedy: a fault reset."""
 
 LATCHING = FOLLOWING_ERROR | FEEDBACK_LOST | POSITION_LIMIT | DRIVE_FAULT
 """Every fault ends in FAULT mode: the valve closed along the fault's slow profile

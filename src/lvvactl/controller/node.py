@@ -5,11 +5,12 @@ One node can host the controllers of several valves (one per drive node number).
 
 Timing rules (see hil/lockstep.py):
 - a command answers a feedback frame and carries its 16-bit sequence number (the tick);
-- a trigger's (or a fault reset's) `seq` is the control tick (mod 256) at which it takes
-  effect, sent ahead by the sequencer, so in lockstep it lands on the same tick as in the
-  in-process loop, and in real time on its tick too unless it comes late; a late one is
-  applied at once and counted in real time, and ends a lockstep run (`ConflictError`: it
-  cannot land where the in-process loop puts it).
+- lockstep: a trigger's (or a fault reset's) `seq` is the control tick (mod 256) at which it
+  takes effect, sent ahead by the sequencer, so it lands on the same tick as in the
+  in-process loop; one that comes after its tick ends the run (`ConflictError`: it cannot
+  land where the in-process loop puts it);
+- real time: a trigger takes effect on arrival, at the next tick, unless its seq names a
+  tick at most two ahead (the sequencer sends that little ahead): then at that tick.
 A repeated or stale feedback frame is dropped (the loop never steps twice on one sample, nor
 on an old one); in lockstep a repeat that differs from the frame stepped on, or a frame on an
 id only this node sends, means a second sender: `ConflictError`. With no feedback for the
@@ -22,6 +23,7 @@ clears it once seated, and resets the drive with the next commands.
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import can
@@ -42,6 +44,8 @@ TICK_MOD = frames.TICK_MODULO  # feedback and command seq
 DRIVE_OFF = frames.DriveStatus.FAULT | frames.DriveStatus.TIMEOUT_DISABLED
 RESET_TICKS = 20  # a reset request stays in force this long: the drive's answer takes a tick
 RESET_ACTION = -1  # a queued fault reset, beside the triggers' OPEN and CLOSE
+RT_HOLD_TICKS = 2  # real time: a trigger naming a tick this close ahead waits for it
+RT_LATE_TICKS = 16  # real time: one naming a tick this recent is counted late
 
 
 class ConflictError(FaultError):
@@ -94,10 +98,13 @@ class ControllerNode:
     """Controllers of one or more valves on one bus."""
 
     def __init__(self, bus: can.BusABC, valves: list[ValveController], lockstep: bool = True,
-                 status_every: int = 30, heartbeat_every: int = 3000) -> None:
+                 status_every: int = 30, heartbeat_every: int = 3000,
+                 clock: Callable[[], float] = time.perf_counter) -> None:
         """`heartbeat_every`: ticks between heartbeats sent from the tick (0: none; a node in
-        its own process sends them by the wall clock instead, see hil/nmt.py)."""
+        its own process sends them by the wall clock instead, see protocol/nmt.py). `clock`:
+        the wall clock the feedback watchdog reads (a test may drive it)."""
         self.bus = bus
+        self.clock = clock
         self.valves = {v.node: v for v in valves}
         self.lockstep = lockstep
         self.status_every = status_every
@@ -186,17 +193,24 @@ class ControllerNode:
         return d
 
     def _due(self, v: ValveController, seq: int, what: str) -> int:
-        """The tick a trigger or controlword takes effect at: the one its seq names, within
-        the next 128; one that comes after it is late: real time applies it now (counted),
-        lockstep cannot (it would land elsewhere than in the in-process loop)."""
+        """The tick a trigger or controlword takes effect at. Lockstep: the one its seq names,
+        within the next 128; one that comes after it cannot land where the in-process loop
+        puts it: `ConflictError`. Real time: on arrival (the next tick), but not before the
+        tick its seq names if that is at most `RT_HOLD_TICKS` ahead (the sequencer sends that
+        little ahead, so its triggers land on their tick, not one early); a master that does
+        not stamp its triggers so is served on arrival."""
         due, late = v.due_tick(seq)
-        if late:
-            if self.lockstep:
+        if self.lockstep:
+            if late:
                 raise ConflictError(f"valve {v.node}: a {what} for tick ≡ {seq} (mod 256) "
                                     f"arrived at tick {v.tick}, after it: sent late, or by "
                                     "another sender")
-            self.counters.late += 1
-        return due
+            return due
+        nxt = v.tick + 1
+        if due - nxt <= RT_HOLD_TICKS and not late:
+            return due
+        self.counters.late += (seq - nxt) % MOD >= MOD - RT_LATE_TICKS
+        return nxt
 
     def _on_trigger(self, v: ValveController, msg: can.Message) -> None:
         d = self._decoded(msg)
@@ -243,7 +257,7 @@ class ControllerNode:
         v.tick = v.tick + 1 + verdict.missing if v.tick >= 0 or seq == 0 else seq
         v.feedback_data = bytes(msg.data)
         v.last_counts = counts
-        v.last_feedback_wall = time.perf_counter()
+        v.last_feedback_wall = self.clock()
         status = sum(int(f) << k for k, f in enumerate(values[3:]))
         if status & DRIVE_OFF and not v.drive_status & DRIVE_OFF and not v.reset_ticks:
             cascade.latch_fault(*v.state, v.consts, faults.DRIVE_FAULT)
@@ -258,6 +272,9 @@ class ControllerNode:
             elif not cascade.trigger(*v.state, v.consts, action, lift, rise, hold):
                 v.refused_triggers += 1
         reset = v.reset_ticks > 0
+        # a drive that disabled itself because commands stopped is re-enabled as soon as they
+        # come again (its cause is gone), so the fault's close can run: no valve left open
+        drive_reset = reset or bool(v.drive_status & frames.DriveStatus.TIMEOUT_DISABLED)
         if reset:
             v.reset_ticks -= 1
             was_fault = v.mode == cascade.FAULT
@@ -268,7 +285,7 @@ class ControllerNode:
         i_cmd = cascade.step(*v.state, v.consts, counts, fresh)
         v.keep()
         i_cmd = min(max(i_cmd, self._i_range[0]), self._i_range[1])
-        self.send(layout(FK.COMMAND, v.node).pack(seq % TICK_MOD, i_cmd, 1, reset))
+        self.send(layout(FK.COMMAND, v.node).pack(seq % TICK_MOD, i_cmd, 1, drive_reset))
         if self.status_every and v.tick % self.status_every == 0:
             self.send(self.status(v, seq))
         if self.heartbeat_every and v.tick % self.heartbeat_every == 0:

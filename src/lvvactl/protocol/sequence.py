@@ -5,8 +5,12 @@ from the last accepted value decides: d == 1 ok, 1 < d <= window lost (d - 1 fra
 the frame itself is new and is accepted), d == 0 repeated, anything else stale (behind the last
 accepted one: late or out of order). Gaps longer than `window` cannot be told from staleness
 with a modular counter; the default window of M/2 splits the circle evenly. A sender that
-restarts its counter shows up as a run of stale frames: after `resync_after` of them in a row
-the tracker accepts the newest as ok and as its new reference (counted in `resyncs`).
+restarts its counter shows up as a stream of stale frames that follow each other: after
+`resync_after` of them in a row, each one after the other, the tracker accepts the newest as
+ok and as its new reference (counted in `resyncs`). Scattered stale frames (a replay, a
+forger mixing old frames in) never resync it: any fresh frame of the real stream breaks the
+run, and so does a stale frame that does not follow the one before. A boot-up heartbeat
+(`reset()`) is the sure way.
 
 >>> t = SequenceTracker()
 >>> [t.classify(s).verdict.value for s in (254, 255, 0, 0, 3, 1)]
@@ -45,7 +49,7 @@ class SequenceTracker:
 
     modulo: int = 256
     window: int | None = None  # largest gap taken as loss; None: modulo // 2
-    resync_after: int = 4  # consecutive stale frames that mean the sender restarted
+    resync_after: int = 4  # consecutive stale frames, one after the other: a restarted sender
     last: int | None = None
     received: int = 0
     ok: int = 0
@@ -55,6 +59,7 @@ class SequenceTracker:
     stale: int = 0
     resyncs: int = 0
     _stale_run: int = field(default=0, repr=False)
+    _stale_last: int = field(default=-1, repr=False)
 
     def __post_init__(self) -> None:
         if self.modulo < 2:
@@ -82,7 +87,9 @@ class SequenceTracker:
         if d == 0:
             self.repeated += 1
             return SeqResult(SeqVerdict.REPEATED)
-        self._stale_run += 1
+        follows = self._stale_run and (seq - self._stale_last) % self.modulo == 1
+        self._stale_run = self._stale_run + 1 if follows else 1
+        self._stale_last = seq
         if self._stale_run >= self.resync_after:
             # a run of stale frames means the sender restarted: trust it again from here on
             self.resyncs += 1

@@ -1,0 +1,449 @@
+"""One test per fault path of the controller and the plant, each failing if its check goes.
+
+Feedback (controller): stale, repeated (same or different), lost (a gap), late (back after the
+timeout), missing (the watchdog). Commands (plant): stale, repeated (same or different),
+late, missing (reuse, then the timeout), replayed from 256 ticks back. New paths: a frame on
+an id only the node sends, a lockstep trigger after its tick, a drive reporting itself
+disabled, fault reset refused off the seat and accepted on it, and the valve held open by the
+old FEEDBACK_LOST path (issue 9) now closing and coming back after a reset.
+
+The nodes run over real virtual `can.Bus` connections; time is driven by the test.
+"""
+
+from __future__ import annotations
+
+import uuid
+
+import can
+import numpy as np
+import pytest
+
+from lvvactl.controller import cascade, faults
+from lvvactl.controller.node import ConflictError
+from lvvactl.hil import assemble
+from lvvactl.hil.bus import open_bus
+from lvvactl.hil.plant_node import ConflictError as PlantConflict
+from lvvactl.protocol import frames
+from lvvactl.protocol.fastcodec import layout
+
+FK = frames.FrameKind
+OPEN = frames.TriggerAction.OPEN
+
+
+@pytest.fixture
+def exhaust(leg):
+    return assemble.setups_for(leg)[1:]  # the exhaust drive, node 2, 3 kHz
+
+
+@pytest.fixture
+def buses():
+    channel = f"virtual:faults-{uuid.uuid4().hex[:8]}"
+    opened = [open_bus(channel) for _ in range(3)]
+    yield opened
+    for b in opened:
+        b.shutdown()
+
+
+class Clock:
+    def __init__(self) -> None:
+        self.t = 100.0
+
+    def __call__(self) -> float:
+        return self.t
+
+
+def _fb(tick: int, counts: int = 0, status: int = 1) -> can.Message:
+    bits = [(status >> k) & 1 for k in range(5)]
+    return layout(FK.FEEDBACK, 2).pack(tick % 65536, counts, 0.0, *bits)
+
+
+def _cmd(seq: int, current: float = 0.5, reset: int = 0) -> can.Message:
+    return layout(FK.COMMAND, 2).pack(seq % 65536, current, 1, reset)
+
+
+def _commands(bus: can.BusABC) -> list[tuple]:
+    out = []
+    while (m := bus.recv(0)) is not None:
+        if m.arbitration_id == 0x202:
+            out.append(layout(FK.COMMAND, 2).unpack(m.data))
+    return out
+
+
+def _controller(bus, setups, lockstep=False, clock=None):
+    ctrl = assemble.controller_node(bus, setups, lockstep=lockstep)
+    if clock is not None:
+        ctrl.clock = clock
+    return ctrl
+
+
+# --- feedback, at the controller ---------------------------------------------------------
+
+def test_stale_feedback_is_not_stepped_on(exhaust, buses):
+    a, b, _ = buses
+    ctrl = _controller(a, exhaust)
+    v = ctrl.valves[2]
+    for k in range(6):
+        b.send(_fb(k, counts=10 * k))
+        ctrl.poll()
+    state = [x.copy() for x in v.state]
+    _commands(b)
+    b.send(_fb(3, counts=999))  # an older sample, out of order
+    assert ctrl.poll() == 0 and _commands(b) == []
+    assert ctrl.counters.stale == 1 and v.tick == 5
+    assert all(np.array_equal(x, y) for x, y in zip(state, v.state, strict=True))
+
+
+def test_repeated_feedback_is_not_stepped_on_twice(exhaust, buses):
+    a, b, _ = buses
+    ctrl = _controller(a, exhaust)
+    v = ctrl.valves[2]
+    for k in range(4):
+        b.send(_fb(k))
+        ctrl.poll()
+    ticks = int(v.state[1][cascade.TICK])
+    _commands(b)
+    b.send(_fb(3))  # the same frame again
+    b.send(_fb(3, counts=500))  # same seq, other content: real time cannot tell which is real
+    assert ctrl.poll() == 0 and _commands(b) == []
+    assert ctrl.counters.repeated == 2 and int(v.state[1][cascade.TICK]) == ticks
+
+
+def test_lockstep_feedback_repeated_with_other_content_ends_the_run(exhaust, buses):
+    a, b, _ = buses
+    ctrl = _controller(a, exhaust, lockstep=True)
+    b.send(_fb(0))
+    ctrl.poll()
+    b.send(_fb(0))  # an identical repeat is harmless
+    ctrl.poll()
+    b.send(_fb(0, counts=7))
+    with pytest.raises(ConflictError, match="two different feedback frames"):
+        ctrl.poll()
+
+
+def test_a_gap_in_feedback_is_counted_lost_and_the_tick_follows(exhaust, buses):
+    a, b, _ = buses
+    ctrl = _controller(a, exhaust)
+    v = ctrl.valves[2]
+    b.send(_fb(0))
+    b.send(_fb(4))
+    assert ctrl.poll() == 2
+    assert ctrl.counters.lost == 3 and v.tick == 4
+    cmds = _commands(b)
+    assert [c[0] for c in cmds] == [0, 4]  # each command answers its feedback's tick
+
+
+def test_missing_feedback_latches_feedback_lost_and_zero_current(exhaust, buses):
+    a, b, _ = buses
+    clock = Clock()
+    ctrl = _controller(a, exhaust, clock=clock)
+    v = ctrl.valves[2]
+    b.send(_fb(0))
+    ctrl.poll()
+    cascade.trigger(*v.state, v.consts, cascade.OPEN_ACTION, 0.005, 0.016, 0.02)
+    b.send(_fb(1))
+    ctrl.poll()
+    timeout = v.consts.fb_timeout_ticks * v.consts.dt
+    clock.t += 0.9 * timeout
+    assert ctrl.watchdog(clock()) == 0  # jitter below the timeout: no step
+    clock.t += 0.2 * timeout
+    assert ctrl.watchdog(clock()) == v.consts.fb_timeout_ticks
+    assert v.flags & faults.FEEDBACK_LOST and v.mode == cascade.FAULT
+    cmds = _commands(b)
+    assert cmds[-1][1] == 0.0
+
+
+def _loop(plant, ctrl, pbus, clock, ticks, deliver=lambda k: True):
+    """Real-time-like closed loop, time driven by the test: feedback k reaches the controller
+    only if deliver(k) (else the bus loses it)."""
+    dt = ctrl.valves[2].consts.dt
+    x = []
+    for _ in range(ticks):
+        k = plant.tick
+        plant.publish()
+        clock.t += dt
+        if deliver(k):
+            ctrl.poll()
+        else:
+            while ctrl.bus.recv(0) is not None:
+                pass
+        ctrl.watchdog(clock())
+        plant.poll()
+        plant.advance()
+        x.append(plant.drives[2].state[0][0])
+    return np.array(x)
+
+
+def test_feedback_back_after_a_loss_closes_the_valve_and_a_reset_brings_the_leg_back(
+        exhaust, buses):
+    """Issue 9: feedback lost mid-opening for longer than the timeout, then back: the
+    controller used to keep tracking the opening (valve at 6.24 mm, never closed)."""
+    pbus, cbus, _ = buses
+    clock = Clock()
+    plant = assemble.plant_node(pbus, exhaust, 5000, lockstep=False)
+    ctrl = _controller(cbus, exhaust, clock=clock)
+    v = ctrl.valves[2]
+    seat = v.consts.seat_band
+    _loop(plant, ctrl, pbus, clock, 3)
+    cascade.trigger(*v.state, v.consts, cascade.OPEN_ACTION, 0.00624, 0.016, 0.2)  # long hold
+    lost = range(plant.tick + 30, plant.tick + 30 + 2 * v.consts.fb_timeout_ticks)
+    x = _loop(plant, ctrl, pbus, clock, 600, deliver=lambda k: k not in lost)
+    assert v.flags & faults.FEEDBACK_LOST and v.mode == cascade.FAULT
+    assert x.max() > 1e-3  # it was opening
+    assert x[-1] <= seat and np.all(x[-100:] <= seat)  # closed and held on the seat
+    # the way back: a reset (as the sequencer sends it) clears it, and the valve opens again
+    cbus_tx = buses[2]
+    cbus_tx.send(frames.encode_control(2, (v.tick + 1) % 256, True))
+    _loop(plant, ctrl, pbus, clock, 3)
+    assert v.mode == cascade.SEATED and v.flags == 0 and v.resets == 1
+    cbus_tx.send(frames.encode_trigger(2, (v.tick + 1) % 256, OPEN, 0.00624, 0.016, 0.024))
+    x = _loop(plant, ctrl, pbus, clock, 150)
+    assert x.max() == pytest.approx(0.00624, rel=0.05)
+
+
+def test_feedback_back_after_a_long_loss_closes_gently_from_where_the_valve_is(exhaust, buses):
+    """100 ms without feedback mid-opening: longer than the fault's close (so a close planned
+    at the loss is over) and than the drive's command timeout (it disables itself). When
+    feedback returns, the drive is re-enabled and the close starts from where the valve is:
+    no step of the reference (a 6 mm following error asking for 13 A), no valve left open."""
+    pbus, cbus, _ = buses
+    clock = Clock()
+    plant = assemble.plant_node(pbus, exhaust, 5000, lockstep=False)
+    ctrl = _controller(cbus, exhaust, clock=clock)
+    v, d = ctrl.valves[2], plant.drives[2]
+    _loop(plant, ctrl, pbus, clock, 3)
+    cascade.trigger(*v.state, v.consts, cascade.OPEN_ACTION, 0.00624, 0.016, 0.2)
+    lost = plant.tick + 30
+    back = lost + round(0.1 / v.consts.dt)
+    _loop(plant, ctrl, pbus, clock, back - plant.tick, deliver=lambda k: k < lost)
+    assert d.disabled and d.state[0][0] > 3e-3  # drive off, valve open
+    follow, current = [], []
+    for _ in range(round(2 * v.consts.fault_close_time / v.consts.dt)):
+        _loop(plant, ctrl, pbus, clock, 1)
+        follow.append(abs(v.state[0][cascade.FOLLOW]))
+        current.append(abs(v.state[0][cascade.I_CMD]))
+    assert not d.disabled and v.flags & faults.DRIVE_FAULT and v.mode == cascade.FAULT
+    assert d.state[0][0] <= v.consts.seat_band  # closed, held on the seat
+    assert max(follow) < 0.05 * v.consts.follow_limit  # tracking the close from where it was
+    assert max(current) < v.consts.i_cont  # the fault's slow profile, not a slam
+
+
+def test_reset_is_refused_until_the_fault_close_has_landed(exhaust, buses):
+    a, b, _ = buses
+    ctrl = _controller(a, exhaust)
+    v = ctrl.valves[2]
+    s, si = v.state
+    si[cascade.TICK] = 100
+    s[cascade.X_EST] = 0.004  # open
+    cascade.latch_fault(s, si, v.consts, faults.FOLLOWING_ERROR)
+    assert not cascade.reset(s, si, v.consts)  # the close has not run: refused
+    assert v.mode == cascade.FAULT and v.flags & faults.FOLLOWING_ERROR
+    close_ticks = round(v.consts.fault_close_time / v.consts.dt) + 1
+    si[cascade.TICK] += close_ticks
+    # over, but still off the seat (a drive that was off while it ran): refused, and the
+    # close starts again from where the valve is, so it lands gently
+    assert not cascade.reset(s, si, v.consts)
+    assert s[cascade.TJ_X0] == 0.004 and s[cascade.TJ_T0] == si[cascade.TICK] * v.consts.dt
+    s[cascade.X_EST] = 0.5 * v.consts.seat_band
+    assert not cascade.reset(s, si, v.consts)  # seated, but its close is still running
+    si[cascade.TICK] += close_ticks
+    assert cascade.reset(s, si, v.consts)
+    assert v.mode == cascade.SEATED and v.flags == 0
+
+
+def test_a_trigger_in_fault_is_refused_and_counted(exhaust, buses):
+    a, b, _ = buses
+    ctrl = _controller(a, exhaust)
+    v = ctrl.valves[2]
+    b.send(_fb(0))
+    ctrl.poll()
+    cascade.latch_fault(*v.state, v.consts, faults.FOLLOWING_ERROR)
+    b.send(frames.encode_trigger(2, 2, OPEN, 0.005, 0.016, 0.02))
+    b.send(_fb(1))
+    b.send(_fb(2))
+    ctrl.poll()
+    assert v.refused_triggers == 1 and v.mode == cascade.FAULT
+
+
+def test_a_drive_reporting_itself_disabled_latches_drive_fault_until_reset(exhaust, buses):
+    a, b, _ = buses
+    ctrl = _controller(a, exhaust)
+    v = ctrl.valves[2]
+    b.send(_fb(0))
+    ctrl.poll()
+    off = int(frames.DriveStatus.FAULT | frames.DriveStatus.TIMEOUT_DISABLED)
+    b.send(_fb(1, status=off))
+    ctrl.poll()
+    assert v.flags & faults.DRIVE_FAULT and v.mode == cascade.FAULT
+    b.send(frames.encode_control(2, 2, True))
+    for k in range(2, 2 + 3 * v.consts.fb_timeout_ticks):
+        b.send(_fb(k, status=off))
+        ctrl.poll()
+    cmds = _commands(b)
+    assert cmds[-1][3] == 1  # the drive is told to reset ...
+    assert v.mode == cascade.FAULT  # ... but the controller waits for it to be enabled
+    for k in range(v.tick + 1, v.tick + 200):  # the drive is back; the fault close lands
+        b.send(_fb(k))
+        ctrl.poll()
+    assert v.mode == cascade.FAULT
+    b.send(frames.encode_control(2, (v.tick + 1) % 256, True))  # the sequencer's next reset
+    for k in range(v.tick + 1, v.tick + 4):
+        b.send(_fb(k))
+        ctrl.poll()
+    assert v.mode == cascade.SEATED and v.flags == 0 and v.resets == 1
+
+
+# --- commands, at the plant --------------------------------------------------------------
+
+def _plant(bus, setups, lockstep=False):
+    return assemble.plant_node(bus, setups, 400, lockstep=lockstep)
+
+
+def test_a_command_for_this_tick_is_taken(exhaust, buses):
+    a, b, _ = buses
+    plant = _plant(a, exhaust)
+    b.send(_cmd(0, 0.5))
+    assert plant.poll() == 1 and plant.drives[2].command == 0.5
+    assert plant.counters.accepted == 1
+
+
+def test_a_stale_command_is_dropped_and_not_counted_late(exhaust, buses):
+    a, b, _ = buses
+    plant = _plant(a, exhaust)
+    for _ in range(5):
+        plant.advance()
+    b.send(_cmd(2, 3.0))  # answers tick 2 at tick 5
+    assert plant.poll() == 0
+    assert plant.drives[2].command == 0.0
+    assert (plant.counters.stale, plant.counters.late) == (1, 0)
+
+
+def test_a_command_replayed_256_ticks_later_is_stale(exhaust, buses):
+    """An 8-bit counter matched a replayed command 256 ticks on (issue 9: 8.4 A applied
+    against 2.31 A); the 16-bit tick does not."""
+    a, b, _ = buses
+    plant = _plant(a, exhaust)
+    for _ in range(300):
+        plant.advance()
+    b.send(_cmd(300 - 256, 8.4))
+    assert plant.poll() == 0 and plant.drives[2].command == 0.0
+    assert plant.counters.stale == 1
+
+
+def test_a_repeated_command_is_dropped(exhaust, buses):
+    a, b, _ = buses
+    plant = _plant(a, exhaust)
+    b.send(_cmd(0, 0.5))
+    b.send(_cmd(0, 0.5))
+    b.send(_cmd(0, 2.0))  # real time: same seq, other content; the first one stands
+    plant.poll()
+    assert plant.counters.repeated == 2 and plant.drives[2].command == 0.5
+
+
+def test_lockstep_command_repeated_with_other_content_ends_the_run(exhaust, buses):
+    a, b, _ = buses
+    plant = _plant(a, exhaust, lockstep=True)
+    b.send(_cmd(0, 0.5))
+    plant.poll()
+    plant.advance()
+    b.send(_cmd(0, 0.7))  # a second, different answer to tick 0
+    with pytest.raises(PlantConflict, match="two different commands"):
+        plant.poll()
+
+
+def test_a_late_command_stands_in_and_keeps_the_drive_enabled(exhaust, buses):
+    """Every command a tick late: each stands in as the newest, and the drive stays on."""
+    a, b, _ = buses
+    plant = _plant(a, exhaust)
+    for k in range(60):  # 20 ms, longer than the 10 ms command timeout
+        plant.poll()
+        plant.advance()
+        b.send(_cmd(k, 0.3))  # answers tick k, arrives during tick k+1
+    d = plant.drives[2]
+    assert not d.disabled and d.command == 0.3
+    assert plant.counters.late == 59 and plant.counters.stale == 0
+
+
+def test_missing_commands_reuse_the_last_then_disable_the_drive_until_reset(exhaust, buses):
+    a, b, _ = buses
+    plant = _plant(a, exhaust)
+    d = plant.drives[2]
+    b.send(_cmd(0, 0.5))
+    plant.poll()
+    plant.advance()
+    timeout_ticks = round(d.command_timeout_s / d.setup.ctrl_consts.dt)
+    for _ in range(timeout_ticks - 2):
+        plant.advance()
+    assert not d.disabled and d.command == 0.5  # the last command stands in
+    for _ in range(3):
+        plant.advance()
+    assert d.disabled and plant.counters.missed == timeout_ticks + 1
+    fb = frames.decode(d.feedback(plant.tick)).signals["drive_status"]
+    assert fb & frames.DriveStatus.TIMEOUT_DISABLED and fb & frames.DriveStatus.FAULT
+    assert not fb & frames.DriveStatus.ENABLED
+    b.send(_cmd(plant.tick, 0.2))  # a command without reset: still disabled
+    plant.poll()
+    assert d.disabled
+    plant.advance()
+    b.send(_cmd(plant.tick, 0.2, reset=1))
+    plant.poll()
+    assert not d.disabled and d.command == 0.2
+
+
+def test_the_command_timeout_arms_with_the_first_command(exhaust, buses):
+    a, _, _ = buses
+    plant = _plant(a, exhaust)
+    for _ in range(60):  # 20 ms before any controller answers: start-up, not a timeout
+        plant.advance()
+    assert not plant.drives[2].disabled
+
+
+def test_feedback_reports_the_drive_clipping(exhaust, buses):
+    a, _, _ = buses
+    plant = _plant(a, exhaust)
+    d = plant.drives[2]
+    d.command = 15.0  # the current loop saturates the 60 V supply at once
+    plant.advance()
+    status = frames.decode(d.feedback(plant.tick)).signals["drive_status"]
+    assert status & frames.DriveStatus.VOLTAGE_LIMITED
+    d.command = 0.0
+    for _ in range(30):
+        plant.advance()
+    status = frames.decode(d.feedback(plant.tick)).signals["drive_status"]
+    assert not status & frames.DriveStatus.VOLTAGE_LIMITED
+
+
+# --- frames no one else may send, and lockstep's ticks ------------------------------------
+
+def test_a_frame_on_an_id_only_this_node_sends(exhaust, buses):
+    a, b, _ = buses
+    for lockstep in (False, True):
+        plant = _plant(a, exhaust, lockstep)
+        b.send(_fb(0, counts=4))  # someone else publishes the plant's feedback
+        if lockstep:
+            with pytest.raises(PlantConflict, match="only this plant sends"):
+                plant.poll()
+        else:
+            plant.poll()
+            assert plant.counters.wrong_sender == 1
+    ctrl = _controller(a, exhaust, lockstep=True)
+    b.send(_cmd(0))
+    with pytest.raises(ConflictError, match="only this controller sends"):
+        ctrl.poll()
+
+
+def test_a_lockstep_trigger_after_its_tick_ends_the_run(exhaust, buses):
+    a, b, _ = buses
+    ctrl = _controller(a, exhaust, lockstep=True)
+    for k in range(10):
+        b.send(_fb(k))
+    ctrl.poll()
+    b.send(frames.encode_trigger(2, 5, OPEN, 0.005, 0.016, 0.02))  # tick 5, now 9
+    with pytest.raises(ConflictError, match="after it"):
+        ctrl.poll()
+    rt = _controller(a, exhaust, lockstep=False)  # real time: applied on arrival, counted
+    for k in range(10):
+        b.send(_fb(k))
+    rt.poll()
+    b.send(frames.encode_trigger(2, 5, OPEN, 0.005, 0.016, 0.02))
+    rt.poll()
+    assert rt.counters.late == 1 and rt.valves[2].pending[0][0] == 10
