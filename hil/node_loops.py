@@ -25,12 +25,14 @@ from dataclasses import dataclass, field
 from lvvactl.controller.node import ControllerNode
 from lvvactl.errors import FaultError
 from lvvactl.hil.plant_node import PlantNode
+from lvvactl.hil.realtime import is_realtime
 from lvvactl.hil.sequencer import SequencerNode
-from lvvactl.hil.timing import LatencyStats, wait_until
+from lvvactl.hil.timing import SPIN_RT_S, SPIN_S, LatencyStats, wait_until
 from lvvactl.protocol import frames, nmt
 
 FK = frames.FrameKind
 WATCH_EVERY_S = 0.05  # how often a loop looks at its peers' silence
+ANSWER_SPIN_RT_S = 0.0003  # SCHED_FIFO: spin this long for a command, then sleep in select()
 
 
 class PeerSilent(FaultError):
@@ -132,6 +134,9 @@ def run_plant(node: PlantNode, n_ticks: int, dt: float, lockstep: bool, stop: St
     assert node.watch is not None
     node.watch.timeout_s = peer_timeout_s
     settle_heap()
+    rt = is_realtime()
+    spin = SPIN_RT_S if rt else SPIN_S
+    answer_spin = ANSWER_SPIN_RT_S if rt else dt  # without FIFO a sleep wakes too late
     t0 = time.perf_counter() + 0.01
     try:
         for k in range(n_ticks):
@@ -145,7 +150,8 @@ def run_plant(node: PlantNode, n_ticks: int, dt: float, lockstep: bool, stop: St
                     _check_peers(node.watch, time.perf_counter())
                 _lockstep_tick(node, producer, peer_timeout_s)
             else:
-                late = _realtime_tick(node, t0 + k * dt, dt, run.report, producer)
+                late = _realtime_tick(node, t0 + k * dt, dt, run.report, producer, spin,
+                                      answer_spin)
                 if late > 2 * dt:  # a stall: time moves on, as on a real drive (no burst)
                     t0 += late
                     run.report.stalls += 1
@@ -180,8 +186,8 @@ def _lockstep_tick(node: PlantNode, producer: nmt.Producer, peer_timeout_s: floa
 
 
 def _realtime_tick(node: PlantNode, deadline: float, dt: float, report: RealtimeReport,
-                   producer: nmt.Producer) -> float:
-    late = wait_until(deadline)
+                   producer: nmt.Producer, spin_s: float, answer_spin_s: float) -> float:
+    late = wait_until(deadline, spin_s)
     report.lateness.add(late)
     if late > 0.5 * dt:
         report.missed_deadlines += 1
@@ -189,12 +195,15 @@ def _realtime_tick(node: PlantNode, deadline: float, dt: float, report: Realtime
     t_pub = time.perf_counter()
     end = deadline + 0.9 * dt
     while node.waiting_for():
-        left = end - time.perf_counter()
+        now = time.perf_counter()
+        left = end - now
         if left <= 0:
             report.late_commands += len(node.waiting_for())
             break
-        # spin: a select() that sleeps costs ~200 µs of wake-up on this VM's idle cores
-        if node.poll(0.0) and not node.waiting_for():
+        # spin first: a select() that sleeps costs ~100-200 µs of wake-up on this VM's idle
+        # cores; under SCHED_FIFO only a short while, then sleep (the core is not ours alone)
+        wait = 0.0 if now - t_pub < answer_spin_s else left
+        if node.poll(wait) and not node.waiting_for():
             report.latency.add(time.perf_counter() - t_pub)
     node.advance()
     producer.tick(time.perf_counter())
@@ -218,7 +227,11 @@ def run_controller(node: ControllerNode, stop: Stop, producer: nmt.Producer,
     settle_heap()
     producer.boot()
     next_watch = time.perf_counter() + WATCH_EVERY_S
-    timeout = 0.0 if spin else 0.001 if node.lockstep else 0.0002
+    if is_realtime():  # a FIFO task that spins starves its core: sleep in select() instead
+        spin = False
+        timeout = 0.001
+    else:
+        timeout = 0.0 if spin else 0.001 if node.lockstep else 0.0002
     try:
         while not stop.requested:
             msg = node.rx.recv(timeout)

@@ -39,6 +39,7 @@ from lvvactl.protocol.receive import OwnFrames, Receiver
 
 FK = frames.FrameKind
 MOD = frames.TICK_MODULO
+OPENED_M = 1e-3  # a valve above this is open (for counting openings; lifts are 5-6 mm)
 
 
 class ConflictError(FaultError):
@@ -66,6 +67,8 @@ class HostedDrive:
     current: float = 0.0
     current_limited: bool = False  # the drive clipped the command during the last tick
     voltage_limited: bool = False  # the output sat at the supply rail during the last tick
+    openings: int = 0  # times the valve rose through OPENED_M (a run's proof that it moved)
+    lift_max_m: float = 0.0
 
     def __post_init__(self) -> None:
         self.state = model.plant_state()
@@ -75,6 +78,7 @@ class HostedDrive:
         self.out = np.zeros(((n + self.record_every - 1) // self.record_every, len(CHANNELS)))
         self._ctrl = np.full(len(cascade.RECORD), np.nan)  # not the plant's to know
         self._scratch = model.branch_buffer()
+        self._open = False
 
     @property
     def node(self) -> int:
@@ -98,6 +102,11 @@ class HostedDrive:
             self.out, self.row, self.period, self.record_every, self._scratch)
         self.current_limited = bool(pcnt[model.CURRENT_CLIPS] > clips[0])
         self.voltage_limited = bool(pcnt[model.VOLTAGE_CLIPS] > clips[1])
+        x = ps[model.X]
+        if x > OPENED_M and not self._open:
+            self.openings += 1
+        self._open = x > OPENED_M
+        self.lift_max_m = max(self.lift_max_m, x)
 
     def trace(self) -> Trace:
         pc = self.setup.plant_consts

@@ -9,6 +9,7 @@ from typing import Any, Literal
 
 from lvvactl.errors import ConfigError
 from lvvactl.plant.gas import GasLoad
+from lvvactl.protocol.enums import VALVE_NODES
 from lvvactl.schema import bounded, load_record, named_file, read_yaml
 
 PACKAGE_DIR = Path(__file__).resolve().parent / "scenarios"
@@ -87,6 +88,13 @@ def load_scenario(name_or_path: str | Path) -> Scenario:
         raise ConfigError(f"{path}: valves", "at least one valve is needed")
     if len(set(names)) != len(names):
         raise ConfigError(f"{path}: valves", "valve names must be unique")
+    for n, v in enumerate(sc.valves):
+        if v.node not in VALVE_NODES:
+            raise ConfigError(f"{path}: valves[{n}].node", f"{v.node} has no frames in the DBC "
+                              f"(valve nodes {', '.join(map(str, VALVE_NODES))})")
+    nodes = [v.node for v in sc.valves]
+    if len(set(nodes)) != len(nodes):
+        raise ConfigError(f"{path}: valves", "valve nodes must be unique (one drive each)")
     for n, ev in enumerate(sc.sequence.events):
         if ev.valve not in names:
             raise ConfigError(f"{path}: sequence.events[{n}].valve",

@@ -1,8 +1,11 @@
 """Wall-clock pacing and latency statistics for real-time runs.
 
-Pacing sleeps while a deadline is far and busy-waits the last stretch: sleeping alone gives
-≈400 µs p99 lateness here, busy-waiting ≈150 µs. Latencies go into a fixed histogram
-(1 µs bins), so a ten-minute run's memory stays flat while p50/p99 stay exact to a bin.
+Pacing sleeps while a deadline is far and busy-waits the last stretch, `spin_s`. Under the
+default scheduler a sleep wakes up to milliseconds late, so the stretch is long (1.5 ms: at
+1 kHz the plant never sleeps); under SCHED_FIFO a sleep wakes within ≈ 70 µs (p99), and a
+0.2 ms stretch leaves the core to others (see hil/realtime.py). Latencies go into a fixed
+histogram (1 µs bins), so a ten-minute run's memory stays flat while p50/p99 stay exact to a
+bin.
 """
 
 from __future__ import annotations
@@ -11,18 +14,19 @@ import time
 
 import numpy as np
 
-SPIN_S = 0.0015  # busy-wait this close to a deadline
+SPIN_S = 0.0015  # busy-wait this close to a deadline (default scheduler)
+SPIN_RT_S = 0.0002  # the same under SCHED_FIFO
 
 
-def wait_until(deadline: float) -> float:
+def wait_until(deadline: float, spin_s: float = SPIN_S) -> float:
     """Wait for perf_counter() to reach deadline; returns the lateness [s] (≥ 0)."""
     while True:
         now = time.perf_counter()
         left = deadline - now
         if left <= 0:
             return -left
-        if left > SPIN_S:
-            time.sleep(left - SPIN_S)
+        if left > spin_s:
+            time.sleep(left - spin_s)
 
 
 class LatencyStats:

@@ -1,40 +1,65 @@
 #!/bin/sh
-# Benchmark: real time across processes on udp_multicast, one valve at 1 kHz.
-#   tools/bench_realtime.sh [SECONDS]        (default 60; 600 for the memory-flat check)
-# Runs controller (with --spin), sequencer and plant as three processes inside a private namespace
-# (tools/netns-run.sh) and prints the plant's report: command latency (median, p99, max),
-# missed deadlines, late/lost/stale frames, start and end RSS. The last line is JSON.
+# Benchmark: real time across processes on udp_multicast, the exhaust valve at 1 kHz opening
+# every 100 ms for the whole run (the LEG 10 Hz sequence, repeated by the sequencer).
+#   tools/bench_realtime.sh [SECONDS] [SCENARIO]   (default 60 exhaust-1khz; 600 for the memory
+#                                                   check; exhaust-3khz for the drive's rate)
+# Runs controller (--spin unless LVVA_SPIN=), sequencer (--repeat) and plant as three processes
+# inside a private namespace (tools/netns-run.sh) and prints the plant's report: command
+# latency, missed deadlines, late/lost frames, stalls, faults and resets, openings against
+# cycles, start and end RSS, and the load average beside it. LVVA_RT=N runs the three under
+# SCHED_FIFO at priority N (--rt-priority; needs root or CAP_SYS_NICE). The last line is JSON.
 set -eu
 here=$(cd "$(dirname "$0")" && pwd)
 seconds=${1:-60}
+scenario=${2:-exhaust-1khz}
 spin=${LVVA_SPIN---spin}  # the controller polls without sleeping; LVVA_SPIN= to let it sleep
-python=${LVVA_PYTHON:-python3}
+python=${LVVA_PYTHON:-$(command -v python3)}
+case "$python" in /*) ;; *) python=$(command -v "$python") ;; esac
+"$python" -c "import lvvactl" 2>/dev/null || {
+    echo "$0: $python cannot import lvvactl; set LVVA_PYTHON to the venv's python" >&2; exit 2; }
+rt=""
+[ -n "${LVVA_RT:-}" ] && rt="--rt-priority $LVVA_RT"
 work=$(mktemp -d)
+load_before=$(cut -d' ' -f1-3 /proc/loadavg)
 cat > "$work/run.sh" <<SH
 B=udp_multicast:239.74.163.2
-S=exhaust-1khz
-$python -m lvvactl.cli controller --bus \$B --realtime --scenario \$S $spin --json > ctrl.json 2>/dev/null &
-$python -m lvvactl.cli sequence --bus \$B --realtime --scenario \$S --json > seq.json 2>/dev/null &
-$python -m lvvactl.cli plant --bus \$B --realtime --scenario \$S --duration $seconds --json > plant.json
+S=$scenario
+"$python" -m lvvactl.cli controller --bus \$B --realtime --scenario \$S $spin $rt --json > ctrl.json 2>ctrl.err &
+"$python" -m lvvactl.cli sequence --bus \$B --realtime --scenario \$S --repeat $rt --json > seq.json 2>seq.err &
+"$python" -m lvvactl.cli plant --bus \$B --realtime --scenario \$S --duration $seconds $rt --json > plant.json 2>plant.err
 wait
 SH
 cd "$work"
-"$here/netns-run.sh" sh run.sh
-$python - <<PY
-import json
-p = json.load(open("plant.json")); c = json.load(open("ctrl.json"))
+"$here/netns-run.sh" sh run.sh || { tail -3 ./*.err >&2; exit 1; }
+load_after=$(cut -d' ' -f1-3 /proc/loadavg)
+"$python" - "$load_before" "$load_after" "$scenario" <<'PY'
+import json, sys
+p = json.load(open("plant.json")); c = json.load(open("ctrl.json")); s = json.load(open("seq.json"))
 rt = p["realtime"]; lat = rt["command_latency"]
-print(f"{p['simulated_s']:.0f} s at 1 kHz, {rt['ticks']} ticks")
+hz = round(rt["ticks"] / p["simulated_s"]) if p["simulated_s"] else 0
+openings = sum(p["openings"].values())
+cycles = round(p["simulated_s"] / 0.1)
+print(f"{sys.argv[3]}: {p['simulated_s']:.0f} s at {hz} Hz, {rt['ticks']} ticks; "
+      f"load average {sys.argv[1]} before, {sys.argv[2]} after")
 print(f"command latency: median {lat['median_s']*1e6:.0f} us, p99 {lat['p99_s']*1e6:.0f} us, "
       f"max {lat['max_s']*1e6:.0f} us (goal p99 <= 300 us)")
 print(f"missed deadlines {rt['missed_deadlines']} ({rt['missed_pct']:.3f} %, goal <= 0.5 %), "
-      f"late commands {rt['late_commands']}, stalls {rt['stalls']}")
+      f"late commands {rt['late_commands']} ({rt['late_pct']:.3f} %), stalls {rt['stalls']} "
+      f"({rt['stalls_s']*1e3:.1f} ms in all)")
 print(f"frames lost: plant {p['counters']['lost']}, controller {c['counters']['lost']} (goal 0)")
+print(f"openings {openings} of {cycles} cycles; triggers sent {s['sent']}; faults seen "
+      f"{s['faults_seen']} {[f['causes'] for f in s['faults'][:5]]}, resets {s['resets_sent']}, "
+      f"recoveries {s['recoveries']}; controller now {c['modes']} {c['fault_names']}")
 print(f"plant RSS {p['rss_start_MB']:.1f} MB at start, {p['rss_end_MB']:.1f} MB at end")
-print(json.dumps({"seconds": p["simulated_s"], "latency_median_s": lat["median_s"],
-                  "latency_p99_s": lat["p99_s"], "latency_max_s": lat["max_s"],
-                  "missed_pct": rt["missed_pct"], "late_commands": rt["late_commands"],
+print(json.dumps({"scenario": sys.argv[3], "seconds": p["simulated_s"], "rate_hz": hz,
+                  "load_before": sys.argv[1], "load_after": sys.argv[2],
+                  "latency_median_s": lat["median_s"], "latency_p99_s": lat["p99_s"],
+                  "latency_max_s": lat["max_s"], "missed_pct": rt["missed_pct"],
+                  "late_commands": rt["late_commands"], "late_pct": rt["late_pct"],
+                  "stalls": rt["stalls"], "stalls_s": rt["stalls_s"],
                   "lost_plant": p["counters"]["lost"], "lost_controller": c["counters"]["lost"],
-                  "rss_start_MB": p["rss_start_MB"], "rss_end_MB": p["rss_end_MB"],
-                  "controller_faults": c["faults"]}))
+                  "openings": openings, "cycles": cycles, "faults_seen": s["faults_seen"],
+                  "faults": s["faults"][:20], "resets_sent": s["resets_sent"],
+                  "recoveries": s["recoveries"], "controller_faults": c["faults"],
+                  "rss_start_MB": p["rss_start_MB"], "rss_end_MB": p["rss_end_MB"]}))
 PY

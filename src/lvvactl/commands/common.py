@@ -8,7 +8,7 @@ import sys
 from collections.abc import Callable
 from typing import Any
 
-from lvvactl.commands.checks import seconds
+from lvvactl.commands.checks import count, seconds
 
 BUS_HELP = ("bus: virtual[:channel] (in-process), udp_multicast[:group] (processes on one "
             "host), socketcan[:vcan0] (Linux), or any python-can interface[:channel][,k=v...]")
@@ -36,6 +36,9 @@ def add_bus_args(p: argparse.ArgumentParser, scenario: bool = True) -> None:
     p.add_argument("--peer-timeout", type=seconds(0.0, 3600.0), default=1.0, metavar="S",
                    help="lockstep: end with an error when a peer is silent this long "
                    "(default: 1 s)")
+    p.add_argument("--rt-priority", type=count(1, 99), default=None, metavar="N",
+                   help="real time: run under SCHED_FIFO at priority N with memory locked "
+                   "(root or CAP_SYS_NICE); the loops then sleep instead of spinning")
     p.add_argument("--json", action="store_true", help="print the summary as JSON")
 
 
@@ -71,6 +74,10 @@ def run_node(args: argparse.Namespace, command: str,
         for note in s.notes:
             say(f"lvvactl {command}: note: {note}")
     stop = Stop().install()
+    if args.rt_priority is not None:
+        from lvvactl.hil.realtime import enter_realtime
+
+        say(f"lvvactl {command}: " + ", ".join(enter_realtime(args.rt_priority)))
     with open_bus(args.bus) as bus:
         node = build(bus, sc, setups)
         run = loop(node, stop, setups)

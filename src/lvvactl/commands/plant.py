@@ -36,6 +36,7 @@ def run(args: argparse.Namespace) -> int:
     from lvvactl.hil import assemble
     from lvvactl.hil.node_loops import run_plant, wait_for_nodes
     from lvvactl.hil.trace import CHANNELS, save_traces
+    from lvvactl.plant import model
     from lvvactl.protocol import frames, nmt
 
     def build(bus, sc, setups):  # noqa: ANN001, ANN202
@@ -84,6 +85,10 @@ def run(args: argparse.Namespace) -> int:
         out = {"ticks": node.tick, "simulated_s": node.tick * dt,
                "counters": node.counters.as_dict(),
                "finite": all(d.finite() for d in node.drives.values()),
+               "openings": {d.setup.valve.name: d.openings for d in node.drives.values()},
+               "lift_max_m": {d.setup.valve.name: d.lift_max_m for d in node.drives.values()},
+               "seatings": {d.setup.valve.name: int(d.state[2][model.SEATINGS])
+                            for d in node.drives.values()},
                "rss_start_MB": node.rss_start, "rss_end_MB": _rss_mb()}
         if args.trace:
             traces = {d.setup.valve.name: d.trace() for d in node.drives.values()}

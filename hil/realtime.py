@@ -1,0 +1,48 @@
+"""A process fit for real time: the scheduler's real-time class, locked memory, no collector.
+
+Measured on this project's 2-core VM with two CPU-bound processes beside it (load ≈ 3): a
+0.7 ms sleep wakes a median 89 µs late, p99 223 µs, max 11.5 ms under the default scheduler
+(CFS time-slices the core away), but 22 / 68 / 336 µs under SCHED_FIFO; a udp_multicast
+round trip between two processes p99 4.1 ms (CFS) against 0.28 ms (FIFO). The stalls that
+latched faults in real-time runs were the scheduler's: a real-time run wants `--rt-priority`.
+With it the loops sleep instead of spinning (a spinning FIFO task starves the core).
+"""
+
+from __future__ import annotations
+
+import ctypes
+import ctypes.util
+import gc
+import os
+
+from lvvactl.errors import ConfigError
+
+MCL_CURRENT, MCL_FUTURE = 1, 2
+
+
+def enter_realtime(priority: int) -> list[str]:
+    """SCHED_FIFO at `priority` (1..99), memory locked (no page faults in the loop), and the
+    cyclic collector off (the loops allocate no cycles; reference counting frees all).
+    Returns what was done; ConfigError when the scheduler refuses (root or CAP_SYS_NICE)."""
+    done = []
+    try:
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
+    except (OSError, AttributeError) as exc:
+        raise ConfigError("--rt-priority", f"SCHED_FIFO {priority} refused ({exc}); it needs "
+                          "root or CAP_SYS_NICE (or run without --rt-priority)") from None
+    done.append(f"SCHED_FIFO priority {priority}")
+    libc = ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6", use_errno=True)
+    if libc.mlockall(MCL_CURRENT | MCL_FUTURE) == 0:
+        done.append("memory locked")
+    else:
+        done.append(f"memory not locked ({os.strerror(ctypes.get_errno())})")
+    gc.disable()
+    done.append("cyclic GC off")
+    return done
+
+
+def is_realtime() -> bool:
+    try:
+        return os.sched_getscheduler(0) in (os.SCHED_FIFO, os.SCHED_RR)
+    except (OSError, AttributeError):
+        return False
