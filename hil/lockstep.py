@@ -18,10 +18,12 @@ from __future__ import annotations
 import contextlib
 import time
 import uuid
+from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Literal
 
+import can
 import numpy as np
 
 from lvvactl.controller import cascade
@@ -57,9 +59,13 @@ def private_channel(settings: BusSettings) -> BusSettings:
 
 def run_over_bus(sc: Scenario, bus: str | BusSettings = "virtual", record: Path | None = None,
                  record_every: int | None = None, log: Path | None = None,
-                 sequencer_bus: Literal["shared", "own"] = "shared") -> BusRun:
+                 sequencer_bus: Literal["shared", "own"] = "shared",
+                 inject: Callable[[int], Iterable[can.Message]] | None = None) -> BusRun:
     """Lockstep run of a whole scenario over one bus, all nodes in this process; with `log`,
-    the sequencer plays the LEG triggers of that python-can log instead of the scenario's."""
+    the sequencer plays the LEG triggers of that python-can log instead of the scenario's.
+    `inject(tick)`: frames a third party sends on the bus at each tick, after the feedback
+    (a test of what the nodes do with forged, replayed or malformed frames). A frame that
+    would make the run diverge from the in-process loop ends it with a FaultError instead."""
     settings = private_channel(bus if isinstance(bus, BusSettings) else BusSettings.parse(bus))
     setups = assemble.setups_for(sc)
     tb = setups[0].timebase
@@ -86,6 +92,7 @@ def run_over_bus(sc: Scenario, bus: str | BusSettings = "virtual", record: Path 
         if record is not None:
             recorder = buses.enter_context(Recorder(buses.enter_context(open_bus(settings)),
                                                     record, clock=lambda: plant.tick * dt))
+        stranger = buses.enter_context(open_bus(settings)) if inject is not None else None
         plant.warm_up()  # load the compiled code before the clock starts
         ctrl.warm_up()
         t0 = time.perf_counter()
@@ -93,6 +100,9 @@ def run_over_bus(sc: Scenario, bus: str | BusSettings = "virtual", record: Path 
         ctrl.poll()
         for k in range(n_ticks):
             plant.publish()
+            if stranger is not None:
+                for msg in inject(k):
+                    stranger.send(msg)
             if k % SEQUENCER_POLL_TICKS == 0:
                 seq.poll()
             ctrl.poll()

@@ -192,7 +192,7 @@ class ControllerNode:
             return None
         return d
 
-    def _due(self, v: ValveController, seq: int, what: str) -> int:
+    def _due(self, v: ValveController, seq: int, what: str, fid: int) -> int:
         """The tick a trigger or controlword takes effect at. Lockstep: the one its seq names,
         within the next 128; one that comes after it cannot land where the in-process loop
         puts it: `ConflictError`. Real time: on arrival (the next tick), but not before the
@@ -202,9 +202,9 @@ class ControllerNode:
         due, late = v.due_tick(seq)
         if self.lockstep:
             if late:
-                raise ConflictError(f"valve {v.node}: a {what} for tick ≡ {seq} (mod 256) "
-                                    f"arrived at tick {v.tick}, after it: sent late, or by "
-                                    "another sender")
+                raise ConflictError(f"valve {v.node}: a {what} on 0x{fid:03X} for tick ≡ {seq} "
+                                    f"(mod 256) arrived at tick {v.tick}, after it: sent "
+                                    "late, or by another sender")
             return due
         nxt = v.tick + 1
         if due - nxt <= RT_HOLD_TICKS and not late:
@@ -217,7 +217,7 @@ class ControllerNode:
         if d is None:
             return
         s = d.signals
-        due = self._due(v, s["seq"], "trigger")
+        due = self._due(v, s["seq"], "trigger", msg.arbitration_id)
         action = int(s["action"])  # the protocol's numbers are the cascade's
         self._queue(v, (due, action, s["lift"], s["rise_time"], s["hold"]))
 
@@ -226,8 +226,8 @@ class ControllerNode:
         if d is None:
             return
         if d.signals["fault_reset"]:
-            self._queue(v, (self._due(v, d.signals["seq"], "fault reset"), RESET_ACTION, 0.0,
-                            0.0, 0.0))
+            due = self._due(v, d.signals["seq"], "fault reset", msg.arbitration_id)
+            self._queue(v, (due, RESET_ACTION, 0.0, 0.0, 0.0))
         else:
             self.counters.accepted += 1
 
