@@ -174,9 +174,9 @@ def _lockstep_tick(node: PlantNode, producer: nmt.Producer, peer_timeout_s: floa
         if now - start > peer_timeout_s:
             names = ", ".join(node.watch.name(frames.controller_node_id(n))
                               for n in node.waiting_for())
-            raise PeerSilent(f"tick {node.tick}: no command from the {names} for "
-                             f"{now - start:.1f} s (peer timeout {peer_timeout_s:g} s): "
-                             "lockstep cannot go on")
+            raise PeerSilent(f"tick {node.tick}: {names} silent for {now - start:.1f} s, no "
+                             f"command (peer timeout {peer_timeout_s:g} s): lockstep cannot "
+                             "go on")
         if now >= next_watch:
             _check_peers(node.watch, now)
             next_watch = now + WATCH_EVERY_S

@@ -193,6 +193,8 @@ class SequencerNode:
         self._seq.reset()
         self.tick = -1
         self._rejoin = self._restart = True
+        for node in self.in_fault:  # reset at the next status: the old ticks mean nothing now
+            self.in_fault[node] = -(10**9)
 
     def _on_clock(self, msg: can.Message) -> int:
         c = self.counters

@@ -1,0 +1,149 @@
+"""Nodes as processes on udp_multicast: a silent peer ends a lockstep run everywhere, and in
+real time a restarted controller, sequencer or plant rejoins the running LEG.
+
+These need IPv4 multicast on lo (`tools/netns-run.sh`, as `.ci/run` does); under CI=true a
+missing route fails instead of skipping."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from lvvactl.hil.bus import multicast_on_loopback
+from lvvactl.hil.trace import load_traces
+
+GROUP = "239.74.163.2"
+BUS = f"udp_multicast:{GROUP}"
+SCENARIO = "exhaust-1khz"  # one exhaust valve at 1 kHz, opening at 10 ms of each 100 ms
+
+
+@pytest.fixture(autouse=True)
+def _multicast():
+    if not multicast_on_loopback(GROUP):
+        reason = "multicast does not route via lo: run under tools/netns-run.sh"
+        if os.environ.get("CI"):
+            pytest.fail(f"CI: {reason}")
+        pytest.skip(reason)
+
+
+def _rt() -> list[str]:
+    """SCHED_FIFO where this machine grants it (root): the real-time figures need it."""
+    try:
+        done = subprocess.run(["chrt", "-f", "1", "true"], capture_output=True)
+    except OSError:
+        return []
+    return ["--rt-priority", "50"] if done.returncode == 0 else []
+
+
+class Node:
+    def __init__(self, name: str, args: list[str], cwd: Path) -> None:
+        self.name = name
+        self.out = cwd / f"{name}.json"
+        self.err = cwd / f"{name}.err"
+        self.p = subprocess.Popen([sys.executable, "-m", "lvvactl.cli", *args, "--bus", BUS,
+                                   "--scenario", SCENARIO, "--json"], cwd=cwd,
+                                  stdout=self.out.open("w"), stderr=self.err.open("w"))
+
+    def wait_for(self, text: str, seconds: float = 60.0) -> None:
+        t_end = time.monotonic() + seconds
+        while text not in self.err.read_text():
+            assert self.p.poll() is None, f"{self.name} ended: {self.err.read_text()}"
+            assert time.monotonic() < t_end, f"no '{text}' from {self.name} in {seconds} s"
+            time.sleep(0.05)
+
+    def kill(self) -> None:
+        self.p.send_signal(signal.SIGKILL)
+        self.p.wait()
+
+    def result(self, timeout: float = 60.0) -> tuple[int, dict, str]:
+        code = self.p.wait(timeout)
+        text = self.out.read_text()
+        return code, json.loads(text) if text.strip() else {}, self.err.read_text()
+
+
+def _openings_at(trace: Path) -> np.ndarray:
+    tr = load_traces(trace)["exhaust"]
+    x, t = tr["x"], tr["t"]
+    return t[1:][(x[1:] > 1e-3) & (x[:-1] <= 1e-3)]
+
+
+@pytest.mark.parametrize("victim", ["plant", "controller", "sequencer"])
+def test_lockstep_a_silent_peer_ends_every_node_naming_it(tmp_path, victim):
+    ctrl = Node("controller", ["controller"], tmp_path)
+    seq = Node("sequencer", ["sequence", "--repeat"], tmp_path)
+    plant = Node("plant", ["plant", "--duration", "600", "--trace", "t.npz",
+                           "--record-every", "15"], tmp_path)
+    nodes = {"plant": plant, "controller": ctrl, "sequencer": seq}
+    plant.wait_for("running")
+    time.sleep(0.5)
+    nodes.pop(victim).kill()
+    t_kill = time.monotonic()
+    names = {"plant": "plant (drive 2)", "controller": "controller of valve 2",
+             "sequencer": "sequencer"}
+    for node in nodes.values():
+        code, report, err = node.result(timeout=30)
+        assert code == 1, err
+        last = err.strip().splitlines()[-1]
+        assert names[victim] in last and "silent for" in last, last
+        assert "error" in report  # the report is written, with the error
+    assert time.monotonic() - t_kill < 1.0 + 3.0  # the 1 s default, and the exits
+    if victim != "plant":
+        assert (tmp_path / "t.npz").exists()  # the plant's trace, up to the error
+        assert len(_openings_at(tmp_path / "t.npz")) >= 1
+
+
+def test_realtime_a_restarted_controller_and_sequencer_rejoin(tmp_path):
+    rt = ["--realtime", *_rt()]
+    ctrl = Node("ctrl1", ["controller", *rt], tmp_path)
+    seq = Node("seq1", ["sequence", "--repeat", *rt], tmp_path)
+    plant = Node("plant", ["plant", *rt, "--duration", "8", "--trace", "t.npz",
+                           "--record-every", "15"], tmp_path)
+    plant.wait_for("running")
+    time.sleep(1.5)
+    ctrl.kill()  # the drive times out and disables itself
+    ctrl = Node("ctrl2", ["controller", *rt], tmp_path)
+    time.sleep(2.5)
+    seq.kill()
+    seq = Node("seq2", ["sequence", "--repeat", *rt], tmp_path)
+    code, report, err = plant.result()
+    assert code == 0, err
+    c_code, c_report, c_err = ctrl.result()
+    s_code, s_report, _ = seq.result()
+    assert c_code == 0 == s_code, c_err
+    opened = _openings_at(tmp_path / "t.npz")
+    run_s = report["simulated_s"]
+    # the LEG came back after each restart: the last second has its ten openings, on phase
+    assert np.sum(opened > run_s - 1.0) >= 9
+    phase = np.round((opened % 0.1) * 1e3)
+    assert np.all((phase >= 10) & (phase <= 25)), phase  # 10 ms + rise, each cycle
+    assert c_report["resets"]["2"] >= 1  # the new controller found the drive off: reset
+    assert c_report["modes"]["2"] == "SEATED"
+    assert s_report["skipped"] > 0  # the new sequencer took the sequence up, not from tick 0
+
+
+def test_realtime_a_restarted_plant_rejoins(tmp_path):
+    rt = ["--realtime", *_rt()]
+    ctrl = Node("ctrl", ["controller", *rt], tmp_path)
+    seq = Node("seq", ["sequence", "--repeat", *rt], tmp_path)
+    first = Node("plant1", ["plant", *rt, "--duration", "60"], tmp_path)
+    first.wait_for("running")
+    time.sleep(1.0)
+    first.kill()  # mid-run: no STOPPED, the others keep going
+    second = Node("plant2", ["plant", *rt, "--duration", "3", "--trace", "t.npz",
+                             "--record-every", "15"], tmp_path)
+    code, report, err = second.result()
+    assert code == 0, err
+    (c_code, c_report, _), (s_code, s_report, _) = ctrl.result(), seq.result()
+    assert c_code == 0 == s_code
+    assert c_report["peer_restarts"] == 1 and s_report["peer_restarts"] == 1
+    causes = {c for f in s_report["faults"] for c in f["causes"]}
+    assert "feedback_lost" in causes and s_report["recoveries"] >= 1
+    assert len(_openings_at(tmp_path / "t.npz")) >= 27  # of 30 cycles: the LEG is back
