@@ -40,6 +40,13 @@ def add_bus_args(p: argparse.ArgumentParser, scenario: bool = True) -> None:
                    help="real time: run under SCHED_FIFO at priority N with memory locked "
                    "(root or CAP_SYS_NICE); the loops then sleep instead of spinning")
     p.add_argument("--json", action="store_true", help="print the summary as JSON")
+    add_check_arg(p)
+
+
+def add_check_arg(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--check", action="store_true",
+                   help="check every flag, file and the scenario, then exit (0) without "
+                   "opening the bus or running")
 
 
 def say(msg: str) -> None:
@@ -57,10 +64,12 @@ def emit(summary: dict, as_json: bool) -> None:
 def run_node(args: argparse.Namespace, command: str,
              build: Callable[[Any, Any, list], Any],
              loop: Callable[[Any, Any, list], Any],
-             summary: Callable[[Any, Any], dict]) -> int:
-    """The life of one bus node: scenario and valve setups (their notes said), signals
-    caught, the bus opened as a context manager, `build(bus, scenario, setups)` the node,
-    `loop(node, stop, setups)` until done (a `NodeRun`), then `summary(node, run)` printed.
+             summary: Callable[[Any, Any], dict],
+             check: Callable[[Any, list], None] | None = None) -> int:
+    """The life of one bus node: scenario and valve setups (their notes said), `check(sc,
+    setups)` (what the flags ask of them), signals caught, the bus opened as a context
+    manager, `build(bus, scenario, setups)` the node, `loop(node, stop, setups)` until done
+    (a `NodeRun`), then `summary(node, run)` printed. With --check it stops before the bus.
     A run that ended on an error still prints its summary (and writes what it has), then
     says the error in one line and exits 1."""
     from lvvactl.hil import assemble
@@ -70,6 +79,12 @@ def run_node(args: argparse.Namespace, command: str,
 
     sc = load_scenario(args.scenario)
     setups = assemble.setups_for(sc)
+    if check is not None:
+        check(sc, setups)
+    if args.check:
+        say(f"lvvactl {command}: {sc.name} on {args.bus}: every flag checked; not run "
+            "(--check)")
+        return 0
     for s in setups:
         for note in s.notes:
             say(f"lvvactl {command}: note: {note}")

@@ -39,10 +39,7 @@ def run(args: argparse.Namespace) -> int:
     from lvvactl.plant import model
     from lvvactl.protocol import frames, nmt
 
-    def build(bus, sc, setups):  # noqa: ANN001, ANN202
-        _, warning = assemble.budget_warning(setups)
-        if warning:
-            say(f"lvvactl plant: warning: {warning}")
+    def check(sc, setups) -> None:  # noqa: ANN001
         tb = setups[0].timebase
         n_ticks = tb.ticks(args.duration or sc.duration_s)
         if n_ticks < 1:
@@ -56,6 +53,12 @@ def run(args: argparse.Namespace) -> int:
                 raise ConfigError("--trace", f"the trace would take {size / 2**30:.1f} GiB "
                                   f"(limit {MAX_TRACE_BYTES / 2**30:g}); give "
                                   f"--record-every {need} or more, or a shorter --duration")
+
+    def build(bus, sc, setups):  # noqa: ANN001, ANN202
+        _, warning = assemble.budget_warning(setups)
+        if warning:
+            say(f"lvvactl plant: warning: {warning}")
+        n_ticks = setups[0].timebase.ticks(args.duration or sc.duration_s)
         node = assemble.plant_node(bus, setups, n_ticks, args.record_every if args.trace else 0,
                                    lockstep=not args.realtime,
                                    command_timeout_s=args.command_timeout)
@@ -95,7 +98,7 @@ def run(args: argparse.Namespace) -> int:
             out["trace"] = str(save_traces(traces, args.trace))
         return out
 
-    return run_node(args, "plant", build, loop, summary)
+    return run_node(args, "plant", build, loop, summary, check)
 
 
 def _rss_mb() -> float:

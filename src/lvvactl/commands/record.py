@@ -6,7 +6,7 @@ import argparse
 from pathlib import Path
 
 from lvvactl.commands.checks import seconds
-from lvvactl.commands.common import BUS_HELP, bus_settings, emit, say
+from lvvactl.commands.common import BUS_HELP, add_check_arg, bus_settings, emit, say
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -21,6 +21,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--duration", type=seconds(), default=None, metavar="S",
                    help="stop after this many seconds")
     p.add_argument("--json", action="store_true")
+    add_check_arg(p)
     p.set_defaults(func=run)
 
 
@@ -29,6 +30,9 @@ def run(args: argparse.Namespace) -> int:
     from lvvactl.hil.recorder import Recorder, check_log_path
 
     check_log_path(args.log, write=True)  # before the bus: nothing opened for a bad path
+    if args.check:
+        say(f"lvvactl record: {args.bus} -> {args.log}: every flag checked; not run (--check)")
+        return 0
     with open_bus(args.bus) as bus, Recorder(bus, args.log) as rec:
         rec.install_signal_handlers()
         say(f"lvvactl record: {args.bus} -> {args.log} (Ctrl-C to stop)")

@@ -8,7 +8,7 @@ import time
 from pathlib import Path
 
 from lvvactl.commands.checks import positive
-from lvvactl.commands.common import bus_settings
+from lvvactl.commands.common import add_check_arg, bus_settings
 from lvvactl.errors import ConfigError
 
 
@@ -40,6 +40,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--log", type=Path, default=None,
                    help="replay the LEG triggers of a recorded python-can log (at the ticks "
                    "they took effect) instead of the scenario's sequence")
+    add_check_arg(p)
     p.set_defaults(func=run)
 
 
@@ -66,15 +67,34 @@ def run(args: argparse.Namespace) -> int:
         check_log_path(args.record, write=True)
     if args.log is not None:
         sc = _replay(sc, args.log)
+    if args.step is not None:
+        if over_bus:
+            raise ConfigError("--step", "goes with --loop inprocess (a bus run uses the plant "
+                              "files' step)")
+        from lvvactl.hil.setup import setup_valve
+
+        for v in sc.valves:  # the step must divide each valve's current-loop period
+            setup_valve(v, sc.path, args.step)
+    else:
+        from lvvactl.hil import assemble
+
+        assemble.setups_for(sc)
+    try:  # the output folder now, not after the run
+        out.mkdir(parents=True, exist_ok=True)
+        probe = out / ".lvvactl-write-test"
+        probe.touch()
+        probe.unlink()
+    except OSError as exc:
+        raise ConfigError(f"--out {out}", f"cannot write there ({exc.strerror or exc})") from None
+    if args.check:
+        _say(f"lvvactl run: {sc.name}: every flag checked; not run (--check)")
+        return 0
     where = f"over the {args.bus} bus in lockstep" if over_bus else "in the compiled loop"
     _say(f"lvvactl run: {sc.name}: {len(sc.valves)} valve(s), {sc.duration_s:g} s simulated "
          f"{where} (the first run compiles the emulator, ~20 s; later runs load it from cache)")
     extra: dict = {}
     t0 = time.perf_counter()
     if over_bus:
-        if args.step is not None:
-            raise ConfigError("--step", "goes with --loop inprocess (a bus run uses the plant "
-                              "files' step)")
         traces, extra = _run_over_bus(sc, args.bus, args.record)
     else:
         traces = run_scenario(sc, args.step)

@@ -33,6 +33,10 @@ def run(args: argparse.Namespace) -> int:
     if args.log is not None and args.repeat:
         raise ConfigError("--repeat", "goes with a scenario's sequence, not with --log")
 
+    def check(sc, setups) -> None:  # noqa: ANN001
+        if args.log is not None:  # the log readable, its triggers the scenario's valves'
+            assemble.scenario_triggers(sc, setups, args.log)
+
     def build(bus, sc, setups):  # noqa: ANN001, ANN202
         node = assemble.sequencer_node(bus, sc, setups, not args.realtime, args.log,
                                        repeat=args.repeat)
@@ -50,4 +54,4 @@ def run(args: argparse.Namespace) -> int:
     def summary(node, _run) -> dict:  # noqa: ANN001
         return node.report()
 
-    return run_node(args, "sequence", build, loop, summary)
+    return run_node(args, "sequence", build, loop, summary, check)
