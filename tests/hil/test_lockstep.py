@@ -119,3 +119,32 @@ def test_a_recorded_trigger_log_replays_at_its_ticks(leg, tmp_path, stamps):
     assert [t.tick for t in replayed] == [t.tick for t in original]
     assert replayed[0].tick == round(0.010 / dt)  # the first opening keeps its phase (10 ms)
     assert _equal(run_scenario(leg), run_over_bus(leg, log=log).traces)
+
+
+def test_replaying_a_lockstep_recording_reproduces_the_run_to_the_tick(leg, tmp_path):
+    """A recording of the whole bus (feedback included: the ticks are in it) replays each
+    trigger at its tick, in process and in lockstep alike, and both equal the recorded run;
+    `lvvactl run --log` does the same from the command line."""
+    import json
+
+    from lvvactl import cli
+    from lvvactl.hil import assemble
+    from lvvactl.hil.replay import replay_scenario, triggers_from_log
+    from lvvactl.hil.sequencer import triggers_from_scenario
+
+    log = tmp_path / "bus.blf"
+    recorded = run_over_bus(leg, record=log)
+    dt = assemble.control_dt(assemble.setups_for(leg))
+    replayed = triggers_from_log(log, dt)
+    assert [(t.tick, t.node) for t in replayed] == \
+        [(t.tick, t.node) for t in triggers_from_scenario(leg, dt)]
+    rsc = replay_scenario(leg, replayed, dt)
+    assert _equal(recorded.traces, run_scenario(rsc))
+    assert _equal(recorded.traces, run_over_bus(rsc).traces)
+    for loop in ("inprocess", "bus"):
+        out = tmp_path / loop
+        code = cli.main(["run", "--loop", loop, "--log", str(log), "--quick", "--no-figure",
+                         "--out", str(out)])
+        assert code == 0
+        assert _equal(recorded.traces, load_traces(out / "trace.npz"))
+        assert json.loads((out / "report.json").read_text())["valves"]  # the bench ran on it
