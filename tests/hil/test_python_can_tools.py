@@ -1,11 +1,21 @@
-"""Interop with python-can's own tools across processes on udp_multicast, and interruption.
+"""Real time across processes on udp_multicast, with python-can's own tools: the valve opens
+every 100 ms for the whole run and the real-time report holds; python-can's logger records
+it, its player replays the triggers, and `lvvactl sequence --log` replays the recording at
+its ticks. The recorder survives SIGINT with every frame, whatever ids it saw.
 
-These need IPv4 multicast on lo: `.ci/run` runs the suite inside tools/netns-run.sh."""
+The strict form (issue 14): the shipped exhaust-1khz gains as they are (2 mm following-error
+limit, 10 ms feedback timeout, 16 ms rise), no fault latched, peaks equal within 1 %.
+Real time needs the real-time scheduler on a shared 2-core machine (hil/realtime.py); where
+it is refused the test skips, and under CI=true fails. These need IPv4 multicast on lo:
+`.ci/run` runs the suite inside tools/netns-run.sh.
+"""
 
 from __future__ import annotations
 
+import json
 import os
 import signal
+import socket
 import subprocess
 import sys
 import time
@@ -22,9 +32,38 @@ from lvvactl.protocol import frames
 
 GROUP = "239.74.163.2"
 BUS = f"udp_multicast:{GROUP}"
-pytestmark = pytest.mark.skipif(not multicast_on_loopback(GROUP),
-                                reason="multicast does not route via lo: run under "
-                                "tools/netns-run.sh")
+SCENARIO = "exhaust-1khz"
+LIFT_M = 0.00624
+RUN_S = 1.5  # fifteen cycles at 10 Hz, the valve moving in every one
+# The real-time report's bounds (issue 9: on a quiet machine ≤ 0.5 % missed; the late
+# commands, each replaced by the last as a drive does, stay under 1 % here under SCHED_FIFO
+# with the rest of the suite's processes around).
+MISSED_PCT_MAX = 0.5
+LATE_PCT_MAX = 1.0
+
+
+def _premise(ok: bool, reason: str) -> None:
+    if not ok:
+        if os.environ.get("CI"):
+            pytest.fail(f"CI: {reason}")
+        pytest.skip(reason)
+
+
+@pytest.fixture(scope="module", autouse=True)
+def _multicast():
+    _premise(multicast_on_loopback(GROUP),
+             "multicast does not route via lo: run under tools/netns-run.sh")
+
+
+@pytest.fixture(scope="module")
+def rt() -> list[str]:
+    try:
+        ok = subprocess.run(["chrt", "-f", "1", "true"], capture_output=True).returncode == 0
+    except OSError:
+        ok = False
+    _premise(ok, "SCHED_FIFO refused here (needs root or CAP_SYS_NICE): real time on a "
+             "shared machine does not hold without it")
+    return ["--realtime", "--rt-priority", "50"]
 
 
 def _lvvactl(*args: str, cwd: Path) -> subprocess.Popen:
@@ -38,11 +77,6 @@ def _can_tool(tool: str, *args: str, cwd: Path) -> subprocess.Popen:
                             stderr=subprocess.PIPE, text=True)
 
 
-def _wait_started(p: subprocess.Popen, seconds: float = 3.0) -> None:
-    time.sleep(seconds)
-    assert p.poll() is None, p.stderr.read() if p.stderr else ""
-
-
 def _wait_for_line(p: subprocess.Popen, text: str, seconds: float = 60.0) -> None:
     """Read the process's stderr until a line with `text` (it says when it starts running)."""
     t_end = time.monotonic() + seconds
@@ -54,104 +88,129 @@ def _wait_for_line(p: subprocess.Popen, text: str, seconds: float = 60.0) -> Non
     raise AssertionError(f"no '{text}' within {seconds} s")
 
 
-def _durations(tr, lift: float) -> list[float]:
-    """How long each opening stays above half its lift [s]."""
-    above = tr["x"] > 0.5 * lift
-    edges = np.flatnonzero(np.diff(above.astype(int)))
-    t = tr["t"]
-    return [float(t[b] - t[a]) for a, b in zip(edges[::2], edges[1::2], strict=False)]
-
-
-def _openings(x: np.ndarray, lift: float) -> int:
-    above = x > 0.5 * lift
-    return int(np.count_nonzero(above[1:] & ~above[:-1]))
-
-
-def _gentle_scenario(tmp_path: Path) -> Path:
-    """exhaust-1khz with a 30 ms rise and relaxed fault limits: a Python controller on a shared
-    2-core machine is late now and then, and here that should show as a deviation, not latch a
-    fault that stops the valve (the faults are tested in test_bus_faults.py); this test is
-    about replay through python-can's tools."""
-    import yaml
-
-    from lvvactl.controller.gains import gains_file
-    from lvvactl.hil.scenario import scenario_file
-
-    gains = yaml.safe_load(gains_file("exhaust-1khz").read_text())
-    gains.update(following_error_limit_m=0.006, feedback_timeout_s=0.05)
-    (tmp_path / "gains.yaml").write_text(yaml.safe_dump(gains))
-    data = yaml.safe_load(scenario_file("exhaust-1khz").read_text())
-    data["valves"][0]["gains"] = str(tmp_path / "gains.yaml")
-    data["sequence"]["events"][0].update(rise_time_s=0.03, hold_s=0.01)
-    path = tmp_path / "gentle.yaml"
-    path.write_text(yaml.safe_dump(data))
-    return path
-
-
-def _realtime_run(tmp_path: Path, name: str, sequencer: bool) -> dict:
-    args = ["--bus", BUS, "--realtime", "--scenario", str(_gentle_scenario(tmp_path)), "--json"]
+def _run(tmp_path: Path, name: str, rt: list[str], duration: float,
+         sequencer: list[str] | None, started=None) -> dict:
+    """One real-time run: controller, (sequencer), plant with its trace; their reports."""
+    args = ["--bus", BUS, "--scenario", SCENARIO, *rt, "--json"]
     ctrl = _lvvactl("controller", *args, cwd=tmp_path)
-    seq = _lvvactl("sequence", *args, cwd=tmp_path) if sequencer else None
-    plant_args = ["plant", *args, "--duration", "0.6" if sequencer else "3.0",
-                  "--trace", f"{name}.npz", "--record-every", "5"]
-    if not sequencer:
-        plant_args.append("--no-sequencer")
-    return {"plant": _lvvactl(*plant_args, cwd=tmp_path), "others": [p for p in (ctrl, seq) if p]}
+    seq = _lvvactl("sequence", *args, *sequencer, cwd=tmp_path) if sequencer is not None \
+        else None
+    plant = _lvvactl("plant", *args, "--duration", str(duration), "--trace", f"{name}.npz",
+                     "--record-every", "3", *([] if seq else ["--no-sequencer"]), cwd=tmp_path)
+    if started is not None:
+        _wait_for_line(plant, "running")
+        started()
+    out, err = plant.communicate(timeout=120)
+    assert plant.returncode == 0, err
+    reports = {"plant": json.loads(out)}
+    for key, p in (("controller", ctrl), ("sequencer", seq)):
+        if p is not None:
+            o, e = p.communicate(timeout=30)
+            assert p.returncode == 0, e
+            reports[key] = json.loads(o)
+    reports["trace"] = load_traces(tmp_path / f"{name}.npz")["exhaust"]
+    return reports
 
 
-def test_can_logger_records_the_emulator_and_can_player_replays_its_triggers(tmp_path):
-    # 1. a real-time run with the sequencer, recorded by python-can's own logger
-    logger = _can_tool("logger", "-f", "bus.log", cwd=tmp_path)
-    _wait_started(logger, 2.0)
-    run = _realtime_run(tmp_path, "first", sequencer=True)
-    out, err = run["plant"].communicate(timeout=120)
-    assert run["plant"].returncode == 0, err
-    notes = [out] + [p.communicate(timeout=30)[0] for p in run["others"]]
-    os.kill(logger.pid, signal.SIGINT)
+def _openings(tr) -> np.ndarray:
+    """Times the valve rises through half its lift."""
+    x, t = tr["x"], tr["t"]
+    return t[1:][(x[1:] > 0.5 * LIFT_M) & (x[:-1] <= 0.5 * LIFT_M)]
+
+
+def _peaks(tr) -> list[float]:
+    x, t = tr["x"], tr["t"]
+    return [float(x[(t >= a) & (t < a + 0.05)].max()) for a in _openings(tr)]
+
+
+def _assert_realtime_held(rep: dict, cycles: int | None) -> None:
+    rt_report = rep["plant"]["realtime"]
+    assert rt_report["missed_pct"] <= MISSED_PCT_MAX, rt_report
+    assert rt_report["late_pct"] <= LATE_PCT_MAX, rt_report
+    assert rep["plant"]["counters"]["lost"] == 0 == rep["controller"]["counters"]["lost"]
+    assert rep["controller"]["faults"] == {"2": 0}, rep["controller"]  # no fault latched
+    if cycles is not None:
+        assert len(_openings(rep["trace"])) == cycles  # the valve moved every cycle
+
+
+@pytest.fixture(scope="module")
+def first(tmp_path_factory, rt) -> tuple[dict, Path]:
+    """A real-time run of the LEG, recorded by python-can's own logger."""
+    d = tmp_path_factory.mktemp("rt")
+    logger = _can_tool("logger", "-f", "bus.log", cwd=d)
+    time.sleep(2.0)
+    assert logger.poll() is None, logger.stderr.read()
+    rep = _run(d, "first", rt, RUN_S, ["--repeat"])
+    logger.send_signal(signal.SIGINT)
     logger.wait(timeout=30)
-    log = DecodedLog(tmp_path / "bus.log")
+    return rep, d
+
+
+def test_realtime_holds_with_the_valve_moving_the_whole_run(first):
+    rep, _ = first
+    _assert_realtime_held(rep, round(RUN_S / 0.1))
+    assert rep["sequencer"]["faults_seen"] == 0
+    for peak in _peaks(rep["trace"]):  # the strict gains track the lift
+        assert peak == pytest.approx(LIFT_M, rel=0.02)
+
+
+def test_can_logger_records_the_emulator_and_can_player_replays_its_triggers(first, rt):
+    rep, d = first
+    log = DecodedLog(d / "bus.log")
     decoded = list(log)
-    assert log.undecodable == 0 and len(decoded) > 1000
-    kinds = {d.kind for _, d in decoded}
+    assert log.undecodable == 0 and len(decoded) > 2000
+    kinds = {x.kind for _, x in decoded}
     assert {frames.FrameKind.FEEDBACK, frames.FrameKind.COMMAND,
-            frames.FrameKind.TRIGGER} <= kinds
-    # 2. keep only the trigger sequence, as a log of its own
-    with can.Logger(tmp_path / "triggers.log") as w:
-        for msg, d in decoded:
-            if d.kind is frames.FrameKind.TRIGGER:
+            frames.FrameKind.TRIGGER, frames.FrameKind.STATUS} <= kinds
+    with can.Logger(d / "triggers.log") as w:  # the trigger sequence alone
+        for msg, x in decoded:
+            if x.kind is frames.FrameKind.TRIGGER:
                 w.on_message_received(msg)
-    # 3. a second run without the sequencer; python-can's player plays the triggers
-    run2 = _realtime_run(tmp_path, "second", sequencer=False)
-    _wait_for_line(run2["plant"], "running")
-    player = _can_tool("player", "triggers.log", cwd=tmp_path)
-    player.wait(timeout=60)
-    out2, err2 = run2["plant"].communicate(timeout=120)
-    assert run2["plant"].returncode == 0, err2
-    notes += [out2] + [p.communicate(timeout=30)[0] for p in run2["others"]]
-    first, second = load_traces(tmp_path / "first.npz"), load_traces(tmp_path / "second.npz")
-    lift = 0.00624
-    ta, tb = first["exhaust"], second["exhaust"]
-    assert _openings(ta["x"], lift) == _openings(tb["x"], lift) == 3, "\n".join(notes)
-    # real time on a shared 2-core machine: the 0.5-1.5 % of commands that come late (the last
-    # one is reused, as a drive does) add up to ≈ 13 % overshoot; the stop is at 9.5 mm
-    for tr in (ta, tb):
-        assert 0.98 * lift < tr["x"].max() < 1.15 * lift
-    assert _durations(tb, lift) == pytest.approx(_durations(ta, lift), abs=2e-3)
+    player = []
+    second = _run(d, "second", rt, RUN_S + 1.5, None,
+                  started=lambda: player.append(_can_tool("player", "triggers.log", cwd=d)))
+    player[0].wait(timeout=60)
+    _assert_realtime_held(second, None)
+    a, b = _peaks(rep["trace"]), _peaks(second["trace"])
+    assert len(a) == len(b) == round(RUN_S / 0.1)
+    assert b == pytest.approx(a, rel=0.01)  # the same openings, peak for peak
 
 
-def test_lvvactl_record_survives_sigint_with_every_frame(tmp_path):
-    rec = _lvvactl("record", "out.blf", "--bus", BUS, cwd=tmp_path)
-    _wait_started(rec, 2.5)
-    bus = open_bus(BUS)
-    n = 500
-    for k in range(n):
-        bus.send(frames.encode_trigger(1, k % 256, frames.TriggerAction.OPEN, 0.005, 0.01,
-                                       0.01, k % 256))
-        time.sleep(0.0005)
+def test_a_realtime_recording_replays_at_its_ticks_within_the_latency(first, rt):
+    """`lvvactl sequence --log` plays the recording's triggers at the ticks they took effect
+    (read off the feedback around them): each opening lands where it did, within the
+    measured latency (a trigger late by a tick, at most two)."""
+    rep, d = first
+    replay = _run(d, "replay", rt, RUN_S, ["--log", "bus.log"])
+    _assert_realtime_held(replay, round(RUN_S / 0.1))
+    a, b = _openings(rep["trace"]), _openings(replay["trace"])
+    assert len(a) == len(b)
+    assert np.max(np.abs(b - a)) <= 2e-3, b - a  # 1 kHz: two ticks
+
+
+def test_lvvactl_record_survives_sigint_with_every_frame_and_its_summary(tmp_path):
+    """Issue 9: after Ctrl-C it exited 1 (ValueError) whenever an id occurred once."""
+    rec = _lvvactl("record", "out.blf", "--bus", BUS, "--json", cwd=tmp_path)
+    _wait_for_line(rec, "Ctrl-C")
     time.sleep(0.5)
-    bus.shutdown()
-    os.kill(rec.pid, signal.SIGINT)
-    rec.wait(timeout=30)
+    n = 500
+    with open_bus(BUS) as bus:
+        for k in range(n):
+            bus.send(frames.encode_trigger(1, k % 256, frames.TriggerAction.OPEN, 0.005, 0.01,
+                                           0.01, k % 256))
+            time.sleep(0.0005)
+        bus.send(frames.encode_heartbeat(0x20, frames.NmtState.OPERATIONAL))  # once
+        sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        sock.sendto(b"\x00 no frame", (GROUP, 43113))  # undecodable: counted, not recorded
+        sock.close()
+        time.sleep(0.5)
+    rec.send_signal(signal.SIGINT)
+    out, err = rec.communicate(timeout=30)
+    assert rec.returncode == 0, err
+    summary = json.loads(out)
+    assert summary["frames"] == n + 1 and summary["undecodable"] == 1
+    assert summary["frames_by_id"] == {"0x301": n, "0x720": 1}
+    assert summary["bus_load_1Mbit_pct"] > 0
     got = list(can.LogReader(tmp_path / "out.blf"))
-    assert len(got) == n
-    assert all(m.arbitration_id == 0x301 for m in got)
+    assert len(got) == n + 1
+    assert [m.arbitration_id for m in got] == [0x301] * n + [0x720]
