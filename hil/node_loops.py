@@ -134,9 +134,13 @@ def run_plant(node: PlantNode, n_ticks: int, dt: float, lockstep: bool, stop: St
     assert node.watch is not None
     node.watch.timeout_s = peer_timeout_s
     settle_heap()
-    rt = is_realtime()
-    spin = SPIN_RT_S if rt else SPIN_S
-    answer_spin = ANSWER_SPIN_RT_S if rt else dt  # without FIFO a sleep wakes too late
+    if is_realtime():
+        # under SCHED_FIFO a task that spins near 100 % is throttled by the kernel (50 ms of
+        # every second: "sched: RT throttling activated", seen at 3 kHz): spin less than half
+        # of each period, sleep the rest
+        spin, answer_spin = min(SPIN_RT_S, 0.15 * dt), min(ANSWER_SPIN_RT_S, 0.3 * dt)
+    else:  # the default scheduler wakes a sleeper milliseconds late: spin
+        spin, answer_spin = SPIN_S, dt
     t0 = time.perf_counter() + 0.01
     try:
         for k in range(n_ticks):

@@ -7,7 +7,8 @@
 # inside a private namespace (tools/netns-run.sh) and prints the plant's report: command
 # latency, missed deadlines, late/lost frames, stalls, faults and resets, openings against
 # cycles, start and end RSS, and the load average beside it. LVVA_RT=N runs the three under
-# SCHED_FIFO at priority N (--rt-priority; needs root or CAP_SYS_NICE). The last line is JSON.
+# SCHED_FIFO at priority N (--rt-priority; needs root or CAP_SYS_NICE). LVVA_HOG=N runs N
+# CPU-bound processes beside them for the whole run. The last line is JSON.
 set -eu
 here=$(cd "$(dirname "$0")" && pwd)
 seconds=${1:-60}
@@ -21,18 +22,22 @@ rt=""
 [ -n "${LVVA_RT:-}" ] && rt="--rt-priority $LVVA_RT"
 work=$(mktemp -d)
 load_before=$(cut -d' ' -f1-3 /proc/loadavg)
+hogs=${LVVA_HOG:-0}
 cat > "$work/run.sh" <<SH
 B=udp_multicast:239.74.163.2
 S=$scenario
+hog_pids=""; i=0
+while [ \$i -lt $hogs ]; do "$python" -c "while True: pass" & hog_pids="\$hog_pids \$!"; i=\$((i+1)); done
 "$python" -m lvvactl.cli controller --bus \$B --realtime --scenario \$S $spin $rt --json > ctrl.json 2>ctrl.err &
 "$python" -m lvvactl.cli sequence --bus \$B --realtime --scenario \$S --repeat $rt --json > seq.json 2>seq.err &
 "$python" -m lvvactl.cli plant --bus \$B --realtime --scenario \$S --duration $seconds $rt --json > plant.json 2>plant.err
+[ -n "\$hog_pids" ] && kill \$hog_pids
 wait
 SH
 cd "$work"
 "$here/netns-run.sh" sh run.sh || { tail -3 ./*.err >&2; exit 1; }
 load_after=$(cut -d' ' -f1-3 /proc/loadavg)
-"$python" - "$load_before" "$load_after" "$scenario" <<'PY'
+"$python" - "$load_before" "$load_after" "$scenario" "$hogs" "${LVVA_RT:-}" <<'PY'
 import json, sys
 p = json.load(open("plant.json")); c = json.load(open("ctrl.json")); s = json.load(open("seq.json"))
 rt = p["realtime"]; lat = rt["command_latency"]
@@ -40,7 +45,8 @@ hz = round(rt["ticks"] / p["simulated_s"]) if p["simulated_s"] else 0
 openings = sum(p["openings"].values())
 cycles = round(p["simulated_s"] / 0.1)
 print(f"{sys.argv[3]}: {p['simulated_s']:.0f} s at {hz} Hz, {rt['ticks']} ticks; "
-      f"load average {sys.argv[1]} before, {sys.argv[2]} after")
+      f"{'SCHED_FIFO ' + sys.argv[5] if sys.argv[5] else 'default scheduler'}, "
+      f"{sys.argv[4]} CPU hog(s); load average {sys.argv[1]} before, {sys.argv[2]} after")
 print(f"command latency: median {lat['median_s']*1e6:.0f} us, p99 {lat['p99_s']*1e6:.0f} us, "
       f"max {lat['max_s']*1e6:.0f} us (goal p99 <= 300 us)")
 print(f"missed deadlines {rt['missed_deadlines']} ({rt['missed_pct']:.3f} %, goal <= 0.5 %), "
@@ -52,6 +58,7 @@ print(f"openings {openings} of {cycles} cycles; triggers sent {s['sent']}; fault
       f"recoveries {s['recoveries']}; controller now {c['modes']} {c['fault_names']}")
 print(f"plant RSS {p['rss_start_MB']:.1f} MB at start, {p['rss_end_MB']:.1f} MB at end")
 print(json.dumps({"scenario": sys.argv[3], "seconds": p["simulated_s"], "rate_hz": hz,
+                  "rt_priority": sys.argv[5] or None, "cpu_hogs": int(sys.argv[4]),
                   "load_before": sys.argv[1], "load_after": sys.argv[2],
                   "latency_median_s": lat["median_s"], "latency_p99_s": lat["p99_s"],
                   "latency_max_s": lat["max_s"], "missed_pct": rt["missed_pct"],

@@ -84,7 +84,13 @@ fi
 
 # --- one run: results folder, payload, boot (one retry when no status comes back) ---------
 results=$(mktemp -d "${TMPDIR:-/tmp}/lvva-vcan.XXXXXX")
-trap 'rm -rf "$results"' EXIT
+# Stopped by a signal, take the VM down too (it runs under `timeout`, which passes a TERM on
+# to qemu): a VM left running would hold the 2 cores after its caller gave up.
+vm=""
+stop_vm() { if [ -n "$vm" ]; then kill -TERM "$vm" 2>/dev/null || true; wait "$vm" 2>/dev/null || true; vm=""; fi; }
+trap 'stop_vm; rm -rf "$results"' EXIT
+trap 'say "stopped: taking the VM down"; exit 143' TERM
+trap 'say "interrupted: taking the VM down"; exit 130' INT HUP
 cp "$here/vcan_qemu/payload.sh" "$results/payload.sh"
 quote() { printf "'%s'" "$(printf '%s' "$1" | sed "s/'/'\\\\''/g")"; }
 {
@@ -103,7 +109,10 @@ boot() {
         -device virtio-9p-pci,fsdev=r,mount_tag=hostroot \
         -fsdev local,id=e,path="$results",security_model=none \
         -device virtio-9p-pci,fsdev=e,mount_tag=results \
-        < /dev/null > "$results/console.log" 2>&1 || true
+        < /dev/null > "$results/console.log" 2>&1 &
+    vm=$!
+    wait "$vm" || true  # a trapped signal interrupts the wait; the EXIT trap stops the VM
+    vm=""
 }
 for attempt in 1 2; do
     t0=$(date +%s)
