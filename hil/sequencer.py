@@ -125,6 +125,7 @@ class SequencerNode:
         self.reset_every = max(1, round(reset_every_s / control_dt))
         self.in_fault: dict[int, int] = {}  # node -> tick of its last reset sent
         self.fault_events: list[FaultEvent] = []
+        self._fault_count: dict[int, int] = {}  # node -> its last fault counter seen
         self.faults_seen = 0
         self.resets_sent = 0
         self.recoveries = 0
@@ -230,21 +231,27 @@ class SequencerNode:
             self.skipped += 1
 
     def on_status(self, msg: can.Message) -> None:
-        """A controller's status: report a fault with its cause, reset it until it clears."""
+        """A controller's status: report each fault with its cause (its fault counter tells
+        one that came and went between two status frames), reset it until it clears."""
         d = frames.decode(msg)
         if isinstance(d, frames.Rejected):
             self.counters.reject(d.reason)
             return
         self.counters.accepted += 1
-        node, state = d.node, d.signals["state"]
-        if state != frames.ControllerState.FAULT:
+        node, state, count = d.node, d.signals["state"], d.signals["fault_count"]
+        fault = state == frames.ControllerState.FAULT
+        last = self._fault_count.get(node)
+        new = (count - last) % 16 if last is not None else int(fault)
+        self._fault_count[node] = count
+        self.faults_seen += new
+        for _ in range(new):
+            if len(self.fault_events) < FAULT_LOG_MAX:
+                self.fault_events.append(FaultEvent(self.tick, node, d.signals["fault_flags"]))
+        if not fault:
             if self.in_fault.pop(node, None) is not None:
                 self.recoveries += 1
             return
         if node not in self.in_fault:
-            self.faults_seen += 1
-            if len(self.fault_events) < FAULT_LOG_MAX:
-                self.fault_events.append(FaultEvent(self.tick, node, d.signals["fault_flags"]))
             self.in_fault[node] = self.tick - self.reset_every
         if self.tick >= 0 and self.tick - self.in_fault[node] >= self.reset_every:
             # like a trigger, the reset names its tick: it lands there in lockstep too

@@ -146,3 +146,108 @@ def test_realtime_a_restarted_plant_rejoins(tmp_path):
     causes = {c for f in s_report["faults"] for c in f["causes"]}
     assert "feedback_lost" in causes and s_report["recoveries"] >= 1
     assert len(_openings_at(tmp_path / "t.npz")) >= 27  # of 30 cycles: the LEG is back
+
+
+def _open_spans(trace: Path) -> np.ndarray:
+    """How long each opening keeps the valve above 1 mm [s]. A normal one: 16 ms rise, 24 ms
+    hold, 16 ms close; one a fault cuts short closes over fault_close_time_s (50 ms) from
+    wherever it was: well under the 100 ms cycle either way. A valve held open is not."""
+    tr = load_traces(trace)["exhaust"]
+    t, up = tr["t"], tr["x"] > 1e-3
+    edges = np.flatnonzero(np.diff(up.astype(int)))
+    if up[0]:
+        edges = np.r_[0, edges]
+    if up[-1]:
+        edges = np.r_[edges, len(t) - 1]
+    return t[edges[1::2]] - t[edges[0::2]]
+
+
+def _hog(cwd: Path) -> subprocess.Popen:
+    return subprocess.Popen([sys.executable, "-c", "while True: pass"], cwd=cwd)
+
+
+@pytest.mark.parametrize("sched", ["fifo", "default"])
+def test_realtime_beside_a_cpu_hog_faults_safely_reports_the_causes_and_comes_back(
+        tmp_path, sched):
+    """A CPU-bound process on the 2 cores beside the LEG. Under SCHED_FIFO (the real-time
+    setup) it takes no core from the loops: faults are rare, and any must close the valve
+    (never open longer than one cycle). Under the default scheduler the loops are starved for
+    tens of ms at a time and faults latch; wherever the controller runs it closes the valve
+    (while starved it can do nothing: the valve may then stay open past a cycle, see the
+    README). Either way every fault is reported by the sequencer with its cause, each is
+    reset, the LEG opens again, and the valve ends closed."""
+    rt = ["--realtime", *(_rt() if sched == "fifo" else [])]
+    if sched == "fifo" and len(rt) == 1:
+        pytest.skip("SCHED_FIFO refused here")
+    hog = _hog(tmp_path)
+    try:
+        ctrl = Node("ctrl", ["controller", *rt, *(["--spin"] if len(rt) == 1 else [])],
+                    tmp_path)
+        seq = Node("seq", ["sequence", "--repeat", *rt], tmp_path)
+        plant = Node("plant", ["plant", *rt, "--duration", "4", "--trace", "t.npz",
+                               "--record-every", "15"], tmp_path)
+        code, report, err = plant.result()
+    finally:
+        hog.kill()
+        hog.wait()
+    assert code == 0, err
+    (_, c_report, _), (_, s_report, _) = ctrl.result(), seq.result()
+    spans = _open_spans(tmp_path / "t.npz")
+    if sched == "fifo":
+        assert np.all(spans < 0.1), spans  # no valve held open into the next cycle
+        assert report["openings"]["exhaust"] >= 36  # of 40
+    tr = load_traces(tmp_path / "t.npz")["exhaust"]
+    assert tr["x"][-1] < 1e-3  # closed at the end
+    latched = c_report["faults_latched"]["2"]
+    assert s_report["faults_seen"] == latched  # every fault reported ...
+    assert all(f["causes"] for f in s_report["faults"])  # ... with its cause
+    in_fault = c_report["modes"]["2"] == "FAULT"
+    assert c_report["resets"]["2"] >= latched - in_fault  # ... and each one reset
+    assert report["openings"]["exhaust"] >= 5  # the LEG came back after each
+
+
+def test_realtime_under_a_0x000_flood_keeps_its_deadlines_or_faults_safely(tmp_path):
+    """Point 10: a node flooding the bus with CANopen NMT frames (0x000) as fast as it can,
+    under SCHED_FIFO like the LEG's nodes. Every frame is counted; the LEG keeps its
+    deadlines, or faults safely and comes back."""
+    rt = ["--realtime", *_rt()]
+    ctrl = Node("ctrl", ["controller", *rt], tmp_path)
+    seq = Node("seq", ["sequence", "--repeat", *rt], tmp_path)
+    plant = Node("plant", [*["plant", *rt], "--duration", "3", "--trace", "t.npz",
+                           "--record-every", "15"], tmp_path)
+    plant.wait_for("running")
+    flood = subprocess.Popen([sys.executable, "-c", FLOOD, BUS], cwd=tmp_path,
+                             stdout=subprocess.PIPE, text=True)
+    code, report, err = plant.result()
+    flood.terminate()
+    sent = int(flood.communicate(timeout=30)[0] or 0)
+    assert code == 0, err
+    (_, c_report, _), (_, s_report, _) = ctrl.result(), seq.result()
+    assert sent > 10_000
+    for name, rep in (("plant", report), ("controller", c_report), ("sequencer", s_report)):
+        c = rep["counters"]
+        assert c["received"] == c["accepted"] + c["ignored"] + c["rejected"], name
+        assert c["unknown_id"] >= 0.9 * sent * 0.5, (name, c)  # at least half the flood seen
+    spans = _open_spans(tmp_path / "t.npz")
+    assert np.all(spans < 0.1), spans
+    rt_report = report["realtime"]
+    held = rt_report["missed_pct"] <= 0.5 and c_report["faults_latched"]["2"] == 0
+    safe = s_report["faults_seen"] == c_report["faults_latched"]["2"] and all(
+        f["causes"] for f in s_report["faults"])
+    assert held or safe, (rt_report, s_report["faults"])
+
+
+FLOOD = """
+import signal, sys, can
+signal.signal(signal.SIGTERM, lambda *_: sys.exit(0))
+bus = can.Bus(interface="udp_multicast", channel=sys.argv[1].split(":")[1])
+msg = can.Message(arbitration_id=0x000, data=b"\\x81\\x00", is_extended_id=False)
+n = 0
+try:
+    while True:
+        bus.send(msg)
+        n += 1
+except BaseException:
+    pass
+print(n)
+"""

@@ -71,6 +71,8 @@ class ValveController:
     drive_status: int = 0
     reset_ticks: int = 0  # ticks a fault-reset request stays in force
     resets: int = 0  # fault resets that returned the valve to SEATED
+    faults: int = 0  # times the controller went into FAULT
+    in_fault: bool = False
     refused_triggers: int = 0  # triggers the cascade refused (in FAULT, or out of range)
     record: np.ndarray | None = None  # per tick after its step: cascade.RECORD channels
 
@@ -283,6 +285,9 @@ class ControllerNode:
                 v.reset_ticks = 0
                 v.resets += was_fault
         i_cmd = cascade.step(*v.state, v.consts, counts, fresh)
+        in_fault = v.mode == cascade.FAULT
+        v.faults += in_fault and not v.in_fault
+        v.in_fault = in_fault
         v.keep()
         i_cmd = min(max(i_cmd, self._i_range[0]), self._i_range[1])
         self.send(layout(FK.COMMAND, v.node).pack(seq % TICK_MOD, i_cmd, 1, drive_reset))
@@ -297,7 +302,7 @@ class ControllerNode:
         s, si = v.state
         err = max(min(s[cascade.FOLLOW], self._follow_range[1]), self._follow_range[0])
         return frames.encode_status(v.node, seq % MOD, frames.ControllerState(si[cascade.MODE]),
-                                    int(si[cascade.FLAGS]) & 0xFFFF, err)
+                                    int(si[cascade.FLAGS]) & 0xFFFF, err, v.faults)
 
     def watchdog(self, now: float) -> int:
         """Real time: latch FEEDBACK_LOST for valves without feedback for the gains' feedback

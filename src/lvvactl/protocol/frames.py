@@ -53,7 +53,7 @@ _ALL_STATUS = sum(DriveStatus)
 
 _ENUMS: dict[str, type[IntEnum]] = {"state": ControllerState, "action": TriggerAction,
                                     "nmt_state": NmtState}
-_COUNTERS = ("seq", "cycle", "sync_counter")
+_COUNTERS = ("seq", "cycle", "sync_counter", "fault_count")
 
 
 class FrameValueError(LvvaError, ValueError):
@@ -192,10 +192,11 @@ def encode_command(node: int, seq: int, current_A: float, enable: bool,
 
 
 def encode_status(node: int, seq: int, state: ControllerState, fault_flags: int = 0,
-                  following_error_m: float = 0.0) -> can.Message:
+                  following_error_m: float = 0.0, fault_count: int = 0) -> can.Message:
     return _encode(FrameKind.STATUS, node, {"seq": seq, "state": state,
                                             "fault_flags": fault_flags,
-                                            "following_error": following_error_m})
+                                            "following_error": following_error_m,
+                                            "fault_count": fault_count})
 
 
 def encode_trigger(node: int, seq: int, action: TriggerAction, lift_m: float = 0.0,
