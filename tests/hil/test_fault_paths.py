@@ -447,3 +447,51 @@ def test_a_lockstep_trigger_after_its_tick_ends_the_run(exhaust, buses):
     b.send(frames.encode_trigger(2, 5, OPEN, 0.005, 0.016, 0.02))
     rt.poll()
     assert rt.counters.late == 1 and rt.valves[2].pending[0][0] == 10
+
+
+# --- the sequencer: its clock, and the faults it resets --------------------------------------
+
+def _sequencer(bus, leg, setups, lockstep=True):
+    return assemble.sequencer_node(bus, leg, setups, lockstep=lockstep)
+
+
+def test_only_a_well_formed_clock_frame_moves_the_sequencer(leg, buses):
+    """Issue 9: any frame on the feedback id was taken as the clock (a wrong-length one
+    shifted a trigger and the trace diverged)."""
+    a, b, _ = buses
+    seq = _sequencer(a, leg, assemble.setups_for(leg))
+    b.send(layout(FK.FEEDBACK, 1).pack(0, 0, 0.0, 1, 0, 0, 0, 0))
+    seq.poll()
+    for bad in (can.Message(arbitration_id=0x181, data=b"\x05\x00\x00", is_extended_id=False),
+                can.Message(arbitration_id=0x181, data=bytes(8), is_remote_frame=True,
+                            is_extended_id=False),
+                can.Message(arbitration_id=0x181, data=b"\x01\x00" + bytes(5) + b"\xe0",
+                            is_extended_id=False)):  # reserved status bits set
+        b.send(bad)
+    seq.poll()
+    assert seq.tick == 0
+    c = seq.counters
+    assert (c.wrong_length, c.remote_frame, c.out_of_range) == (1, 1, 1)
+    b.send(layout(FK.FEEDBACK, 1).pack(1, 0, 0.0, 1, 0, 0, 0, 0))
+    seq.poll()
+    assert seq.tick == 1
+    b.send(layout(FK.FEEDBACK, 1).pack(9, 0, 0.0, 1, 0, 0, 0, 0))  # a jump: lockstep cannot
+    with pytest.raises(Exception, match="jumped"):
+        seq.poll()
+
+
+def test_the_sequencer_reports_each_fault_with_its_cause_and_resets_it(leg, buses):
+    a, b, _ = buses
+    seq = _sequencer(a, leg, assemble.setups_for(leg), lockstep=False)
+    b.send(layout(FK.FEEDBACK, 1).pack(0, 0, 0.0, 1, 0, 0, 0, 0))
+    seq.poll()
+    fault = frames.ControllerState.FAULT
+    b.send(frames.encode_status(2, 0, fault, faults.FEEDBACK_LOST, 0.0, fault_count=1))
+    seq.poll()
+    assert seq.faults_seen == 1 and seq.fault_events[0].as_dict()["causes"] == ["feedback_lost"]
+    resets = [m for m in iter(lambda: b.recv(0), None) if m.arbitration_id == 0x402]
+    assert len(resets) == 1 and frames.decode(resets[0]).signals["fault_reset"]
+    # one that came and went between two status frames still counts, by the counter
+    b.send(frames.encode_status(2, 1, frames.ControllerState.SEATED, 0, 0.0, fault_count=2))
+    seq.poll()
+    assert seq.faults_seen == 2 and seq.recoveries == 1
