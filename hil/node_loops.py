@@ -87,19 +87,19 @@ def _check_peers(watch: nmt.PeerWatch, now: float) -> None:
 
 def wait_for_nodes(node: PlantNode | SequencerNode, producer: nmt.Producer,
                    among: Iterable[int], timeout_s: float, stop: Stop | None = None) -> None:
-    """Handle frames until a heartbeat of every node in `among` has been seen (announcing
+    """Handle frames until every node in `among` has said it is operational (announcing
     ourselves meanwhile)."""
     assert node.watch is not None
     among = list(among)
     t_end = time.perf_counter() + timeout_s
-    while missing := node.watch.missing(among):
+    while missing := node.watch.not_ready(among):
         now = time.perf_counter()
         if stop is not None and stop.requested:
             raise KeyboardInterrupt
         if now > t_end:
             names = ", ".join(node.watch.name(n) for n in missing)
-            raise FaultError(f"no heartbeat from {names} within {timeout_s:g} s: start them "
-                             "on the same bus (lvvactl controller / sequence)")
+            raise FaultError(f"no operational heartbeat from {names} within {timeout_s:g} s: "
+                             "start them on the same bus (lvvactl controller / sequence)")
         producer.tick(now)
         msg = node.rx.recv(0.02)
         if msg is not None:
@@ -141,6 +141,7 @@ def run_plant(node: PlantNode, n_ticks: int, dt: float, lockstep: bool, stop: St
         spin, answer_spin = min(SPIN_RT_S, 0.15 * dt), min(ANSWER_SPIN_RT_S, 0.3 * dt)
     else:  # the default scheduler wakes a sleeper milliseconds late: spin
         spin, answer_spin = SPIN_S, dt
+    producer.operational()
     t0 = time.perf_counter() + 0.01
     try:
         for k in range(n_ticks):
@@ -227,9 +228,10 @@ def run_controller(node: ControllerNode, stop: Stop, producer: nmt.Producer,
     watch = node.watch
     assert watch is not None
     watch.timeout_s = peer_timeout_s
+    producer.boot()
     node.warm_up()
     settle_heap()
-    producer.boot()
+    producer.operational()
     next_watch = time.perf_counter() + WATCH_EVERY_S
     if is_realtime():  # a FIFO task that spins starves its core: sleep in select() instead
         spin = False
@@ -273,7 +275,8 @@ def run_sequencer(node: SequencerNode, stop: Stop, producer: nmt.Producer,
     producer.boot()
     wait_for_nodes(node, producer, controller_ids, wait_s, stop=stop)
     settle_heap()
-    node.start()
+    node.start()  # lockstep: the first triggers are out; now the plant may start
+    producer.operational()
     next_watch = time.perf_counter() + WATCH_EVERY_S
     try:
         while not stop.requested:

@@ -146,10 +146,6 @@ class PlantNode:
         self.own.sent(msg)
         self.bus.send(msg)
 
-    def announce(self, state: frames.NmtState = frames.NmtState.OPERATIONAL) -> None:
-        for n in self.drives:
-            self.send(frames.encode_heartbeat(n, state))
-
     def warm_up(self) -> None:
         """Load the compiled tick before the clock starts (a first call costs ~0.3 s)."""
         for d in self.drives.values():

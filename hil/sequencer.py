@@ -143,13 +143,11 @@ class SequencerNode:
         self.bus.send(msg)
 
     def start(self) -> None:
-        """Lockstep: send what falls due within the lead of tick 0 (the plant starts only once
-        it has our heartbeat), then announce. In real time the plant may be running already:
-        the first clock tick says where the sequence stands."""
+        """Lockstep: send what falls due within the lead of tick 0 (a plant in its own
+        process starts only once the sequencer is operational, after this). In real time the
+        plant may be running already: the first clock tick says where the sequence stands."""
         if self.lockstep:
             self._send_due(self.lead - 1)
-        self.send(frames.encode_heartbeat(frames.SEQUENCER_NODE_ID,
-                                          frames.NmtState.OPERATIONAL))
 
     def poll(self) -> int:
         """Handle every waiting frame, then send what is due; returns triggers sent."""

@@ -6,8 +6,10 @@
 # Runs controller (--spin unless LVVA_SPIN=), sequencer (--repeat) and plant as three processes
 # inside a private namespace (tools/netns-run.sh) and prints the plant's report: command
 # latency, missed deadlines, late/lost frames, stalls, faults and resets, openings against
-# cycles, start and end RSS, and the load average beside it. LVVA_RT=N runs the three under
-# SCHED_FIFO at priority N (--rt-priority; needs root or CAP_SYS_NICE). LVVA_HOG=N runs N
+# cycles, start and end RSS, the load average, and what tools/stall_probe.py (an idle task
+# under the same scheduler) saw of the machine meanwhile. LVVA_RT=N runs the three under
+# SCHED_FIFO (--rt-priority; needs root or CAP_SYS_NICE): the controller at N+10 (it answers,
+# the plant spins for the answer), the plant at N, the sequencer at N-10. LVVA_HOG=N runs N
 # CPU-bound processes beside them for the whole run. The last line is JSON.
 set -eu
 here=$(cd "$(dirname "$0")" && pwd)
@@ -18,8 +20,11 @@ python=${LVVA_PYTHON:-$(command -v python3)}
 case "$python" in /*) ;; *) python=$(command -v "$python") ;; esac
 "$python" -c "import lvvactl" 2>/dev/null || {
     echo "$0: $python cannot import lvvactl; set LVVA_PYTHON to the venv's python" >&2; exit 2; }
-rt=""
-[ -n "${LVVA_RT:-}" ] && rt="--rt-priority $LVVA_RT"
+rt_c=""; rt_p=""; rt_s=""; probe="$python"
+if [ -n "${LVVA_RT:-}" ]; then
+    rt_c="--rt-priority $((LVVA_RT + 10))"; rt_p="--rt-priority $LVVA_RT"
+    rt_s="--rt-priority $((LVVA_RT - 10))"; probe="chrt -f $LVVA_RT $python"
+fi
 work=$(mktemp -d)
 load_before=$(cut -d' ' -f1-3 /proc/loadavg)
 hogs=${LVVA_HOG:-0}
@@ -28,10 +33,12 @@ B=udp_multicast:239.74.163.2
 S=$scenario
 hog_pids=""; i=0
 while [ \$i -lt $hogs ]; do "$python" -c "while True: pass" & hog_pids="\$hog_pids \$!"; i=\$((i+1)); done
-"$python" -m lvvactl.cli controller --bus \$B --realtime --scenario \$S $spin $rt --json > ctrl.json 2>ctrl.err &
-"$python" -m lvvactl.cli sequence --bus \$B --realtime --scenario \$S --repeat $rt --json > seq.json 2>seq.err &
-"$python" -m lvvactl.cli plant --bus \$B --realtime --scenario \$S --duration $seconds $rt --json > plant.json 2>plant.err
+$probe "$here/stall_probe.py" > stall.json & probe_pid=\$!
+"$python" -m lvvactl.cli controller --bus \$B --realtime --scenario \$S $spin $rt_c --json > ctrl.json 2>ctrl.err &
+"$python" -m lvvactl.cli sequence --bus \$B --realtime --scenario \$S --repeat $rt_s --json > seq.json 2>seq.err &
+"$python" -m lvvactl.cli plant --bus \$B --realtime --scenario \$S --duration $seconds $rt_p --json > plant.json 2>plant.err
 [ -n "\$hog_pids" ] && kill \$hog_pids
+kill \$probe_pid
 wait
 SH
 cd "$work"
@@ -40,6 +47,7 @@ load_after=$(cut -d' ' -f1-3 /proc/loadavg)
 "$python" - "$load_before" "$load_after" "$scenario" "$hogs" "${LVVA_RT:-}" <<'PY'
 import json, sys
 p = json.load(open("plant.json")); c = json.load(open("ctrl.json")); s = json.load(open("seq.json"))
+m = json.load(open("stall.json"))
 rt = p["realtime"]; lat = rt["command_latency"]
 hz = round(rt["ticks"] / p["simulated_s"]) if p["simulated_s"] else 0
 openings = sum(p["openings"].values())
@@ -57,6 +65,8 @@ print(f"openings {openings} of {cycles} cycles; triggers sent {s['sent']}; fault
       f"{s['faults_seen']} {[f['causes'] for f in s['faults'][:5]]}, resets {s['resets_sent']}, "
       f"recoveries {s['recoveries']}; controller now {c['modes']} {c['fault_names']}")
 print(f"plant RSS {p['rss_start_MB']:.1f} MB at start, {p['rss_end_MB']:.1f} MB at end")
+print(f"the machine (an idle task, same scheduler): worst wake-up {m['max_s']*1e3:.1f} ms, "
+      f"p99.9 {m['p999_s']*1e6:.0f} us, {m['over_2ms']} over 2 ms, {m['over_5ms']} over 5 ms")
 print(json.dumps({"scenario": sys.argv[3], "seconds": p["simulated_s"], "rate_hz": hz,
                   "rt_priority": sys.argv[5] or None, "cpu_hogs": int(sys.argv[4]),
                   "load_before": sys.argv[1], "load_after": sys.argv[2],
@@ -68,5 +78,7 @@ print(json.dumps({"scenario": sys.argv[3], "seconds": p["simulated_s"], "rate_hz
                   "openings": openings, "cycles": cycles, "faults_seen": s["faults_seen"],
                   "faults": s["faults"][:20], "resets_sent": s["resets_sent"],
                   "recoveries": s["recoveries"], "controller_faults": c["faults"],
-                  "rss_start_MB": p["rss_start_MB"], "rss_end_MB": p["rss_end_MB"]}))
+                  "rss_start_MB": p["rss_start_MB"], "rss_end_MB": p["rss_end_MB"],
+                  "machine_stall_max_s": m["max_s"], "machine_p999_s": m["p999_s"],
+                  "machine_over_2ms": m["over_2ms"], "machine_over_5ms": m["over_5ms"]}))
 PY

@@ -146,10 +146,6 @@ class ControllerNode:
             cascade.record(*s, np.zeros(len(cascade.RECORD)))
         layout(FK.FEEDBACK, next(iter(self.valves))).unpack(bytes(8))
 
-    def announce(self, state: frames.NmtState = frames.NmtState.OPERATIONAL) -> None:
-        for n in self.valves:
-            self.send(frames.encode_heartbeat(frames.controller_node_id(n), state))
-
     def poll(self) -> int:
         """Handle every frame waiting; returns how many commands were sent."""
         sent = 0

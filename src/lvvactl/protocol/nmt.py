@@ -4,8 +4,9 @@ A stand-in for CANopen's NMT and heartbeat protocol until the CANopen issue repl
 the real one (a library's NMT master and heartbeat consumers). What it does now:
 - `parse`: a heartbeat is accepted only as a classic data frame on 0x701..0x77F with one byte
   holding a defined NMT state; anything else on those ids is rejected with a reason.
-- `Producer`: each node's heartbeat every `HEARTBEAT_PERIOD_S` of wall time (boot-up first),
-  so a node that (re)starts finds its peers within a period.
+- `Producer`: each node's heartbeat every `HEARTBEAT_PERIOD_S` of wall time: boot-up first,
+  pre-operational while it gets ready, operational once it is; so a node that (re)starts
+  finds its peers within a period, and no one starts a run with a peer not yet ready.
 - `PeerWatch`: the consumer side: which expected peers were seen, which went silent for
   longer than `timeout_s`, which said STOPPED or booted again. Heartbeats from ids that are
   not expected peers are ignored (a node decides only on its peers' states).
@@ -77,9 +78,16 @@ class Producer:
         self._next = 0.0
 
     def boot(self) -> None:
-        """The boot-up heartbeat: peers forget what they knew of our counters."""
+        """The boot-up heartbeat: peers forget what they knew of our counters. Then
+        pre-operational until `operational()`."""
         self._all(NmtState.BOOT_UP)
+        self.state = NmtState.PRE_OPERATIONAL
+        self._next = time.perf_counter() + self.period_s
+
+    def operational(self) -> None:
+        """Ready: say so at once (a peer waiting for us starts on it)."""
         self.state = NmtState.OPERATIONAL
+        self._all(self.state)
         self._next = time.perf_counter() + self.period_s
 
     def tick(self, now: float) -> None:
@@ -127,6 +135,11 @@ class PeerWatch:
     def missing(self, among: Iterable[int] | None = None) -> list[int]:
         """Peers (of `among`) never heard from."""
         return sorted(n for n in (self.peers if among is None else among) if n not in self.last)
+
+    def not_ready(self, among: Iterable[int] | None = None) -> list[int]:
+        """Peers (of `among`) not heard to be operational."""
+        return sorted(n for n in (self.peers if among is None else among)
+                      if self.states.get(n) is not NmtState.OPERATIONAL)
 
     def silent(self, now: float | None = None) -> tuple[int, float] | None:
         """The peer silent longest beyond the timeout (node id, seconds), or None. Only peers
