@@ -20,7 +20,7 @@ trusted, and it ends with `ConflictError` instead of diverging silently.
 from __future__ import annotations
 
 import math
-from collections.abc import Iterable
+from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field
 
 import can
@@ -138,7 +138,8 @@ class PlantNode:
         own += [frames.frame_id(FK.HEARTBEAT, n) for n in self.drives]
         self.own = OwnFrames(bus, [*own, *also_own])
         self.watch: nmt.PeerWatch | None = None  # the node's heartbeat consumer, if any
-        self.forward: dict[int, object] = {}  # id -> handler of a node sharing this bus
+        # id -> the handler of a node sharing this connection (the one-process sequencer)
+        self.forward: dict[int, Callable[[can.Message], int]] = {}
         self.rss_start = math.nan  # resident memory at the run's start (a process node)
         self.tick = 0
 
@@ -182,7 +183,7 @@ class PlantNode:
                 c.ignored += 1
                 foreign = False
                 if fid in self.forward:
-                    self.forward[fid](msg)  # type: ignore[operator]
+                    self.forward[fid](msg)
             if foreign and self.lockstep:
                 raise ConflictError(f"tick {self.tick}: a frame on 0x{fid:03X}, which only "
                                     "this plant sends: another sender on the bus")
