@@ -39,7 +39,9 @@ from lvvactl.protocol.receive import OwnFrames, Receiver
 
 FK = frames.FrameKind
 MOD = frames.TICK_MODULO
-OPENED_M = 1e-3  # a valve above this is open (for counting openings; lifts are 5-6 mm)
+# An opening is counted when the valve rises above OPENED_M from below CLOSED_M (lifts are
+# 5-6 mm; the gap keeps a valve hovering near one threshold from counting twice)
+OPENED_M, CLOSED_M = 1e-3, 2e-4
 
 
 class ConflictError(FaultError):
@@ -105,7 +107,9 @@ class HostedDrive:
         x = ps[model.X]
         if x > OPENED_M and not self._open:
             self.openings += 1
-        self._open = x > OPENED_M
+            self._open = True
+        elif x < CLOSED_M:
+            self._open = False
         self.lift_max_m = max(self.lift_max_m, x)
 
     def trace(self) -> Trace:
