@@ -25,7 +25,7 @@ from dataclasses import dataclass, field
 from lvvactl.controller.node import ControllerNode
 from lvvactl.errors import FaultError
 from lvvactl.hil.plant_node import PlantNode
-from lvvactl.hil.realtime import is_realtime
+from lvvactl.hil.realtime import enter_realtime, is_realtime, leave_realtime
 from lvvactl.hil.sequencer import SequencerNode
 from lvvactl.hil.timing import SPIN_RT_S, SPIN_S, LatencyStats, wait_until
 from lvvactl.protocol import frames, nmt
@@ -42,7 +42,11 @@ class PeerSilent(FaultError):
 def settle_heap() -> None:
     """Move everything allocated at start-up (numba, scipy, the DBC: ~150 MB) out of the
     collector's sight, so that a full collection during the run does not walk it and stall the
-    loop for milliseconds; what the loop allocates is still collected."""
+    loop for milliseconds; what the loop allocates is still collected. Under SCHED_FIFO the
+    collector is off (hil/realtime.py) and this is skipped: the collection itself takes
+    ≈ 100 ms, which a FIFO task spends holding its CPU from every other one."""
+    if not gc.isenabled():
+        return
     gc.collect()
     gc.freeze()
 
@@ -67,9 +71,11 @@ class NodeRun:
     stopped_by: str | None = None
     error: FaultError | None = None
     peer_restarts: int = 0
+    scheduling: list[str] = field(default_factory=list)  # what --rt-priority did
 
     def as_dict(self) -> dict:
-        out: dict = {"stopped_by": self.stopped_by, "peer_restarts": self.peer_restarts}
+        out: dict = {"stopped_by": self.stopped_by, "peer_restarts": self.peer_restarts,
+                     "scheduling": self.scheduling or ["default scheduler"]}
         if self.error is not None:
             out["error"] = str(self.error)
         if self.report is not None:
@@ -128,12 +134,16 @@ class RealtimeReport:
 
 def run_plant(node: PlantNode, n_ticks: int, dt: float, lockstep: bool, stop: Stop,
               producer: nmt.Producer, peer_timeout_s: float = nmt.PEER_TIMEOUT_S,
-              progress: Callable[[int], None] | None = None) -> NodeRun:
-    """The plant's loop; lockstep waits for every command, real time keeps the clock."""
+              progress: Callable[[int], None] | None = None,
+              rt_priority: int | None = None) -> NodeRun:
+    """The plant's loop; lockstep waits for every command, real time keeps the clock.
+    `rt_priority`: SCHED_FIFO for the loop (hil/realtime.py), entered as it starts."""
     run = NodeRun(report=None if lockstep else RealtimeReport())
     assert node.watch is not None
     node.watch.timeout_s = peer_timeout_s
     settle_heap()
+    if rt_priority is not None:
+        run.scheduling = enter_realtime(rt_priority)
     if is_realtime():
         # under SCHED_FIFO a task that spins near 100 % is throttled by the kernel (50 ms of
         # every second: "sched: RT throttling activated", seen at 3 kHz): spin less than half
@@ -165,6 +175,8 @@ def run_plant(node: PlantNode, n_ticks: int, dt: float, lockstep: bool, stop: St
         run.error = exc  # no STOPPED: the peers' watches name the silent one
     else:
         producer.stop()
+    finally:
+        leave_realtime()
     run.peer_restarts = node.watch.restarts
     return run
 
@@ -218,7 +230,8 @@ def _realtime_tick(node: PlantNode, deadline: float, dt: float, report: Realtime
 
 def run_controller(node: ControllerNode, stop: Stop, producer: nmt.Producer,
                    plant_ids: Iterable[int], spin: bool = False,
-                   peer_timeout_s: float = nmt.PEER_TIMEOUT_S) -> NodeRun:
+                   peer_timeout_s: float = nmt.PEER_TIMEOUT_S,
+                   rt_priority: int | None = None) -> NodeRun:
     """Answer feedback until the plant stops (its STOPPED heartbeat) or a signal.
 
     `spin` (real time): poll without sleeping, yielding the core between polls; a select()
@@ -231,6 +244,8 @@ def run_controller(node: ControllerNode, stop: Stop, producer: nmt.Producer,
     producer.boot()
     node.warm_up()
     settle_heap()
+    if rt_priority is not None:
+        run.scheduling = enter_realtime(rt_priority)
     producer.operational()
     next_watch = time.perf_counter() + WATCH_EVERY_S
     if is_realtime():  # a FIFO task that spins starves its core: sleep in select() instead
@@ -259,14 +274,16 @@ def run_controller(node: ControllerNode, stop: Stop, producer: nmt.Producer,
             run.stopped_by = "signal"
     except FaultError as exc:
         run.error = exc
+    finally:
+        leave_realtime()
     run.peer_restarts = watch.restarts
     return run
 
 
 def run_sequencer(node: SequencerNode, stop: Stop, producer: nmt.Producer,
                   controller_ids: Iterable[int], plant_ids: Iterable[int],
-                  wait_s: float = 30.0, peer_timeout_s: float = nmt.PEER_TIMEOUT_S
-                  ) -> NodeRun:
+                  wait_s: float = 30.0, peer_timeout_s: float = nmt.PEER_TIMEOUT_S,
+                  rt_priority: int | None = None) -> NodeRun:
     run = NodeRun()
     watch = node.watch
     assert watch is not None
@@ -275,6 +292,8 @@ def run_sequencer(node: SequencerNode, stop: Stop, producer: nmt.Producer,
     producer.boot()
     wait_for_nodes(node, producer, controller_ids, wait_s, stop=stop)
     settle_heap()
+    if rt_priority is not None:
+        run.scheduling = enter_realtime(rt_priority)
     node.start()  # lockstep: the first triggers are out; now the plant may start
     producer.operational()
     next_watch = time.perf_counter() + WATCH_EVERY_S
@@ -295,5 +314,7 @@ def run_sequencer(node: SequencerNode, stop: Stop, producer: nmt.Producer,
             run.stopped_by = "signal"
     except FaultError as exc:
         run.error = exc
+    finally:
+        leave_realtime()
     run.peer_restarts = watch.restarts
     return run

@@ -42,6 +42,7 @@ MOD = frames.TICK_MODULO
 # An opening is counted when the valve rises above OPENED_M from below CLOSED_M (lifts are
 # 5-6 mm; the gap keeps a valve hovering near one threshold from counting twice)
 OPENED_M, CLOSED_M = 1e-3, 2e-4
+MISSED_TICKS_KEPT = 10_000  # the report lists the ticks whose command was missed, up to this
 
 
 class ConflictError(FaultError):
@@ -145,6 +146,7 @@ class PlantNode:
         # id -> the handler of a node sharing this connection (the one-process sequencer)
         self.forward: dict[int, Callable[[can.Message], int]] = {}
         self.rss_start = math.nan  # resident memory at the run's start (a process node)
+        self.missed_ticks: list[int] = []  # ticks a command did not come for (the first ones)
         self.tick = 0
 
     def send(self, msg: can.Message) -> None:
@@ -237,6 +239,8 @@ class PlantNode:
         for d in self.drives.values():
             if d.command_tick != self.tick:
                 self.counters.missed += 1
+                if len(self.missed_ticks) < MISSED_TICKS_KEPT:
+                    self.missed_ticks.append(self.tick)
                 dt = d.setup.ctrl_consts.dt
                 # the timeout arms with the first command, as a heartbeat consumer's does
                 armed = d.last_fresh_tick >= 0

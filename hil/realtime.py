@@ -5,7 +5,10 @@ Measured on this project's 2-core VM with two CPU-bound processes beside it (loa
 (CFS time-slices the core away), but 22 / 68 / 336 µs under SCHED_FIFO; a udp_multicast
 round trip between two processes p99 4.1 ms (CFS) against 0.28 ms (FIFO). The stalls that
 latched faults in real-time runs were the scheduler's: a real-time run wants `--rt-priority`.
-With it the loops sleep instead of spinning (a spinning FIFO task starves the core).
+With it the loops sleep instead of spinning (a spinning FIFO task starves the core). A loop
+enters it only when its node is ready (warmed up, memory settled): a node's start-up under
+FIFO (loading its compiled code, faulting in its memory) would hold a CPU from the running
+nodes of a LEG it rejoins.
 """
 
 from __future__ import annotations
@@ -25,20 +28,44 @@ def enter_realtime(priority: int) -> list[str]:
     cyclic collector off (the loops allocate no cycles; reference counting frees all).
     Returns what was done; ConfigError when the scheduler refuses (root or CAP_SYS_NICE)."""
     done = []
-    try:
-        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
-    except (OSError, AttributeError) as exc:
-        raise ConfigError("--rt-priority", f"SCHED_FIFO {priority} refused ({exc}); it needs "
-                          "root or CAP_SYS_NICE (or run without --rt-priority)") from None
-    done.append(f"SCHED_FIFO priority {priority}")
+    # lock memory first, at normal priority: faulting in a few hundred MB under SCHED_FIFO
+    # holds a CPU from every lower-priority real-time task for a good part of a second
     libc = ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6", use_errno=True)
     if libc.mlockall(MCL_CURRENT | MCL_FUTURE) == 0:
         done.append("memory locked")
     else:
         done.append(f"memory not locked ({os.strerror(ctypes.get_errno())})")
+    try:
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
+    except (OSError, AttributeError) as exc:
+        raise ConfigError("--rt-priority", f"SCHED_FIFO {priority} refused ({exc}); it needs "
+                          "root or CAP_SYS_NICE (or run without --rt-priority)") from None
+    done.insert(0, f"SCHED_FIFO priority {priority}")
     gc.disable()
     done.append("cyclic GC off")
     return done
+
+
+def leave_realtime() -> None:
+    """Back to the default scheduler, then unlock: a node's end (freeing its locked memory)
+    under FIFO would hold a CPU from the nodes still running for tens of ms."""
+    try:
+        if is_realtime():
+            os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
+            libc = ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6")
+            libc.munlockall()
+    except OSError:
+        pass
+
+
+def check_realtime(priority: int) -> None:
+    """ConfigError now if SCHED_FIFO at `priority` will be refused (tried, then undone)."""
+    try:
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
+        os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
+    except (OSError, AttributeError) as exc:
+        raise ConfigError("--rt-priority", f"SCHED_FIFO {priority} refused ({exc}); it needs "
+                          "root or CAP_SYS_NICE (or run without --rt-priority)") from None
 
 
 def is_realtime() -> bool:

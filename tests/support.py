@@ -16,26 +16,42 @@ def one_cycle(sc, valve: str, cycles: int = 1) -> list[Event]:
 
 
 class StallMonitor:
-    """tools/stall_probe.py beside a real-time run, under SCHED_FIFO as the LEG's nodes run:
-    a real-time test whose figures fail while it saw a stall of several milliseconds has met
-    the host (other processes, the hypervisor), not a fault of the code."""
+    """tools/stall_probe.py beside a real-time run, one per CPU, under SCHED_FIFO as the
+    LEG's nodes run (started before the nodes; `start()` when the run starts): a real-time
+    test whose figures fail while a probe saw a stall of a few periods has met the host
+    (other processes, the hypervisor), not a fault of the code."""
 
     def __init__(self) -> None:
+        import os
         import subprocess
         import sys
         from pathlib import Path
 
         probe = Path(__file__).resolve().parents[1] / "tools" / "stall_probe.py"
-        self.p = subprocess.Popen(["chrt", "-f", "50", sys.executable, str(probe)],
-                                  stdout=subprocess.PIPE, text=True)
+        self.probes = [subprocess.Popen([sys.executable, str(probe), "--cpu", str(cpu),
+                                         "--fifo", "50"], stdout=subprocess.PIPE, text=True)
+                       for cpu in sorted(os.sched_getaffinity(0))]
         self.result: dict = {}
 
+    def start(self) -> None:
+        """Count from now (the run's start)."""
+        import signal
+
+        for p in self.probes:
+            p.send_signal(signal.SIGUSR1)
+
     def stop(self) -> dict:
+        """The worst wake-up on any CPU, and the stalls over 2 ms summed."""
         import json
 
-        self.p.terminate()
-        out, _ = self.p.communicate(timeout=30)
-        self.result = json.loads(out) if out.strip() else {"max_s": float("nan")}
+        got = []
+        for p in self.probes:
+            p.terminate()
+            out, _ = p.communicate(timeout=30)
+            got.append(json.loads(out) if out.strip() else {"max_s": float("nan"),
+                                                            "over_2ms": 0})
+        self.result = {"max_s": max(g["max_s"] for g in got),
+                       "over_2ms": sum(g["over_2ms"] for g in got), "per_cpu": got}
         return self.result
 
 

@@ -20,10 +20,10 @@ python=${LVVA_PYTHON:-$(command -v python3)}
 case "$python" in /*) ;; *) python=$(command -v "$python") ;; esac
 "$python" -c "import lvvactl" 2>/dev/null || {
     echo "$0: $python cannot import lvvactl; set LVVA_PYTHON to the venv's python" >&2; exit 2; }
-rt_c=""; rt_p=""; rt_s=""; probe="$python"
+rt_c=""; rt_p=""; rt_s=""; probe=""
 if [ -n "${LVVA_RT:-}" ]; then
     rt_c="--rt-priority $((LVVA_RT + 10))"; rt_p="--rt-priority $LVVA_RT"
-    rt_s="--rt-priority $((LVVA_RT - 10))"; probe="chrt -f $LVVA_RT $python"
+    rt_s="--rt-priority $((LVVA_RT - 10))"; probe="--fifo $LVVA_RT"
 fi
 work=$(mktemp -d)
 load_before=$(cut -d' ' -f1-3 /proc/loadavg)
@@ -33,12 +33,19 @@ B=udp_multicast:239.74.163.2
 S=$scenario
 hog_pids=""; i=0
 while [ \$i -lt $hogs ]; do "$python" -c "while True: pass" & hog_pids="\$hog_pids \$!"; i=\$((i+1)); done
-$probe "$here/stall_probe.py" > stall.json & probe_pid=\$!
+probe_pids=""  # started first; counting from the run's start (SIGUSR1): start-ups are no stall
+for cpu in \$("$python" -c "import os; print(*sorted(os.sched_getaffinity(0)))"); do
+    "$python" "$here/stall_probe.py" --cpu \$cpu $probe > stall\$cpu.json & probe_pids="\$probe_pids \$!"
+done
 "$python" -m lvvactl.cli controller --bus \$B --realtime --scenario \$S $spin $rt_c --json > ctrl.json 2>ctrl.err &
 "$python" -m lvvactl.cli sequence --bus \$B --realtime --scenario \$S --repeat $rt_s --json > seq.json 2>seq.err &
-"$python" -m lvvactl.cli plant --bus \$B --realtime --scenario \$S --duration $seconds $rt_p --json > plant.json 2>plant.err
+"$python" -m lvvactl.cli plant --bus \$B --realtime --scenario \$S --duration $seconds $rt_p --json > plant.json 2>plant.err &
+plant_pid=\$!
+while ! grep -q running plant.err 2>/dev/null && kill -0 \$plant_pid 2>/dev/null; do sleep 0.05; done
+kill -USR1 \$probe_pids
+wait \$plant_pid
 [ -n "\$hog_pids" ] && kill \$hog_pids
-kill \$probe_pid
+kill \$probe_pids
 wait
 SH
 cd "$work"
@@ -47,7 +54,10 @@ load_after=$(cut -d' ' -f1-3 /proc/loadavg)
 "$python" - "$load_before" "$load_after" "$scenario" "$hogs" "${LVVA_RT:-}" <<'PY'
 import json, sys
 p = json.load(open("plant.json")); c = json.load(open("ctrl.json")); s = json.load(open("seq.json"))
-m = json.load(open("stall.json"))
+import glob
+probes = [json.load(open(f)) for f in sorted(glob.glob("stall*.json"))]
+m = {"max_s": max(q["max_s"] for q in probes), "p999_s": max(q["p999_s"] for q in probes),
+     "over_2ms": sum(q["over_2ms"] for q in probes), "over_5ms": sum(q["over_5ms"] for q in probes)}
 rt = p["realtime"]; lat = rt["command_latency"]
 hz = round(rt["ticks"] / p["simulated_s"]) if p["simulated_s"] else 0
 openings = sum(p["openings"].values())
@@ -65,7 +75,7 @@ print(f"openings {openings} of {cycles} cycles; triggers sent {s['sent']}; fault
       f"{s['faults_seen']} {[f['causes'] for f in s['faults'][:5]]}, resets {s['resets_sent']}, "
       f"recoveries {s['recoveries']}; controller now {c['modes']} {c['fault_names']}")
 print(f"plant RSS {p['rss_start_MB']:.1f} MB at start, {p['rss_end_MB']:.1f} MB at end")
-print(f"the machine (an idle task, same scheduler): worst wake-up {m['max_s']*1e3:.1f} ms, "
+print(f"the machine (an idle task per CPU, same scheduler): worst wake-up {m['max_s']*1e3:.1f} ms, "
       f"p99.9 {m['p999_s']*1e6:.0f} us, {m['over_2ms']} over 2 ms, {m['over_5ms']} over 5 ms")
 print(json.dumps({"scenario": sys.argv[3], "seconds": p["simulated_s"], "rate_hz": hz,
                   "rt_priority": sys.argv[5] or None, "cpu_hogs": int(sys.argv[4]),

@@ -1,6 +1,10 @@
 """What the machine does to a real-time task that does nothing: sleep 0.5 ms at a time under
 the scheduler it is started with (e.g. `chrt -f 50`), note how late each wake-up is, until
 SIGTERM; then one JSON line: the worst, the 99.9th percentile, how many over 2 ms and 5 ms.
+`--cpu N` pins it to one CPU: a hypervisor stalls one virtual CPU at a time, so one probe per
+CPU sees what any task on the machine met. `--fifo N` puts it under SCHED_FIFO at N once it
+has started (its own start-up under FIFO would hold a CPU from the loops it watches). SIGUSR1
+starts the count afresh (at a run's start: the nodes' start-up is not the machine's).
 
 A real-time run's stalls that this saw too are the host's (other processes, the
 hypervisor), not the loops' own. Used by tools/bench_realtime.sh and the real-time tests.
@@ -8,7 +12,9 @@ hypervisor), not the loops' own. Used by tools/bench_realtime.sh and the real-ti
 
 from __future__ import annotations
 
+import argparse
 import json
+import os
 import signal
 import time
 
@@ -16,19 +22,33 @@ import numpy as np
 
 
 def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--cpu", type=int, default=None, help="pin to this CPU")
+    parser.add_argument("--fifo", type=int, default=None, help="SCHED_FIFO priority")
+    args = parser.parse_args()
+    if args.cpu is not None:
+        os.sched_setaffinity(0, {args.cpu})
+    if args.fifo is not None:
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(args.fifo))
     stop: list[int] = []
+    reset: list[int] = []
     signal.signal(signal.SIGTERM, lambda *_: stop.append(1))
     signal.signal(signal.SIGINT, lambda *_: stop.append(1))
+    signal.signal(signal.SIGUSR1, lambda *_: reset.append(1))
     hist = np.zeros(100_001, np.int64)  # 1 µs bins up to 100 ms
     worst, n = 0.0, 0
     while not stop:
+        if reset:
+            reset.clear()
+            hist[:] = 0
+            worst, n = 0.0, 0
         t = time.perf_counter() + 0.0005
         time.sleep(0.0005)
         late = time.perf_counter() - t
         hist[min(int(late * 1e6), hist.size - 1)] += 1
         worst, n = max(worst, late), n + 1
     p999 = float(np.searchsorted(np.cumsum(hist), 0.999 * n)) * 1e-6 if n else float("nan")
-    print(json.dumps({"n": n, "max_s": worst, "p999_s": p999,
+    print(json.dumps({"cpu": args.cpu, "n": n, "max_s": worst, "p999_s": p999,
                       "over_2ms": int(hist[2000:].sum()), "over_5ms": int(hist[5000:].sum())}))
 
 

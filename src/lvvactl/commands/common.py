@@ -88,11 +88,11 @@ def run_node(args: argparse.Namespace, command: str,
     for s in setups:
         for note in s.notes:
             say(f"lvvactl {command}: note: {note}")
-    stop = Stop().install()
-    if args.rt_priority is not None:
-        from lvvactl.hil.realtime import enter_realtime
+    if args.rt_priority is not None:  # refused now, not once the run is under way
+        from lvvactl.hil.realtime import check_realtime
 
-        say(f"lvvactl {command}: " + ", ".join(enter_realtime(args.rt_priority)))
+        check_realtime(args.rt_priority)
+    stop = Stop().install()
     with open_bus(args.bus) as bus:
         node = build(bus, sc, setups)
         run = loop(node, stop, setups)

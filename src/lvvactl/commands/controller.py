@@ -34,7 +34,7 @@ def run(args: argparse.Namespace) -> int:
         nodes = [s.valve.node for s in setups]
         producer = nmt.Producer(node.send, [frames.controller_node_id(n) for n in nodes])
         return run_controller(node, stop, producer, nodes, spin=args.spin,
-                              peer_timeout_s=args.peer_timeout)
+                              peer_timeout_s=args.peer_timeout, rt_priority=args.rt_priority)
 
     def summary(node, _run) -> dict:  # noqa: ANN001
         return {"counters": node.counters.as_dict(),

@@ -81,12 +81,14 @@ def run(args: argparse.Namespace) -> int:
         say(f"lvvactl plant: running {node.n_ticks * tb.control_dt_s:g} s ({mode})")
         return run_plant(node, node.n_ticks, tb.control_dt_s, not args.realtime, stop,
                          producer, args.peer_timeout,
-                         progress=lambda k: say(f"  t = {k * tb.control_dt_s:.2f} s"))
+                         progress=lambda k: say(f"  t = {k * tb.control_dt_s:.2f} s"),
+                         rt_priority=args.rt_priority)
 
     def summary(node, run) -> dict:  # noqa: ANN001
         dt = next(iter(node.drives.values())).setup.timebase.control_dt_s
         out = {"ticks": node.tick, "simulated_s": node.tick * dt,
                "counters": node.counters.as_dict(),
+               "missed_command_ticks": node.missed_ticks,
                "finite": all(d.finite() for d in node.drives.values()),
                "openings": {d.setup.valve.name: d.openings for d in node.drives.values()},
                "lift_max_m": {d.setup.valve.name: d.lift_max_m for d in node.drives.values()},

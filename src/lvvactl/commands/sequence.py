@@ -49,7 +49,8 @@ def run(args: argparse.Namespace) -> int:
         producer = nmt.Producer(node.send, [frames.SEQUENCER_NODE_ID])
         return run_sequencer(node, stop, producer,
                              [frames.controller_node_id(n) for n in nodes], nodes,
-                             wait_s=args.wait, peer_timeout_s=args.peer_timeout)
+                             wait_s=args.wait, peer_timeout_s=args.peer_timeout,
+                             rt_priority=args.rt_priority)
 
     def summary(node, _run) -> dict:  # noqa: ANN001
         return node.report()
