@@ -35,6 +35,18 @@ WATCH_EVERY_S = 0.05  # how often a loop looks at its peers' silence
 ANSWER_SPIN_RT_S = 0.0003  # SCHED_FIFO: spin this long for a command, then sleep in select()
 
 
+def rss_mb() -> float:
+    """Resident memory of this process now (Linux), for the memory-flat check."""
+    try:
+        with open("/proc/self/status") as fh:
+            for line in fh:
+                if line.startswith("VmRSS:"):
+                    return int(line.split()[1]) / 1024
+    except OSError:
+        pass
+    return float("nan")
+
+
 class PeerSilent(FaultError):
     """Lockstep: an expected peer has been silent for longer than the peer timeout."""
 
@@ -144,6 +156,7 @@ def run_plant(node: PlantNode, n_ticks: int, dt: float, lockstep: bool, stop: St
     settle_heap()
     if rt_priority is not None:
         run.scheduling = enter_realtime(rt_priority)
+    node.rss_start = rss_mb()  # memory locked by now: the figure a flat run keeps
     if is_realtime():
         # under SCHED_FIFO a task that spins near 100 % is throttled by the kernel (50 ms of
         # every second: "sched: RT throttling activated", seen at 3 kHz): spin less than half

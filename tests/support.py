@@ -16,8 +16,8 @@ def one_cycle(sc, valve: str, cycles: int = 1) -> list[Event]:
 
 
 class StallMonitor:
-    """tools/stall_probe.py beside a real-time run, one per CPU, under SCHED_FIFO as the
-    LEG's nodes run (started before the nodes; `start()` when the run starts): a real-time
+    """tools/stall_probe.py beside a real-time run, one per CPU, under SCHED_FIFO above the
+    LEG's nodes (started before the nodes; `start()` when the run starts): a real-time
     test whose figures fail while a probe saw a stall of a few periods has met the host
     (other processes, the hypervisor), not a fault of the code."""
 
@@ -28,8 +28,9 @@ class StallMonitor:
         from pathlib import Path
 
         probe = Path(__file__).resolve().parents[1] / "tools" / "stall_probe.py"
+        # above every node (RT_PRIORITY): what delays it is the machine, never the nodes
         self.probes = [subprocess.Popen([sys.executable, str(probe), "--cpu", str(cpu),
-                                         "--fifo", "50"], stdout=subprocess.PIPE, text=True)
+                                         "--fifo", "70"], stdout=subprocess.PIPE, text=True)
                        for cpu in sorted(os.sched_getaffinity(0))]
         self.result: dict = {}
 

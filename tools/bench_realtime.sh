@@ -6,8 +6,8 @@
 # Runs controller (--spin unless LVVA_SPIN=), sequencer (--repeat) and plant as three processes
 # inside a private namespace (tools/netns-run.sh) and prints the plant's report: command
 # latency, missed deadlines, late/lost frames, stalls, faults and resets, openings against
-# cycles, start and end RSS, the load average, and what tools/stall_probe.py (an idle task
-# under the same scheduler) saw of the machine meanwhile. LVVA_RT=N runs the three under
+# cycles, start and end RSS, the load average, and what tools/stall_probe.py (an idle task per
+# CPU, under SCHED_FIFO above the nodes, so only the machine can delay it) saw meanwhile. LVVA_RT=N runs the three under
 # SCHED_FIFO (--rt-priority; needs root or CAP_SYS_NICE): the controller at N+10 (it answers,
 # the plant spins for the answer), the plant at N, the sequencer at N-10. LVVA_HOG=N runs N
 # CPU-bound processes beside them for the whole run. The last line is JSON.
@@ -23,7 +23,7 @@ case "$python" in /*) ;; *) python=$(command -v "$python") ;; esac
 rt_c=""; rt_p=""; rt_s=""; probe=""
 if [ -n "${LVVA_RT:-}" ]; then
     rt_c="--rt-priority $((LVVA_RT + 10))"; rt_p="--rt-priority $LVVA_RT"
-    rt_s="--rt-priority $((LVVA_RT - 10))"; probe="--fifo $LVVA_RT"
+    rt_s="--rt-priority $((LVVA_RT - 10))"; probe="--fifo $((LVVA_RT + 20))"  # above them all
 fi
 work=$(mktemp -d)
 load_before=$(cut -d' ' -f1-3 /proc/loadavg)
@@ -75,7 +75,7 @@ print(f"openings {openings} of {cycles} cycles; triggers sent {s['sent']}; fault
       f"{s['faults_seen']} {[f['causes'] for f in s['faults'][:5]]}, resets {s['resets_sent']}, "
       f"recoveries {s['recoveries']}; controller now {c['modes']} {c['fault_names']}")
 print(f"plant RSS {p['rss_start_MB']:.1f} MB at start, {p['rss_end_MB']:.1f} MB at end")
-print(f"the machine (an idle task per CPU, same scheduler): worst wake-up {m['max_s']*1e3:.1f} ms, "
+print(f"the machine (an idle FIFO task per CPU above the nodes): worst wake-up {m['max_s']*1e3:.1f} ms, "
       f"p99.9 {m['p999_s']*1e6:.0f} us, {m['over_2ms']} over 2 ms, {m['over_5ms']} over 5 ms")
 print(json.dumps({"scenario": sys.argv[3], "seconds": p["simulated_s"], "rate_hz": hz,
                   "rt_priority": sys.argv[5] or None, "cpu_hogs": int(sys.argv[4]),

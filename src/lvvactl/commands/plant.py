@@ -34,7 +34,7 @@ def run(args: argparse.Namespace) -> int:
     from lvvactl.commands.checks import MAX_TRACE_BYTES, trace_bytes
     from lvvactl.errors import ConfigError
     from lvvactl.hil import assemble
-    from lvvactl.hil.node_loops import run_plant, wait_for_nodes
+    from lvvactl.hil.node_loops import rss_mb, run_plant, wait_for_nodes
     from lvvactl.hil.trace import CHANNELS, save_traces
     from lvvactl.plant import model
     from lvvactl.protocol import frames, nmt
@@ -76,7 +76,6 @@ def run(args: argparse.Namespace) -> int:
         producer = nmt.Producer(node.send, list(node.drives))
         producer.boot()
         wait_for_nodes(node, producer, wait, args.wait, stop=stop)
-        node.rss_start = _rss_mb()
         mode = "real time" if args.realtime else "lockstep"
         say(f"lvvactl plant: running {node.n_ticks * tb.control_dt_s:g} s ({mode})")
         return run_plant(node, node.n_ticks, tb.control_dt_s, not args.realtime, stop,
@@ -94,7 +93,7 @@ def run(args: argparse.Namespace) -> int:
                "lift_max_m": {d.setup.valve.name: d.lift_max_m for d in node.drives.values()},
                "seatings": {d.setup.valve.name: int(d.state[2][model.SEATINGS])
                             for d in node.drives.values()},
-               "rss_start_MB": node.rss_start, "rss_end_MB": _rss_mb()}
+               "rss_start_MB": node.rss_start, "rss_end_MB": rss_mb()}
         if args.trace:
             traces = {d.setup.valve.name: d.trace() for d in node.drives.values()}
             out["trace"] = str(save_traces(traces, args.trace))
@@ -102,14 +101,3 @@ def run(args: argparse.Namespace) -> int:
 
     return run_node(args, "plant", build, loop, summary, check)
 
-
-def _rss_mb() -> float:
-    """Resident memory of this process now (Linux), for the memory-flat check."""
-    try:
-        with open("/proc/self/status") as fh:
-            for line in fh:
-                if line.startswith("VmRSS:"):
-                    return int(line.split()[1]) / 1024
-    except OSError:
-        pass
-    return float("nan")
