@@ -136,17 +136,19 @@ def _peaks(tr) -> list[float]:
 
 
 def _on_time(rep: dict, openings: np.ndarray) -> np.ndarray:
-    """Openings (times the valve rose through half its lift) whose commands all came on
-    time, from 20 ms before to 60 ms after (the plant's report lists the missed ticks)."""
+    """Openings whose commands all came on time while the valve rose to its peak: from the
+    trigger (10 ms before it crosses half its lift, at `openings`) to 12 ms after (the peak
+    is at the end of the 16 ms rise); the plant's report lists the ticks it missed one."""
     missed = np.array(rep["plant"]["missed_command_ticks"], float) * 1e-3  # 1 kHz
-    return np.array([not np.any((missed >= t - 0.02) & (missed <= t + 0.06))
+    return np.array([not np.any((missed >= t - 0.010) & (missed <= t + 0.012))
                      for t in openings], bool)
 
 
 def _need(ok: np.ndarray, what: str) -> None:
     if ok.sum() < 0.5 * len(ok):
-        _premise(False, f"{what}: commands came late in {len(ok) - ok.sum()} of {len(ok)} "
-                 "openings (the machine): too few on time to compare")
+        _premise(False, f"{what}: a command came late during the rise in {len(ok) - ok.sum()} "
+                 f"of {len(ok)} openings (within the late bound, but in the openings): too "
+                 "few on time to compare")
 
 
 def _assert_realtime_held(rep: dict, cycles: int | None) -> None:
@@ -204,7 +206,7 @@ def test_can_logger_records_the_emulator_and_can_player_replays_its_triggers(fir
             if x.kind is frames.FrameKind.TRIGGER:
                 w.on_message_received(msg)
     player = []
-    second = _run(d, "second", rt, RUN_S + 1.5, None,
+    second = _run(d, "second", rt, RUN_S + 3.0, None,  # the player starts in 0.5-2 s
                   started=lambda: player.append(_can_tool("player", "triggers.log", cwd=d)))
     player[0].wait(timeout=60)
     _assert_realtime_held(second, None)
