@@ -147,9 +147,11 @@ class RealtimeReport:
 def run_plant(node: PlantNode, n_ticks: int, dt: float, lockstep: bool, stop: Stop,
               producer: nmt.Producer, peer_timeout_s: float = nmt.PEER_TIMEOUT_S,
               progress: Callable[[int], None] | None = None,
-              rt_priority: int | None = None) -> NodeRun:
+              rt_priority: int | None = None,
+              started: Callable[[], None] | None = None) -> NodeRun:
     """The plant's loop; lockstep waits for every command, real time keeps the clock.
-    `rt_priority`: SCHED_FIFO for the loop (hil/realtime.py), entered as it starts."""
+    `rt_priority`: SCHED_FIFO for the loop (hil/realtime.py), entered as it starts;
+    `started()` is called as the clock starts (tick 0 follows within 10 ms)."""
     run = NodeRun(report=None if lockstep else RealtimeReport())
     assert node.watch is not None
     node.watch.timeout_s = peer_timeout_s
@@ -165,6 +167,8 @@ def run_plant(node: PlantNode, n_ticks: int, dt: float, lockstep: bool, stop: St
     else:  # the default scheduler wakes a sleeper milliseconds late: spin
         spin, answer_spin = SPIN_S, dt
     producer.operational()
+    if started is not None:
+        started()
     t0 = time.perf_counter() + 0.01
     try:
         for k in range(n_ticks):

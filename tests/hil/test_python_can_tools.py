@@ -30,7 +30,7 @@ from pathlib import Path
 import can
 import numpy as np
 import pytest
-from support import StallMonitor, with_priority
+from support import RT_PRIORITY, StallMonitor, with_priority
 
 from lvvactl.hil.bus import multicast_on_loopback, open_bus
 from lvvactl.hil.recorder import DecodedLog
@@ -80,9 +80,12 @@ def _lvvactl(*args: str, cwd: Path) -> subprocess.Popen:
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
 
 
-def _can_tool(tool: str, *args: str, cwd: Path) -> subprocess.Popen:
-    return subprocess.Popen([sys.executable, "-m", f"can.{tool}", "-i", "udp_multicast", "-c",
-                             GROUP, *args], cwd=cwd, stdout=subprocess.PIPE,
+def _can_tool(tool: str, *args: str, cwd: Path, rt: bool = False) -> subprocess.Popen:
+    """python-can's own tool; `rt`: under SCHED_FIFO like the nodes (the player keeps its
+    log's timing only if the scheduler lets it)."""
+    fifo = ["chrt", "-f", str(RT_PRIORITY["sequence"])] if rt else []
+    return subprocess.Popen([*fifo, sys.executable, "-m", f"can.{tool}", "-i", "udp_multicast",
+                             "-c", GROUP, *args], cwd=cwd, stdout=subprocess.PIPE,
                             stderr=subprocess.PIPE, text=True)
 
 
@@ -207,11 +210,14 @@ def test_can_logger_records_the_emulator_and_can_player_replays_its_triggers(fir
                 w.on_message_received(msg)
     player = []
     second = _run(d, "second", rt, RUN_S + 3.0, None,  # the player starts in 0.5-2 s
-                  started=lambda: player.append(_can_tool("player", "triggers.log", cwd=d)))
+                  started=lambda: player.append(_can_tool("player", "triggers.log", cwd=d,
+                                                          rt=True)))
     player[0].wait(timeout=60)
     _assert_realtime_held(second, None)
     a, b = _peaks(rep["trace"]), _peaks(second["trace"])
-    assert len(a) == len(b) == round(RUN_S / 0.1)
+    assert len(a) == len(b) == round(RUN_S / 0.1), (_openings(rep["trace"]),
+                                                    _openings(second["trace"]),
+                                                    second["controller"], second["plant"])
     ok = _on_time(rep, _openings(rep["trace"])) & _on_time(second, _openings(second["trace"]))
     _need(ok, "peaks")
     # the same openings, peak for peak, wherever both had their commands on time

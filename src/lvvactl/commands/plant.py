@@ -77,11 +77,12 @@ def run(args: argparse.Namespace) -> int:
         producer.boot()
         wait_for_nodes(node, producer, wait, args.wait, stop=stop)
         mode = "real time" if args.realtime else "lockstep"
-        say(f"lvvactl plant: running {node.n_ticks * tb.control_dt_s:g} s ({mode})")
         return run_plant(node, node.n_ticks, tb.control_dt_s, not args.realtime, stop,
                          producer, args.peer_timeout,
                          progress=lambda k: say(f"  t = {k * tb.control_dt_s:.2f} s"),
-                         rt_priority=args.rt_priority)
+                         rt_priority=args.rt_priority,
+                         started=lambda: say(f"lvvactl plant: running "
+                                             f"{node.n_ticks * tb.control_dt_s:g} s ({mode})"))
 
     def summary(node, run) -> dict:  # noqa: ANN001
         dt = next(iter(node.drives.values())).setup.timebase.control_dt_s
