@@ -154,7 +154,7 @@ def _need(ok: np.ndarray, what: str) -> None:
                  "few on time to compare")
 
 
-def _assert_realtime_held(rep: dict, cycles: int | None) -> None:
+def _assert_realtime_held(rep: dict, cycles: int | None, why: object = None) -> None:
     rt_report = rep["plant"]["realtime"]
     missed = [f"missed {rt_report['missed_pct']:.2f} % > {MISSED_PCT_MAX} %"
               ] if rt_report["missed_pct"] > MISSED_PCT_MAX else []
@@ -169,8 +169,8 @@ def _assert_realtime_held(rep: dict, cycles: int | None) -> None:
                  f"{' '.join(load)}): {'; '.join(missed)} cannot be judged")
     assert not missed, (missed, rt_report, rep["stall"])
     assert rep["plant"]["counters"]["lost"] == 0 == rep["controller"]["counters"]["lost"]
-    if cycles is not None:
-        assert len(_openings(rep["trace"])) == cycles  # the valve moved every cycle
+    if cycles is not None:  # the valve moved every cycle
+        assert len(_openings(rep["trace"])) == cycles, why or _openings(rep["trace"])
 
 
 @pytest.fixture(scope="module")
@@ -230,8 +230,9 @@ def test_a_realtime_recording_replays_at_its_ticks_within_the_latency(first, rt)
     measured latency (a trigger late by a tick, at most two)."""
     rep, d = first
     replay = _run(d, "replay", rt, RUN_S, ["--log", "bus.log"])
-    _assert_realtime_held(replay, round(RUN_S / 0.1))
     a, b = _openings(rep["trace"]), _openings(replay["trace"])
+    why = (a, b, replay["sequencer"], replay["controller"], replay["plant"]["missed_command_ticks"])
+    _assert_realtime_held(replay, round(RUN_S / 0.1), why)
     assert len(a) == len(b)
     assert np.max(np.abs(b - a)) <= 2e-3, b - a  # 1 kHz: two ticks
 
