@@ -75,7 +75,9 @@ print(f"openings {openings} of {cycles} cycles; triggers sent {s['sent']}; fault
       f"{s['faults_seen']} {[f['causes'] for f in s['faults'][:5]]}, resets {s['resets_sent']}, "
       f"recoveries {s['recoveries']}; controller now {c['modes']} {c['fault_names']}")
 print(f"plant RSS {p['rss_start_MB']:.1f} MB at start, {p['rss_end_MB']:.1f} MB at end")
-print(f"the machine (an idle FIFO task per CPU above the nodes): worst wake-up {m['max_s']*1e3:.1f} ms, "
+who = "an idle FIFO task per CPU above the nodes" if sys.argv[5] else \
+    "an idle task per CPU, default scheduler"
+print(f"the machine ({who}): worst wake-up {m['max_s']*1e3:.1f} ms, "
       f"p99.9 {m['p999_s']*1e6:.0f} us, {m['over_2ms']} over 2 ms, {m['over_5ms']} over 5 ms")
 print(json.dumps({"scenario": sys.argv[3], "seconds": p["simulated_s"], "rate_hz": hz,
                   "rt_priority": sys.argv[5] or None, "cpu_hogs": int(sys.argv[4]),
