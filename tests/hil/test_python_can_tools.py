@@ -42,11 +42,12 @@ BUS = f"udp_multicast:{GROUP}"
 SCENARIO = "exhaust-1khz"
 LIFT_M = 0.00624
 RUN_S = 1.5  # fifteen cycles at 10 Hz, the valve moving in every one
-# The real-time report's bounds (issue 9: on a quiet machine ≤ 0.5 % missed; the late
-# commands, each replaced by the last as a drive does, stay under 1 % here under SCHED_FIFO
-# with the rest of the suite's processes around).
+# The real-time report's bounds: missed deadlines ≤ 0.5 % (issue 9's goal); late commands
+# (each replaced by the last, as a drive does) ≤ 2.5 % of a 1.5 s run: over the 600 s
+# benchmark at a load average of 2.5-3.7 they were 0.49 % in all, and per 1.5 s window a
+# median 0.40 %, p99 2.07 %, max 3.27 % (the machine's own stalls, tools/stall_probe.py).
 MISSED_PCT_MAX = 0.5
-LATE_PCT_MAX = 1.0
+LATE_PCT_MAX = 2.5
 MACHINE_STALL_S = 0.002  # two periods: a stall this long makes late commands by itself
 
 
