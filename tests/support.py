@@ -12,3 +12,59 @@ def one_cycle(sc, valve: str, cycles: int = 1) -> list[Event]:
     ev = sc.events_for(valve)[0]
     p = sc.sequence.period_s
     return [dataclasses.replace(ev, time_s=ev.time_s % p + k * p) for k in range(cycles)]
+
+
+
+class StallMonitor:
+    """tools/stall_probe.py beside a real-time run, one per CPU, under SCHED_FIFO above the
+    LEG's nodes (started before the nodes; `start()` when the run starts): a real-time
+    test whose figures fail while a probe saw a stall of a few periods has met the host
+    (other processes, the hypervisor), not a fault of the code."""
+
+    def __init__(self) -> None:
+        import os
+        import subprocess
+        import sys
+        from pathlib import Path
+
+        probe = Path(__file__).resolve().parents[1] / "tools" / "stall_probe.py"
+        # above every node (RT_PRIORITY): what delays it is the machine, never the nodes
+        self.probes = [subprocess.Popen([sys.executable, str(probe), "--cpu", str(cpu),
+                                         "--fifo", "70"], stdout=subprocess.PIPE, text=True)
+                       for cpu in sorted(os.sched_getaffinity(0))]
+        self.result: dict = {}
+
+    def start(self) -> None:
+        """Count from now (the run's start)."""
+        import signal
+
+        for p in self.probes:
+            p.send_signal(signal.SIGUSR1)
+
+    def stop(self) -> dict:
+        """The worst wake-up on any CPU, and the stalls over 2 ms summed."""
+        import json
+
+        got = []
+        for p in self.probes:
+            p.terminate()
+            out, _ = p.communicate(timeout=30)
+            got.append(json.loads(out) if out.strip() else {"max_s": float("nan"),
+                                                            "over_2ms": 0})
+        self.result = {"max_s": max(g["max_s"] for g in got),
+                       "over_2ms": sum(g["over_2ms"] for g in got), "per_cpu": got}
+        return self.result
+
+
+# SCHED_FIFO priorities of the nodes in real-time tests (as tools/bench_realtime.sh): the
+# controller's answer is the critical path and preempts the plant spinning for it; the
+# sequencer's work can wait a little.
+RT_PRIORITY = {"controller": 60, "plant": 50, "sequence": 40}
+
+
+def with_priority(args: list[str]) -> list[str]:
+    """`lvvactl` arguments with --rt-priority set for the command's role (args[0])."""
+    if "--rt-priority" not in args:
+        return args
+    k = args.index("--rt-priority")
+    return [*args[:k + 1], str(RT_PRIORITY[args[0]]), *args[k + 2:]]

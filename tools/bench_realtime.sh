@@ -1,40 +1,96 @@
 #!/bin/sh
-# Benchmark: real time across processes on udp_multicast, one valve at 1 kHz.
-#   tools/bench_realtime.sh [SECONDS]        (default 60; 600 for the memory-flat check)
-# Runs controller (with --spin), sequencer and plant as three processes inside a private namespace
-# (tools/netns-run.sh) and prints the plant's report: command latency (median, p99, max),
-# missed deadlines, late/lost/stale frames, start and end RSS. The last line is JSON.
+# Benchmark: real time across processes on udp_multicast, the exhaust valve at 1 kHz opening
+# every 100 ms for the whole run (the LEG 10 Hz sequence, repeated by the sequencer).
+#   tools/bench_realtime.sh [SECONDS] [SCENARIO]   (default 60 exhaust-1khz; 600 for the memory
+#                                                   check; exhaust-3khz for the drive's rate)
+# Runs controller (--spin unless LVVA_SPIN=), sequencer (--repeat) and plant as three processes
+# inside a private namespace (tools/netns-run.sh) and prints the plant's report: command
+# latency, missed deadlines, late/lost frames, stalls, faults and resets, openings against
+# cycles, start and end RSS, the load average, and what tools/stall_probe.py (an idle task per
+# CPU, under SCHED_FIFO above the nodes, so only the machine can delay it) saw meanwhile. LVVA_RT=N runs the three under
+# SCHED_FIFO (--rt-priority; needs root or CAP_SYS_NICE): the controller at N+10 (it answers,
+# the plant spins for the answer), the plant at N, the sequencer at N-10. LVVA_HOG=N runs N
+# CPU-bound processes beside them for the whole run. The last line is JSON.
 set -eu
 here=$(cd "$(dirname "$0")" && pwd)
 seconds=${1:-60}
+scenario=${2:-exhaust-1khz}
 spin=${LVVA_SPIN---spin}  # the controller polls without sleeping; LVVA_SPIN= to let it sleep
-python=${LVVA_PYTHON:-python3}
+python=${LVVA_PYTHON:-$(command -v python3)}
+case "$python" in /*) ;; *) python=$(command -v "$python") ;; esac
+"$python" -c "import lvvactl" 2>/dev/null || {
+    echo "$0: $python cannot import lvvactl; set LVVA_PYTHON to the venv's python" >&2; exit 2; }
+rt_c=""; rt_p=""; rt_s=""; probe=""
+if [ -n "${LVVA_RT:-}" ]; then
+    rt_c="--rt-priority $((LVVA_RT + 10))"; rt_p="--rt-priority $LVVA_RT"
+    rt_s="--rt-priority $((LVVA_RT - 10))"; probe="--fifo $((LVVA_RT + 20))"  # above them all
+fi
 work=$(mktemp -d)
+load_before=$(cut -d' ' -f1-3 /proc/loadavg)
+hogs=${LVVA_HOG:-0}
 cat > "$work/run.sh" <<SH
 B=udp_multicast:239.74.163.2
-S=exhaust-1khz
-$python -m lvvactl.cli controller --bus \$B --realtime --scenario \$S $spin --json > ctrl.json 2>/dev/null &
-$python -m lvvactl.cli sequence --bus \$B --realtime --scenario \$S --json > seq.json 2>/dev/null &
-$python -m lvvactl.cli plant --bus \$B --realtime --scenario \$S --duration $seconds --json > plant.json
+S=$scenario
+hog_pids=""; i=0
+while [ \$i -lt $hogs ]; do "$python" -c "while True: pass" & hog_pids="\$hog_pids \$!"; i=\$((i+1)); done
+probe_pids=""  # started first; counting from the run's start (SIGUSR1): start-ups are no stall
+for cpu in \$("$python" -c "import os; print(*sorted(os.sched_getaffinity(0)))"); do
+    "$python" "$here/stall_probe.py" --cpu \$cpu $probe > stall\$cpu.json & probe_pids="\$probe_pids \$!"
+done
+"$python" -m lvvactl.cli controller --bus \$B --realtime --scenario \$S $spin $rt_c --json > ctrl.json 2>ctrl.err &
+"$python" -m lvvactl.cli sequence --bus \$B --realtime --scenario \$S --repeat $rt_s --json > seq.json 2>seq.err &
+"$python" -m lvvactl.cli plant --bus \$B --realtime --scenario \$S --duration $seconds $rt_p --json > plant.json 2>plant.err &
+plant_pid=\$!
+while ! grep -q running plant.err 2>/dev/null && kill -0 \$plant_pid 2>/dev/null; do sleep 0.05; done
+kill -USR1 \$probe_pids
+wait \$plant_pid
+[ -n "\$hog_pids" ] && kill \$hog_pids
+kill \$probe_pids
 wait
 SH
 cd "$work"
-"$here/netns-run.sh" sh run.sh
-$python - <<PY
-import json
-p = json.load(open("plant.json")); c = json.load(open("ctrl.json"))
+"$here/netns-run.sh" sh run.sh || { tail -3 ./*.err >&2; exit 1; }
+load_after=$(cut -d' ' -f1-3 /proc/loadavg)
+"$python" - "$load_before" "$load_after" "$scenario" "$hogs" "${LVVA_RT:-}" <<'PY'
+import json, sys
+p = json.load(open("plant.json")); c = json.load(open("ctrl.json")); s = json.load(open("seq.json"))
+import glob
+probes = [json.load(open(f)) for f in sorted(glob.glob("stall*.json"))]
+m = {"max_s": max(q["max_s"] for q in probes), "p999_s": max(q["p999_s"] for q in probes),
+     "over_2ms": sum(q["over_2ms"] for q in probes), "over_5ms": sum(q["over_5ms"] for q in probes)}
 rt = p["realtime"]; lat = rt["command_latency"]
-print(f"{p['simulated_s']:.0f} s at 1 kHz, {rt['ticks']} ticks")
+hz = round(rt["ticks"] / p["simulated_s"]) if p["simulated_s"] else 0
+openings = sum(p["openings"].values())
+cycles = round(p["simulated_s"] / 0.1)
+print(f"{sys.argv[3]}: {p['simulated_s']:.0f} s at {hz} Hz, {rt['ticks']} ticks; "
+      f"{'SCHED_FIFO ' + sys.argv[5] if sys.argv[5] else 'default scheduler'}, "
+      f"{sys.argv[4]} CPU hog(s); load average {sys.argv[1]} before, {sys.argv[2]} after")
 print(f"command latency: median {lat['median_s']*1e6:.0f} us, p99 {lat['p99_s']*1e6:.0f} us, "
       f"max {lat['max_s']*1e6:.0f} us (goal p99 <= 300 us)")
 print(f"missed deadlines {rt['missed_deadlines']} ({rt['missed_pct']:.3f} %, goal <= 0.5 %), "
-      f"late commands {rt['late_commands']}, stalls {rt['stalls']}")
+      f"late commands {rt['late_commands']} ({rt['late_pct']:.3f} %), stalls {rt['stalls']} "
+      f"({rt['stalls_s']*1e3:.1f} ms in all)")
 print(f"frames lost: plant {p['counters']['lost']}, controller {c['counters']['lost']} (goal 0)")
+print(f"openings {openings} of {cycles} cycles; triggers sent {s['sent']}; faults seen "
+      f"{s['faults_seen']} {[f['causes'] for f in s['faults'][:5]]}, resets {s['resets_sent']}, "
+      f"recoveries {s['recoveries']}; controller now {c['modes']} {c['fault_names']}")
 print(f"plant RSS {p['rss_start_MB']:.1f} MB at start, {p['rss_end_MB']:.1f} MB at end")
-print(json.dumps({"seconds": p["simulated_s"], "latency_median_s": lat["median_s"],
-                  "latency_p99_s": lat["p99_s"], "latency_max_s": lat["max_s"],
-                  "missed_pct": rt["missed_pct"], "late_commands": rt["late_commands"],
+who = "an idle FIFO task per CPU above the nodes" if sys.argv[5] else \
+    "an idle task per CPU, default scheduler"
+print(f"the machine ({who}): worst wake-up {m['max_s']*1e3:.1f} ms, "
+      f"p99.9 {m['p999_s']*1e6:.0f} us, {m['over_2ms']} over 2 ms, {m['over_5ms']} over 5 ms")
+print(json.dumps({"scenario": sys.argv[3], "seconds": p["simulated_s"], "rate_hz": hz,
+                  "rt_priority": sys.argv[5] or None, "cpu_hogs": int(sys.argv[4]),
+                  "load_before": sys.argv[1], "load_after": sys.argv[2],
+                  "latency_median_s": lat["median_s"], "latency_p99_s": lat["p99_s"],
+                  "latency_max_s": lat["max_s"], "missed_pct": rt["missed_pct"],
+                  "late_commands": rt["late_commands"], "late_pct": rt["late_pct"],
+                  "stalls": rt["stalls"], "stalls_s": rt["stalls_s"],
                   "lost_plant": p["counters"]["lost"], "lost_controller": c["counters"]["lost"],
+                  "openings": openings, "cycles": cycles, "faults_seen": s["faults_seen"],
+                  "faults": s["faults"][:20], "resets_sent": s["resets_sent"],
+                  "recoveries": s["recoveries"], "controller_faults": c["faults"],
                   "rss_start_MB": p["rss_start_MB"], "rss_end_MB": p["rss_end_MB"],
-                  "controller_faults": c["faults"]}))
+                  "machine_stall_max_s": m["max_s"], "machine_p999_s": m["p999_s"],
+                  "machine_over_2ms": m["over_2ms"], "machine_over_5ms": m["over_5ms"]}))
 PY

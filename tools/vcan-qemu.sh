@@ -84,19 +84,18 @@ fi
 
 # --- one run: results folder, payload, boot (one retry when no status comes back) ---------
 results=$(mktemp -d "${TMPDIR:-/tmp}/lvva-vcan.XXXXXX")
-qemu_pid=""
-# Stopped by a signal, the VM goes too (it runs in the background and is waited for, so the
-# trap runs at once instead of after the boot times out).
-cleanup() { [ -n "$qemu_pid" ] && kill "$qemu_pid" 2>/dev/null; rm -rf "$results"; }
-trap cleanup EXIT
-trap 'cleanup; trap - EXIT; exit 143' TERM
-trap 'cleanup; trap - EXIT; exit 130' INT
+# Stopped by a signal, take the VM down too (it runs under `timeout`, which passes a TERM on
+# to qemu): a VM left running would hold the 2 cores after its caller gave up.
+vm=""
+stop_vm() { if [ -n "$vm" ]; then kill -TERM "$vm" 2>/dev/null || true; wait "$vm" 2>/dev/null || true; vm=""; fi; }
+trap 'stop_vm; rm -rf "$results"' EXIT
+trap 'say "stopped: taking the VM down"; exit 143' TERM
+trap 'say "interrupted: taking the VM down"; exit 130' INT HUP
 cp "$here/vcan_qemu/payload.sh" "$results/payload.sh"
 quote() { printf "'%s'" "$(printf '%s' "$1" | sed "s/'/'\\\\''/g")"; }
 {
     echo "LVVA_PYTHON=$(quote "$python")"
     echo "LVVA_PROJECT=$(quote "$project")"
-    echo "CI=$(quote "${CI:-}")"
     printf 'set --'; for a in "$@"; do printf ' %s' "$(quote "$a")"; done; echo
 } > "$results/env.sh"
 
@@ -111,9 +110,9 @@ boot() {
         -fsdev local,id=e,path="$results",security_model=none \
         -device virtio-9p-pci,fsdev=e,mount_tag=results \
         < /dev/null > "$results/console.log" 2>&1 &
-    qemu_pid=$!
-    wait "$qemu_pid" || true
-    qemu_pid=""
+    vm=$!
+    wait "$vm" || true  # a trapped signal interrupts the wait; the EXIT trap stops the VM
+    vm=""
 }
 for attempt in 1 2; do
     t0=$(date +%s)

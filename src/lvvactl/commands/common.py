@@ -8,18 +8,45 @@ import sys
 from collections.abc import Callable
 from typing import Any
 
+from lvvactl.commands.checks import count, seconds
+
 BUS_HELP = ("bus: virtual[:channel] (in-process), udp_multicast[:group] (processes on one "
             "host), socketcan[:vcan0] (Linux), or any python-can interface[:channel][,k=v...]")
 
 
+def bus_settings(text: str) -> Any:
+    """argparse type: the bus string parsed and its interface and options checked."""
+    from lvvactl.errors import ConfigError
+    from lvvactl.hil.bus import BusSettings
+
+    try:
+        return BusSettings.parse(text)
+    except ConfigError as exc:
+        raise argparse.ArgumentTypeError(exc.reason) from None
+
+
 def add_bus_args(p: argparse.ArgumentParser, scenario: bool = True) -> None:
-    p.add_argument("--bus", default="virtual", help=BUS_HELP + " (default: virtual)")
+    p.add_argument("--bus", default="virtual", type=bus_settings,
+                   help=BUS_HELP + " (default: virtual)")
     if scenario:
         p.add_argument("--scenario", default="leg-10hz",
                        help="scenario naming the valves, plants and gains (default: leg-10hz)")
     p.add_argument("--realtime", action="store_true",
                    help="wall-clock pacing instead of lockstep (virtual time)")
+    p.add_argument("--peer-timeout", type=seconds(0.0, 3600.0), default=1.0, metavar="S",
+                   help="lockstep: end with an error when a peer is silent this long "
+                   "(default: 1 s)")
+    p.add_argument("--rt-priority", type=count(1, 99), default=None, metavar="N",
+                   help="real time: run under SCHED_FIFO at priority N with memory locked "
+                   "(root or CAP_SYS_NICE); the loops then sleep instead of spinning")
     p.add_argument("--json", action="store_true", help="print the summary as JSON")
+    add_check_arg(p)
+
+
+def add_check_arg(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--check", action="store_true",
+                   help="check every flag, file and the scenario, then exit (0) without "
+                   "opening the bus or running")
 
 
 def say(msg: str) -> None:
@@ -37,10 +64,14 @@ def emit(summary: dict, as_json: bool) -> None:
 def run_node(args: argparse.Namespace, command: str,
              build: Callable[[Any, Any, list], Any],
              loop: Callable[[Any, Any, list], Any],
-             summary: Callable[[Any, Any], dict]) -> int:
-    """The life of one bus node: scenario and valve setups (their notes said), signals
-    caught, the bus opened as a context manager, `build(bus, scenario, setups)` the node,
-    `loop(node, stop, setups)` until done, then `summary(node, result)` printed."""
+             summary: Callable[[Any, Any], dict],
+             check: Callable[[Any, list], None] | None = None) -> int:
+    """The life of one bus node: scenario and valve setups (their notes said), `check(sc,
+    setups)` (what the flags ask of them), signals caught, the bus opened as a context
+    manager, `build(bus, scenario, setups)` the node, `loop(node, stop, setups)` until done
+    (a `NodeRun`), then `summary(node, run)` printed. With --check it stops before the bus.
+    A run that ended on an error still prints its summary (and writes what it has), then
+    says the error in one line and exits 1."""
     from lvvactl.hil import assemble
     from lvvactl.hil.bus import open_bus
     from lvvactl.hil.node_loops import Stop
@@ -48,12 +79,29 @@ def run_node(args: argparse.Namespace, command: str,
 
     sc = load_scenario(args.scenario)
     setups = assemble.setups_for(sc)
+    if check is not None:
+        check(sc, setups)
+    if args.check:
+        say(f"lvvactl {command}: {sc.name} on {args.bus}: every flag checked; not run "
+            "(--check)")
+        return 0
     for s in setups:
         for note in s.notes:
             say(f"lvvactl {command}: note: {note}")
+    if args.rt_priority is not None:  # refused now, not once the run is under way
+        from lvvactl.hil.realtime import check_realtime
+
+        check_realtime(args.rt_priority)
     stop = Stop().install()
     with open_bus(args.bus) as bus:
         node = build(bus, sc, setups)
-        result = loop(node, stop, setups)
-    emit(summary(node, result), args.json)
+        run = loop(node, stop, setups)
+    out = summary(node, run)
+    out.update(run.as_dict())
+    emit(out, args.json)
+    if run.error is not None:
+        say(f"lvvactl {command}: {run.error}")
+        return 1
+    if run.stopped_by not in (None, "signal"):
+        say(f"lvvactl {command}: stopped by the {run.stopped_by} (its STOPPED heartbeat)")
     return 0
