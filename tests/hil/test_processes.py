@@ -232,7 +232,10 @@ def test_realtime_under_a_0x000_flood_keeps_its_deadlines_or_faults_safely(tmp_p
     for name, rep in (("plant", report), ("controller", c_report), ("sequencer", s_report)):
         c = rep["counters"]
         assert c["received"] == c["accepted"] + c["ignored"] + c["rejected"], name
-        assert c["unknown_id"] >= 0.9 * sent * 0.5, (name, c)  # at least half the flood seen
+        # the flood reached every node in substance. Not a share of `sent`: what a reader's
+        # socket buffer cannot hold the kernel drops before any node sees it, so the share
+        # seen follows the machine's load (45-60 % quiet, 38 % with two test runs beside)
+        assert c["unknown_id"] >= 10_000, (name, c)
     spans = _open_spans(tmp_path / "t.npz")
     assert np.all(spans < 0.1), spans
     rt_report = report["realtime"]
