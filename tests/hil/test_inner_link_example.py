@@ -59,7 +59,10 @@ def _run(tmp_path: Path, realtime: bool, seconds: float) -> tuple[dict, dict]:
         [sys.executable, "-m", "lvvactl.cli", "plant", *rt, "--bus", BUS, "--scenario",
          "exhaust-1khz", "--no-sequencer", "--duration", str(seconds), "--trace", "t.npz",
          "--json"], cwd=tmp_path, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    ctrl = subprocess.run([sys.executable, str(EXAMPLE), "--bus", BUS, "--node", "2",
+    # in real time the example answers under SCHED_FIFO above the plant, as lvvactl's
+    # controller does (a loop time-sliced away for milliseconds misses its commands)
+    chrt = ["chrt", "-f", "60"] if realtime and _fifo() else []
+    ctrl = subprocess.run([*chrt, sys.executable, str(EXAMPLE), "--bus", BUS, "--node", "2",
                            "--lift-m", str(LIFT_M), "--timeout-s", "60"],
                           capture_output=True, text=True, timeout=120)
     out, err = plant.communicate(timeout=120)
