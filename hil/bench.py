@@ -13,13 +13,16 @@ import math
 from dataclasses import dataclass, field
 from pathlib import Path
 
+import numpy as np
 import yaml
 
+from lvvactl.hil.least_current import CurrentBound, least_peak_current
 from lvvactl.hil.metrics import CycleMetrics, valve_cycles
 from lvvactl.hil.run import run_setup
 from lvvactl.hil.scenario import Event, Scenario
 from lvvactl.hil.setup import ValveSetup, check_events, setup_valve, valve_plant
 from lvvactl.hil.trace import Trace
+from lvvactl.plant.gas import GasLoad
 
 PAPER_FILE = Path(__file__).resolve().parent / "paper.yaml"
 
@@ -74,6 +77,7 @@ class BenchReport:
     hypotheses: list[dict] = field(default_factory=list)
     notes: list[str] = field(default_factory=list)
     cycles: dict[str, list[CycleMetrics]] = field(default_factory=dict)
+    current_bounds: dict[str, dict] = field(default_factory=dict)
 
 
 def paper_figures() -> dict:
@@ -96,15 +100,47 @@ def operating_rows(valve: str, cycles: list[CycleMetrics], paper: dict) -> list[
     return rows
 
 
-def current_bound(setup: ValveSetup, paper: dict, p_open: float) -> float:
-    """Least peak current that reaches the paper's peak velocity within its lift while the
-    gas force at opening acts: (m·v²/L + p·A + f_s) / kf, kf per ampere of drive current
-    (bang-bang acceleration)."""
-    m = setup.plant.mechanics.moving_mass_kg
-    v, lift = paper["peak_velocity_m_per_s"]["value"], paper["lift_m"]["value"]
-    kf = setup.plant.lumped.force_constant_N_per_A
-    force = m * v * v / lift + p_open * setup.plant.valve_area_m2 + setup.plant.friction.static_N
-    return force / kf
+def current_bound(setup: ValveSetup, paper: dict, gas: GasLoad) -> CurrentBound:
+    """The least peak current with which any profile reaches the paper's peak velocity within
+    its lift and stops there, against the gas profile the scenario runs and the plant's loads
+    (`lvvactl.hil.least_current`: the gas force decays with lift, so it need not act while the
+    valve accelerates hardest)."""
+    return least_peak_current(setup.plant, gas, paper["lift_m"]["value"],
+                              paper["peak_velocity_m_per_s"]["value"])
+
+
+def peak_current_instant(tr: Trace, event: Event, period_s: float, setup: ValveSetup) -> dict:
+    """Where the emulated opening's peak current comes (the second cycle's: the bench's
+    figures are the mean after the first): time after the trigger, lift, gas force there,
+    position lag behind the reference."""
+    t0 = event.time_s % period_s + period_s
+    w = tr.window(t0, t0 + event.rise_time_s + 0.002)
+    k = int(np.argmax(np.abs(w["i"])))
+    return {"time_after_trigger_s": float(w["t"][k] - t0), "x_m": float(w["x"][k]),
+            "current_A": float(abs(w["i"][k])),
+            "gas_force_N": float(w["p_dif"][k] * setup.plant.valve_area_m2),
+            "lag_m": float(w["x_ref"][k] - w["x"][k])}
+
+
+def _current_note(valve: str, spec: dict, bound: CurrentBound, emulated: float,
+                  at: dict) -> str:
+    paper = spec["peak_current_A"]["value"]
+    v, lift = spec["peak_velocity_m_per_s"]["value"], spec["lift_m"]["value"]
+    head = (f"{valve}: any profile that reaches {v} m/s within {lift * 1e3:.2f} mm and stops "
+            f"there needs a peak current of at least {bound.explanation()}.")
+    if paper < bound.current_A:
+        return (head + f" The paper's {paper:.2f} A is below it: its figures are not all "
+                "consistent with this plant and gas profile, so a miss is expected.")
+    where = (f"the emulated peak {at['current_A']:.2f} A comes "
+             f"{at['time_after_trigger_s'] * 1e3:.1f} ms after the trigger at "
+             f"{at['x_m'] * 1e3:.3f} mm lift, where the gas force is still "
+             f"{at['gas_force_N']:.1f} N and the valve lags its reference by "
+             f"{at['lag_m'] * 1e6:.0f} um")
+    if emulated <= paper * 1.15:
+        return head + f" The paper's {paper:.2f} A is above it; {where}."
+    return (head + f" The paper's {paper:.2f} A is above it, so the paper is consistent here "
+            f"and the miss is the emulated trajectory's: {where} (the S-curve accelerates "
+            "while the gas force acts, and the position loop adds a transient at cracking).")
 
 
 def _cycles(setup: ValveSetup, events: list[Event], sc: Scenario, cycles: int = 2
@@ -221,6 +257,7 @@ def run_bench(sc: Scenario, traces: dict[str, Trace], extras: bool = True) -> Be
     cycles: dict[str, list[CycleMetrics]] = {}
     base: dict[str, dict[str, float]] = {}
     notes: list[str] = []
+    bounds: dict[str, dict] = {}
     for valve in sc.valves:
         setup = setup_valve(valve, sc.path)
         cyc = valve_cycles(traces[valve.name], sc.events_for(valve.name), sc.sequence.period_s,
@@ -234,15 +271,13 @@ def run_bench(sc: Scenario, traces: dict[str, Trace], extras: bool = True) -> Be
             continue
         vrows = operating_rows(valve.name, cyc, spec)
         rows += vrows
-        bound = current_bound(setup, spec, valve.gas.pressure_difference_Pa)
-        if bound > spec["peak_current_A"]["value"]:
-            notes.append(
-                f"{valve.name}: the paper's peak current {spec['peak_current_A']['value']:.2f} A "
-                f"is below the {bound:.2f} A any profile needs to reach its "
-                f"{spec['peak_velocity_m_per_s']['value']} m/s within its lift while its own "
-                f"gas force at opening acts (m*v^2/L + p*A + f_s over kf): the paper's "
-                f"figures are not all consistent, so this miss is expected.")
-    report = BenchReport(rows, notes=notes, cycles=cycles)
+        bound = current_bound(setup, spec, valve.gas)
+        at = peak_current_instant(traces[valve.name], sc.events_for(valve.name)[0],
+                                  sc.sequence.period_s, setup)
+        notes.append(_current_note(valve.name, spec, bound,
+                                   base[valve.name]["peak_current_A"], at))
+        bounds[valve.name] = {**dataclasses.asdict(bound), "peak_at": at}
+    report = BenchReport(rows, notes=notes, cycles=cycles, current_bounds=bounds)
     if extras:
         report.sweep = stroke_sweep(sc, paper)
         report.pressure = pressure_comparison(sc, paper)

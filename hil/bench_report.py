@@ -68,5 +68,6 @@ def to_json(report: BenchReport, extra: dict | None = None) -> str:
     for r in report.rows:
         valves.setdefault(r.valve, {})[r.figure] = r.as_dict()
     doc = {"valves": valves, "stroke_sweep": report.sweep, "pressure": report.pressure,
-           "hypotheses": report.hypotheses, "notes": report.notes, **(extra or {})}
+           "hypotheses": report.hypotheses, "notes": report.notes,
+           "current_bounds": report.current_bounds, **(extra or {})}
     return json.dumps(doc, indent=2, default=lambda o: None if o != o else str(o))
