@@ -25,7 +25,7 @@ from numba import njit
 from lvvactl.controller import faults
 from lvvactl.controller.gains import ControllerGains
 from lvvactl.controller.pid import lowpass_alpha, pi_step
-from lvvactl.controller.trajectory import evaluate
+from lvvactl.controller.trajectory import evaluate_shaped
 from lvvactl.protocol.enums import ControllerState, TriggerAction
 
 # Modes and trigger actions are the protocol's numbers (the status frame carries the mode).
@@ -33,10 +33,10 @@ SEATED, OPENING, OPEN, CLOSING, FAULT = (int(m) for m in ControllerState)
 OPEN_ACTION, CLOSE_ACTION = int(TriggerAction.OPEN), int(TriggerAction.CLOSE)
 
 FLOAT_STATE = ("x_est", "x_prev", "v_est", "integ", "i2t", "tj_x0", "tj_x1", "tj_t0", "tj_t",
-               "close_at", "close_rise", "x_ref", "v_ref", "a_ref", "follow", "i_cmd")
+               "close_at", "close_rise", "x_ref", "v_ref", "a_ref", "follow", "i_cmd", "x_top")
 INT_STATE = ("mode", "flags", "tick", "fb_age", "primed")
 (X_EST, X_PREV, V_EST, INTEG, I2T, TJ_X0, TJ_X1, TJ_T0, TJ_T, CLOSE_AT, CLOSE_RISE, X_REF,
- V_REF, A_REF, FOLLOW, I_CMD) = range(len(FLOAT_STATE))
+ V_REF, A_REF, FOLLOW, I_CMD, X_TOP) = range(len(FLOAT_STATE))
 MODE, FLAGS, TICK, FB_AGE, PRIMED = range(len(INT_STATE))
 # What the controller reports per tick beside the plant's trace (lockstep merges it in).
 RECORD = ("x_ref", "v_ref", "mode", "flags")
@@ -65,6 +65,10 @@ class CtrlConsts(NamedTuple):
     enc_res: float
     cruise_fraction: float
     jerk_fraction: float
+    crack_lift_fraction: float
+    crack_time_fraction: float
+    gas_ff: float
+    gas_ff_decay: float
 
 
 def ctrl_consts(g: ControllerGains, encoder_resolution_m: float) -> CtrlConsts:
@@ -82,6 +86,8 @@ def ctrl_consts(g: ControllerGains, encoder_resolution_m: float) -> CtrlConsts:
         fb_timeout_ticks=max(1, round(g.feedback_timeout_s / dt)),
         fault_close_time=g.fault_close_time_s, enc_res=encoder_resolution_m,
         cruise_fraction=g.cruise_fraction, jerk_fraction=g.jerk_fraction,
+        crack_lift_fraction=g.crack_lift_fraction, crack_time_fraction=g.crack_time_fraction,
+        gas_ff=g.gas_ff_A, gas_ff_decay=g.gas_ff_decay_lift_m,
     )
 
 
@@ -123,6 +129,7 @@ def trigger(s: np.ndarray, si: np.ndarray, c: CtrlConsts, action: int, lift: flo
         if si[MODE] == SEATED:
             s[X_REF] = max(s[X_EST], 0.0)
             s[INTEG] = 0.0
+            s[X_TOP] = 0.0
         _plan(s, lift, t, rise)
         si[MODE] = OPENING
         s[CLOSE_RISE] = rise
@@ -247,8 +254,8 @@ def step(s: np.ndarray, si: np.ndarray, c: CtrlConsts, counts: int, fresh: bool)
         s[FOLLOW] = 0.0
         return -c.i_hold
     # 4. reference
-    xr, vr, ar = evaluate(s[TJ_X0], s[TJ_X1], s[TJ_T0], s[TJ_T], c.cruise_fraction,
-                          c.jerk_fraction, t)
+    xr, vr, ar = evaluate_shaped(s[TJ_X0], s[TJ_X1], s[TJ_T0], s[TJ_T], c.cruise_fraction,
+                                 c.jerk_fraction, c.crack_lift_fraction, c.crack_time_fraction, t)
     s[X_REF], s[V_REF], s[A_REF] = xr, vr, ar
     # 5. position loop and its watchdogs
     err = xr - x
@@ -264,8 +271,14 @@ def step(s: np.ndarray, si: np.ndarray, c: CtrlConsts, counts: int, fresh: bool)
     if s[I2T] >= c.i2t_budget:
         limit = c.i_cont
         si[FLAGS] |= faults.CURRENT_FOLDBACK
+    ff = c.acc_ff * ar
+    if c.gas_ff > 0.0 and mode in (OPENING, OPEN):
+        # the gas force's feed-forward: the pressure difference at opening (scenario or
+        # sensor) decaying with the largest lift reached, as the plant's gas load does
+        s[X_TOP] = max(s[X_TOP], x)
+        ff += c.gas_ff * np.exp(-s[X_TOP] / c.gas_ff_decay)
     i_cmd, integ, _ = pi_step(v_cmd - s[V_EST], s[INTEG], c.vel_gain, c.vel_int_gain, c.dt,
-                              c.acc_ff * ar, limit)
+                              ff, limit)
     s[INTEG] = integ
     s[I2T] = max(s[I2T] + (i_cmd * i_cmd - c.i_cont * c.i_cont) * c.dt, 0.0)
     s[I_CMD] = i_cmd

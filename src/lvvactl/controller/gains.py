@@ -38,6 +38,14 @@ class ControllerGains:
     fault_close_time_s: float = bounded(0.05, gt=0.0, doc="slow close after a fault")
     cruise_fraction: float = bounded(0.0, ge=0.0, lt=1.0, doc="share of a move at top speed")
     jerk_fraction: float = bounded(0.5, ge=0.0, le=1.0, doc="S-curve shape, 0 = trapezoid")
+    crack_lift_fraction: float = bounded(0.0, ge=0.0, le=0.5, doc="share of an opening's lift "
+                                         "crossed at the low cracking acceleration; 0 = S-curve")
+    crack_time_fraction: float = bounded(0.3, gt=0.0, le=1.0, doc="share of an opening's rise "
+                                         "the crack move takes (the main move starts at half it)")
+    gas_ff_A: float = bounded(0.0, ge=0.0, doc="gas-force feed-forward: current that balances "
+                              "the pressure difference at opening (p*A/kf); 0 = none")
+    gas_ff_decay_lift_m: float = bounded(2e-4, gt=0.0, doc="1/e lift of the gas feed-forward "
+                                         "(the scenario's decay_lift_m)")
     provenance: Provenance = field(default_factory=Provenance, compare=False, repr=False)
 
     @property

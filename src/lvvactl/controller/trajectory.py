@@ -6,6 +6,13 @@ Like the Copley drive's profiles: accelerate, cruise, decelerate, mirrored about
 acceleration at constant jerk (r = 0: the trapezoidal-velocity move of the drive's "trap"
 mode; r = 1: all jerk). Plan once, evaluate at any time; acceleration × mass / force constant
 is the current feed-forward.
+
+Crack-then-accelerate (`crack_lift_fraction` q > 0, opening moves only): the sum of two moves
+of this same shape, a slow crack move of q·d over the first τ·T (`crack_time_fraction` τ),
+where the gas pressure difference acts and decays, and the main move of (1 − q)·d from τ·T/2
+to T. The valve leaves its seat gently against the gas force and accelerates hard once it
+has decayed; both parts are jerk-limited and monotone, so is their sum, which ends at d at T.
+Closing moves and q = 0 keep the single move, bit for bit.
 """
 
 from __future__ import annotations
@@ -70,3 +77,18 @@ def evaluate(x0: float, x1: float, t0: float, duration: float, cruise_fraction: 
         return x0 + d * p, d * v, d * a
     p, v, a = _first_half(duration - tau, ta, amax, tr)
     return x1 - d * p, d * v, -d * a
+
+
+@njit(cache=True)
+def evaluate_shaped(x0: float, x1: float, t0: float, duration: float, cruise_fraction: float,
+                    jerk_fraction: float, crack_lift_fraction: float, crack_time_fraction: float,
+                    t: float) -> tuple[float, float, float]:
+    """`evaluate`, or the crack-then-accelerate move for an opening with q > 0."""
+    if crack_lift_fraction <= 0.0 or x1 <= x0:
+        return evaluate(x0, x1, t0, duration, cruise_fraction, jerk_fraction, t)
+    xc = x0 + crack_lift_fraction * (x1 - x0)
+    tc = crack_time_fraction * duration
+    p1, v1, a1 = evaluate(0.0, xc - x0, t0, tc, cruise_fraction, jerk_fraction, t)
+    p2, v2, a2 = evaluate(0.0, x1 - xc, t0 + 0.5 * tc, duration - 0.5 * tc, cruise_fraction,
+                          jerk_fraction, t)
+    return x0 + p1 + p2, v1 + v2, a1 + a2

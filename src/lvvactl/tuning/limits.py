@@ -16,7 +16,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from lvvactl.controller.gains import ControllerGains
-from lvvactl.controller.trajectory import evaluate
+from lvvactl.controller.trajectory import evaluate_shaped
 from lvvactl.errors import ConfigError
 from lvvactl.plant.friction import seal_friction
 from lvvactl.plant.gas import GasLoad
@@ -36,8 +36,8 @@ def profile(g: ControllerGains, lift: float, rise: float, n: int = SAMPLES
             ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """(t, x, v, a) of the opening move from the seat."""
     t = np.linspace(0.0, rise, n)
-    xva = np.array([evaluate(0.0, lift, 0.0, rise, g.cruise_fraction, g.jerk_fraction, tk)
-                    for tk in t])
+    xva = np.array([evaluate_shaped(0.0, lift, 0.0, rise, g.cruise_fraction, g.jerk_fraction,
+                                    g.crack_lift_fraction, g.crack_time_fraction, tk) for tk in t])
     return t, xva[:, 0], xva[:, 1], xva[:, 2]
 
 
