@@ -43,3 +43,5 @@ stroke_sweep:          # energy per cycle at the operating pressure difference; 
 pressure:              # energy per cycle at 0 bar against the operating pressure difference
   intake: {0.0: 1.172, 177000.0: 1.400}
   exhaust: {0.0: 0.191, 29000.0: 0.207}
+stroke_energy_bounds:  # Fig. 20: exhaust at 6.24 mm, forward (opening) and backward each < 0.25 J
+  exhaust: {energy_open_J: 0.25, energy_close_J: 0.25}

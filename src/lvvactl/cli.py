@@ -15,7 +15,8 @@ from typing import NoReturn
 
 from lvvactl.errors import ConfigError, LvvaError
 
-COMMANDS = ("run", "tune", "sweep", "validate", "plant", "controller", "sequence", "record")
+COMMANDS = ("run", "tune", "sweep", "validate", "fit-paper", "plant", "controller", "sequence",
+            "record")
 
 
 class Parser(argparse.ArgumentParser):
@@ -35,7 +36,7 @@ def build_parser() -> argparse.ArgumentParser:
     for name in COMMANDS:
         # A command that cannot load is a broken install: say which and why, never hide it.
         try:
-            module = importlib.import_module(f"lvvactl.commands.{name}")
+            module = importlib.import_module(f"lvvactl.commands.{name.replace('-', '_')}")
         except ImportError as exc:
             raise CommandLoadError(f"lvvactl: the '{name}' command cannot load ({exc}); "
                                    "reinstall lvvactl") from exc
