@@ -1,14 +1,16 @@
 """The paper's bench: the emulator's figures beside the paper's, with the misses explained.
 
-Three parts: the operating-point table (per valve and figure: paper, emulated, difference,
-target), the stroke sweep and the pressure comparison (energy per cycle), and the hypotheses
-for what the paper's energy figures contain beyond its own model, each run on the emulator so
-that what it costs in the other figures shows.
+Parts: the operating-point table (per valve and figure: paper, emulated, difference, target),
+the stroke sweep and the pressure comparison (energy per cycle), the peak-current bound any
+profile needs (`lvvactl.hil.least_current`, from the plant and gas profile that run), and the
+best explanation `lvvactl fit-paper` found for the misses (its cached report, when it was made
+from these files), beside the paper's model, with what it leaves unexplained.
 """
 
 from __future__ import annotations
 
 import dataclasses
+import json
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -20,7 +22,7 @@ from lvvactl.hil.least_current import CurrentBound, least_peak_current
 from lvvactl.hil.metrics import CycleMetrics, valve_cycles
 from lvvactl.hil.run import run_setup
 from lvvactl.hil.scenario import Event, Scenario
-from lvvactl.hil.setup import ValveSetup, check_events, setup_valve, valve_plant
+from lvvactl.hil.setup import ValveSetup, check_events, setup_valve
 from lvvactl.hil.trace import Trace
 from lvvactl.plant.gas import GasLoad
 
@@ -74,7 +76,7 @@ class BenchReport:
     rows: list[Row]
     sweep: list[dict] = field(default_factory=list)
     pressure: list[dict] = field(default_factory=list)
-    hypotheses: list[dict] = field(default_factory=list)
+    fit: dict | None = None     # what `lvvactl fit-paper` found (load_fit)
     notes: list[str] = field(default_factory=list)
     cycles: dict[str, list[CycleMetrics]] = field(default_factory=dict)
     current_bounds: dict[str, dict] = field(default_factory=dict)
@@ -188,70 +190,32 @@ def pressure_comparison(sc: Scenario, paper: dict) -> list[dict]:
     return out
 
 
-def _at_pressure(valve, p: float):  # noqa: ANN001, ANN202
-    return dataclasses.replace(valve, gas=dataclasses.replace(valve.gas,
-                                                              pressure_difference_Pa=p))
+def load_fit(path: Path, sc: Scenario) -> dict:
+    """The explanation `lvvactl fit-paper` found, from its report (read, not refitted: the
+    whole fit takes about a minute, ten times the bench). {"status": ...} says whether it is
+    there and fresh: a report made from other scenario, plant, gains or paper files than these
+    is stale and not shown as this model's explanation."""
+    from lvvactl.hil.paper_runs import inputs_fingerprint
 
-
-def _run_variant(sc: Scenario, valve, plant_overrides: dict | None) -> tuple[CycleMetrics,
-                                                                              Trace, Event]:
-    plant = valve_plant(valve, plant_overrides) if plant_overrides else None
-    cycles, tr, evs = _cycles(setup_valve(valve, sc.path, plant=plant),
-                              sc.events_for(valve.name), sc)
-    return cycles[-1], tr, evs[-1]
-
-
-def _drawn_ratio(tr: Trace) -> float:
-    k0, k1 = len(tr) // 2, len(tr) - 1
-    return float((tr["e_drawn"][k1] - tr["e_drawn"][k0]) / (tr["e_in"][k1] - tr["e_in"][k0]))
-
-
-def _preload_for(sc: Scenario, valve, e_target: float) -> float:
-    """Closing preload [N] that makes the 0-bar energy per cycle e_target (bisection)."""
-    lo, hi = 0.0, 400.0
-    for _ in range(14):
-        mid = 0.5 * (lo + hi)
-        m, _, _ = _run_variant(sc, _at_pressure(valve, 0.0), {"extra_forces": {"constant_N": -mid}})
-        lo, hi = (mid, hi) if m.energy_cycle_J < e_target else (lo, mid)
-    return 0.5 * (lo + hi)
-
-
-def hypotheses(sc: Scenario, paper: dict) -> list[dict]:
-    """Candidate explanations of the paper's energy figures, run at 0 bar and at the operating
-    pressure difference, with what each costs in peak current and current while open."""
-    out = []
-    for valve in sc.valves:
-        p_op = valve.gas.pressure_difference_Pa
-        e0_paper = paper["pressure"].get(valve.name, {}).get(0.0)
-        variants: list[tuple[str, object, dict | None, bool]] = [
-            ("the paper's model as described (baseline)", valve, None, False),
-            ("energy counted as drawn from the supply (no regeneration)", valve, None, True),
-            ("drive resistance at the paper's upper bound, 0.4 ohm", valve,
-             {"drive": {"resistance_ohm": 0.4}}, False),
-            ("pressure difference held while open (a bench chamber, not a cylinder)",
-             dataclasses.replace(valve, gas=dataclasses.replace(valve.gas, profile="constant")),
-             None, False),
-        ]
-        m0, _, _ = _run_variant(sc, _at_pressure(valve, 0.0), None)
-        if e0_paper and abs(m0.energy_cycle_J / e0_paper - 1) > 0.10:
-            f = _preload_for(sc, valve, e0_paper)
-            variants.append((f"a closing preload of {f:.0f} N (spring or latch; sized to the "
-                             "paper's 0-bar energy)", valve,
-                             {"extra_forces": {"constant_N": -f}}, False))
-        for text, v, overrides, drawn in variants:
-            row = {"valve": valve.name, "hypothesis": text}
-            for key, p in (("energy_0bar_J", 0.0), ("energy_J", p_op)):
-                m, tr, ev = _run_variant(sc, _at_pressure(v, p), overrides)
-                row[key] = m.energy_cycle_J * (_drawn_ratio(tr) if drawn else 1.0)
-            t_open = ev.time_s + ev.rise_time_s
-            hold = tr.window(t_open, t_open + ev.hold_s)
-            row.update(peak_current_A=m.peak_current_A, gas_share_pct=m.gas_share_pct,
-                       open_current_A=float(abs(hold["i"]).mean()) if len(hold) else math.nan)
-            out.append(row)
+    if not path.is_file():
+        return {"status": "missing", "path": str(path)}
+    try:
+        doc = json.loads(path.read_text())
+    except (OSError, ValueError) as exc:
+        return {"status": f"unreadable ({exc})", "path": str(path)}
+    if doc.get("inputs") != inputs_fingerprint(sc):
+        return {"status": "stale", "path": str(path)}
+    out: dict = {"status": "fresh", "path": str(path), "valves": {}}
+    for valve, d in doc.get("valves", {}).items():
+        out["valves"][valve] = {
+            "best": d["best_text"], "before": d["error_before"], "after": d["error_after"],
+            "unexplained": d["unexplained"], "n_figures": d["n_figures"],
+            "figures": {f["figure"]: f["after"] for f in d["figures"]}}
     return out
 
 
-def run_bench(sc: Scenario, traces: dict[str, Trace], extras: bool = True) -> BenchReport:
+def run_bench(sc: Scenario, traces: dict[str, Trace], extras: bool = True,
+              fit_path: Path | None = None) -> BenchReport:
     paper = paper_figures()
     rows: list[Row] = []
     cycles: dict[str, list[CycleMetrics]] = {}
@@ -281,5 +245,6 @@ def run_bench(sc: Scenario, traces: dict[str, Trace], extras: bool = True) -> Be
     if extras:
         report.sweep = stroke_sweep(sc, paper)
         report.pressure = pressure_comparison(sc, paper)
-        report.hypotheses = hypotheses(sc, paper)
+    if fit_path is not None:
+        report.fit = load_fit(fit_path, sc)
     return report

@@ -17,7 +17,9 @@ def _fmt(value: float, scale: float) -> str:
 
 def format_text(report: BenchReport, header: str = "") -> str:
     lines = [header] if header else []
-    lines.append(f"{'valve':8} {'figure':26} {'paper':>9} {'emulated':>9} {'diff':>8}  target")
+    fitted = _fitted(report)
+    head = f"{'valve':8} {'figure':26} {'paper':>9} {'emulated':>9} {'diff':>8}  "
+    lines.append(head + (f"{'best fit':>9} {'diff':>8}  " if fitted else "") + "target")
     for r in report.rows:
         scale, unit, _, name = DISPLAY[r.figure]
         label = f"{name} [{unit}]"
@@ -29,8 +31,13 @@ def format_text(report: BenchReport, header: str = "") -> str:
         else:
             target = f"±{r.tolerance_pct:g}% " + ("ok" if r.within else "MISS")
         note = f"  ({r.note})" if r.note else ""
+        col = ""
+        if fitted:
+            f = fitted.get(r.valve, {}).get(r.figure)
+            col = (f"{_fmt(f, scale):>9} {100 * (f / r.paper - 1):>+7.1f}%  " if f is not None
+                   else f"{'':>9} {'':>8}  ")
         lines.append(f"{r.valve:8} {label:26} {_fmt(r.paper, scale):>9} "
-                     f"{_fmt(r.emulated, scale):>9} {diff:>8}  {target}{note}")
+                     f"{_fmt(r.emulated, scale):>9} {diff:>8}  {col}{target}{note}")
     if report.sweep:
         lines += ["", "Energy per cycle against stroke (same rise time and gains)",
                   f"{'valve':8} {'stroke [mm]':>11} {'paper [J]':>10} {'emulated [J]':>13} "
@@ -48,19 +55,43 @@ def format_text(report: BenchReport, header: str = "") -> str:
             lines.append(f"{p['valve']:8} {p['pressure_difference_Pa'] / 1e5:>9.2f} "
                          f"{p['paper_J']:>10.3f} {p['emulated_J']:>13.3f} "
                          f"{p['diff_pct']:>+7.1f}%")
-    if report.hypotheses:
-        lines += ["", "What could the paper's energy contain that its model leaves out? "
-                  "(each run on the emulator)",
-                  f"{'valve':8} {'E 0 bar':>8} {'E op.':>8} {'peak i [A]':>10} {'i open [A]':>10} "
-                  f"{'gas %':>6}  hypothesis"]
-        for h in report.hypotheses:
-            lines.append(f"{h['valve']:8} {h['energy_0bar_J']:>8.3f} {h['energy_J']:>8.3f} "
-                         f"{h['peak_current_A']:>10.2f} "
-                         f"{_fmt(h['open_current_A'], 1.0):>10} {h['gas_share_pct']:>6.1f}  "
-                         f"{h['hypothesis']}")
+    if report.fit is not None:
+        lines += ["", *fit_lines(report.fit)]
     if report.notes:
         lines += ["", *(f"note: {n}" for n in report.notes)]
     return "\n".join(lines)
+
+
+def _fitted(report: BenchReport) -> dict[str, dict[str, float | None]]:
+    """{valve: {figure: value with the best explanation}} when a fresh fit is at hand."""
+    fit = report.fit
+    if not fit or fit.get("status") != "fresh":
+        return {}
+    return {v: d["figures"] for v, d in fit["valves"].items() if d["after"] is not None}
+
+
+def fit_lines(fit: dict) -> list[str]:
+    """The best explanation the fit found beside the paper's model, and what it leaves."""
+    if fit["status"] != "fresh":
+        why = {"missing": "none yet", "stale": "made from other scenario, plant, gains or "
+               "paper files than these"}.get(fit["status"], fit["status"])
+        return [f"What the paper's model lacks: no fit result for these files ({why}: "
+                f"{fit['path']}); `lvvactl fit-paper` writes one (about a minute)."]
+    out = ["What the paper's model lacks (lvvactl fit-paper: every candidate effect of the "
+           "identification library fitted over all of a valve's figures; 'best fit' column)"]
+    for valve, d in fit["valves"].items():
+        b, a = d["before"], d["after"]
+        if a is None:
+            out.append(f"{valve}: no candidate helps (RMS miss {b['rms_miss_pct']:.1f} % over "
+                       f"{d['n_figures']} figures, {b['within_target']} within target)")
+        else:
+            out.append(f"{valve}: {d['best']}: RMS miss {b['rms_miss_pct']:.1f} % -> "
+                       f"{a['rms_miss_pct']:.1f} % over {d['n_figures']} figures, within target "
+                       f"{b['within_target']} -> {a['within_target']}")
+        un = d["unexplained"]
+        out.append("  unexplained: " + (", ".join(f"{k} (least miss {v:.1f}x its target)"
+                                                   for k, v in un.items()) if un else "none"))
+    return out
 
 
 def to_json(report: BenchReport, extra: dict | None = None) -> str:
@@ -68,6 +99,6 @@ def to_json(report: BenchReport, extra: dict | None = None) -> str:
     for r in report.rows:
         valves.setdefault(r.valve, {})[r.figure] = r.as_dict()
     doc = {"valves": valves, "stroke_sweep": report.sweep, "pressure": report.pressure,
-           "hypotheses": report.hypotheses, "notes": report.notes,
+           "explanation": report.fit, "notes": report.notes,
            "current_bounds": report.current_bounds, **(extra or {})}
     return json.dumps(doc, indent=2, default=lambda o: None if o != o else str(o))

@@ -90,15 +90,29 @@ def test_the_gas_increment_matches_the_paper_for_the_intake(report):
     assert diff["exhaust"] > 0.25
 
 
-def test_hypotheses_show_what_each_costs(report):
-    rows = [h for h in report.hypotheses if h["valve"] == "intake"]
-    base = rows[0]
-    assert "baseline" in base["hypothesis"]
-    preload = [h for h in rows if "preload" in h["hypothesis"]]
-    # a preload to close against needs more current to open against
-    assert preload and preload[0]["peak_current_A"] > base["peak_current_A"]
-    drawn = next(h for h in rows if "no regeneration" in h["hypothesis"])
-    assert drawn["energy_J"] > base["energy_J"]  # drawn energy is at least the net
+def test_the_fit_explanation_shows_only_when_fresh(leg, traces, tmp_path):
+    """`lvvactl run` shows fit-paper's best explanation beside the paper's model from the
+    fit's report: missing -> says so; made from these files -> a 'best fit' column and the
+    unexplained figures; made from other files -> not shown as this model's explanation."""
+    path = tmp_path / "fit-paper" / "report.json"
+    missing = run_bench(leg, traces, extras=False, fit_path=path)
+    assert "no fit result for these files (none yet" in format_text(missing)
+    r = subprocess.run([sys.executable, "-m", "lvvactl.cli", "fit-paper", "--effects",
+                        "viscous,constant", "--no-pairs", "--no-profile-search", "--no-figure",
+                        "--out", str(path.parent)], capture_output=True, text=True, timeout=600)
+    assert r.returncode == 0, r.stderr
+    fresh = run_bench(leg, traces, extras=False, fit_path=path)
+    text = format_text(fresh)
+    assert fresh.fit["status"] == "fresh" and "best fit" in text
+    intake = fresh.fit["valves"]["intake"]
+    assert "viscous" in intake["best"]  # the only candidate of the two that helps the intake
+    assert intake["after"]["rms_miss_pct"] < intake["before"]["rms_miss_pct"]
+    assert "unexplained: peak_current_A" in text  # the exhaust's, no plant effect moves it
+    doc = json.loads(path.read_text())
+    doc["inputs"] = "0" * 16
+    path.write_text(json.dumps(doc))
+    stale = run_bench(leg, traces, extras=False, fit_path=path)
+    assert stale.fit["status"] == "stale" and "best fit" not in format_text(stale)
 
 
 def test_stroke_sweep_exhaust_within_20_percent(report):

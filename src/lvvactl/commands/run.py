@@ -24,7 +24,7 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="output folder (default: lvvactl-out/<scenario>)")
     p.add_argument("--json", action="store_true", help="print the report as one JSON document")
     p.add_argument("--quick", action="store_true",
-                   help="operating point only: skip the stroke sweep, pressure runs, hypotheses")
+                   help="operating point only: skip the stroke sweep and pressure runs")
     p.add_argument("--trace-format", choices=("npz", "csv"), default="npz",
                    help="trace file format (default: npz)")
     p.add_argument("--step", type=positive, default=None, help="plant step [s] (default: the "
@@ -100,8 +100,11 @@ def run(args: argparse.Namespace) -> int:
         traces = run_scenario(sc, args.step)
     t_run = time.perf_counter() - t0
     _say(f"  simulated in {t_run:.2f} s wall; comparing with the paper"
-         + ("" if args.quick else ", stroke sweep, pressure runs and hypotheses"))
-    report = run_bench(sc, traces, extras=not args.quick)
+         + ("" if args.quick else ", stroke sweep and pressure runs"))
+    # the explanation of the misses is `lvvactl fit-paper`'s, read from its report beside
+    # this one (lvvactl-out/fit-paper): a minute's fit is not rerun on every bench run
+    report = run_bench(sc, traces, extras=not args.quick,
+                       fit_path=out.parent / "fit-paper" / "report.json")
     out.mkdir(parents=True, exist_ok=True)
     trace_path = save_traces(traces, out / f"trace.{args.trace_format}")
     files = [trace_path]
