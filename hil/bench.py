@@ -210,6 +210,7 @@ def load_fit(path: Path, sc: Scenario) -> dict:
         out["valves"][valve] = {
             "best": d["best_text"], "before": d["error_before"], "after": d["error_after"],
             "unexplained": d["unexplained"], "n_figures": d["n_figures"],
+            "outside_under_best": d.get("outside_target_under_best", {}),
             "figures": {f["figure"]: f["after"] for f in d["figures"]}}
     return out
 

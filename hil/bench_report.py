@@ -88,9 +88,12 @@ def fit_lines(fit: dict) -> list[str]:
             out.append(f"{valve}: {d['best']}: RMS miss {b['rms_miss_pct']:.1f} % -> "
                        f"{a['rms_miss_pct']:.1f} % over {d['n_figures']} figures, within target "
                        f"{b['within_target']} -> {a['within_target']}")
+        if d.get("outside_under_best"):
+            out.append("  still outside its target with it: " + ", ".join(
+                f"{k} {v:+.1f} %" for k, v in d["outside_under_best"].items()))
         un = d["unexplained"]
-        out.append("  unexplained: " + (", ".join(f"{k} (least miss {v:.1f}x its target)"
-                                                   for k, v in un.items()) if un else "none"))
+        out.append("  unexplained by any candidate: " + (", ".join(
+            f"{k} (least miss {v:.1f}x its target)" for k, v in un.items()) if un else "none"))
     return out
 
 

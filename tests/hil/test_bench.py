@@ -107,7 +107,8 @@ def test_the_fit_explanation_shows_only_when_fresh(leg, traces, tmp_path):
     intake = fresh.fit["valves"]["intake"]
     assert "viscous" in intake["best"]  # the only candidate of the two that helps the intake
     assert intake["after"]["rms_miss_pct"] < intake["before"]["rms_miss_pct"]
-    assert "unexplained: peak_current_A" in text  # the exhaust's, no plant effect moves it
+    # the exhaust's: no plant effect moves it
+    assert "unexplained by any candidate: peak_current_A" in text
     doc = json.loads(path.read_text())
     doc["inputs"] = "0" * 16
     path.write_text(json.dumps(doc))

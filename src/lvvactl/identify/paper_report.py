@@ -10,6 +10,7 @@ import numpy as np
 
 from lvvactl.identify.paper_effects import FORWARD
 from lvvactl.identify.paper_fit import Fit, ValveFit
+from lvvactl.identify.paper_fit import _weighted as _weighted_of
 
 EFFECTS = {f.key: f for f in FORWARD}
 
@@ -23,9 +24,7 @@ def rms_pct(fit: Fit, vf: ValveFit) -> float:
 
 
 def _within(vf: ValveFit, fit: Fit) -> int:
-    from lvvactl.identify.paper_fit import _weighted
-
-    return sum(abs(_weighted(f, fit.misses[f.name])) <= 1.0 for f in vf.figures)
+    return sum(abs(_weighted_of(f, fit.misses[f.name])) <= 1.0 for f in vf.figures)
 
 
 def describe(fit: Fit | None) -> str:
@@ -62,6 +61,9 @@ def to_doc(fits: list[ValveFit], timing: dict) -> dict:
             "singles": [s.as_dict(EFFECTS) for s in vf.singles],
             "pairs": [p.as_dict(EFFECTS) for p in vf.pairs],
             "unexplained": vf.unexplained(),
+            "outside_target_under_best": ({f.name: 100 * best.misses[f.name]
+                                           for f in vf.figures if abs(_weighted_of(
+                                               f, best.misses[f.name])) > 1.0} if best else {}),
             "n_figures": len(vf.figures),
         }
     return {"valves": valves, "timing": timing,
@@ -101,6 +103,9 @@ def format_text(doc: dict) -> str:
                                                  for k, v in d["unexplained"].items()))
         else:
             lines.append("  every figure is within its target under some candidate")
+        if d["outside_target_under_best"]:
+            lines.append("  outside its target under the best explanation: " + ", ".join(
+                f"{k} {v:+.1f} %" for k, v in d["outside_target_under_best"].items()))
     t = doc["timing"]
     lines += ["", f"fit: {t['total_s']:.1f} s wall, {t['evaluations']} evaluations "
               f"({t['runs']} emulator cycles); slowest single candidate "
