@@ -6,18 +6,38 @@ from __future__ import annotations
 from lvvactl.hil.bench import current_bound, paper_figures
 from lvvactl.hil.scenario import Scenario
 from lvvactl.hil.setup import setup_valve
-from lvvactl.tuning.batch import base_from_scenario
+from lvvactl.tuning.batch import Base, apply_case, base_from_scenario
+from lvvactl.tuning.limits import demand
 from lvvactl.tuning.profile_search import ProfileRun, search_profile
 
 TARGETS = ("peak_current_A", "peak_velocity_m_per_s", "lift_time_s", "energy_cycle_J")
 TOLERANCE = 0.10
 
 
-def _run(r: ProfileRun | None) -> dict | None:
+def _reference_need(base: Base, r: ProfileRun) -> float:
+    """The peak current the run's reference itself asks for (m·a_ref + the loads at x_ref,
+    over kf: `lvvactl.tuning.limits.demand`), before the loops add their corrections."""
+    b = apply_case(base, r.case)
+    return demand(b.plant, b.gas, b.gains, b.lift_m, b.rise_time_s).peak_current_A
+
+
+def _run(r: ProfileRun | None, base: Base) -> dict | None:
     if r is None:
         return None
     return {"case": r.case, "misses_pct": {k: 100 * v for k, v in r.misses.items()},
-            "worst_pct": 100 * r.worst}
+            "worst_pct": 100 * r.worst, "peak_current_A": r.figures["peak_current_A"],
+            "reference_need_A": _reference_need(base, r)}
+
+
+def _least_reference(base: Base, res) -> dict | None:  # noqa: ANN001
+    """Among runs with peak velocity and lift time within 10 %: the one whose reference asks
+    for the least current (what the profile shape can do before the loops' corrections)."""
+    pool = [r for r in res.runs if r.feasible and all(
+        abs(r.misses[k]) <= TOLERANCE for k in ("peak_velocity_m_per_s", "lift_time_s"))]
+    if not pool:
+        return None
+    need = [(_reference_need(base, r), k) for k, r in enumerate(pool)]
+    return _run(pool[min(need)[1]], base)
 
 
 def profile_section(sc: Scenario, valves: list[str]) -> tuple[dict, str]:
@@ -34,9 +54,9 @@ def profile_section(sc: Scenario, valves: list[str]) -> tuple[dict, str]:
         res = search_profile(base, targets)
         valve = sc.valve(name)
         bound = current_bound(setup_valve(valve, sc.path), spec, valve.gas)
-        alone = {k: _run(res.least(k, TOLERANCE)) for k in TARGETS}
-        doc[name] = {"targets": targets, "bench_profile": _run(res.runs[0]),
-                     "best_all_at_once": _run(res.best), "least_with_others_within_10pct":
+        alone = {k: _run(res.least(k, TOLERANCE), base) for k in TARGETS}
+        doc[name] = {"targets": targets, "bench_profile": _run(res.runs[0], base),
+                     "best_all_at_once": _run(res.best, base), "least_with_others_within_10pct":
                      alone, "least_current_any_profile_A": bound.current_A}
         b = res.best
         lines += [f"{name}: the bench's profile misses by up to {100 * res.runs[0].worst:.0f} %;"
@@ -51,6 +71,20 @@ def profile_section(sc: Scenario, valves: list[str]) -> tuple[dict, str]:
             else:
                 lines.append(f"  {k}: with the other three within 10 % it misses by "
                              f"{100 * r.misses[k]:+.1f} %: cannot be met with them")
+                if k == "peak_current_A":
+                    lines.append(f"    that run's reference alone asks for "
+                                 f"{_reference_need(base, r):.2f} A (m*a_ref + loads at "
+                                 f"x_ref); the loops' corrections make it "
+                                 f"{r.figures['peak_current_A']:.2f} A")
+        kin = _least_reference(base, res)
+        doc[name]["least_reference_need"] = kin
+        if kin is not None:
+            m = kin["misses_pct"]
+            lines.append(f"  least current a reference asks for with peak velocity and lift "
+                         f"time within 10 %: {kin['reference_need_A']:.2f} A (peak velocity "
+                         f"{m['peak_velocity_m_per_s']:+.1f} %, lift time {m['lift_time_s']:+.1f}"
+                         f" %, energy {m['energy_cycle_J']:+.1f} %; its closed-loop peak "
+                         f"{kin['peak_current_A']:.2f} A: the loops' corrections)")
         lines.append(f"  least peak current of any profile (physics, hil.least_current): "
                      f"{bound.current_A:.2f} A against the paper's "
                      f"{targets['peak_current_A']:.2f} A")
