@@ -107,3 +107,6 @@ def test_cli_writes_report_figure_json_and_refuses_bad_input(tmp_path):
                          timeout=120)
     assert bad.returncode == 2 and len(bad.stderr.strip().splitlines()) == 1
     assert "visqous" in bad.stderr and "Traceback" not in bad.stderr
+    none = subprocess.run([sys.executable, "-m", "lvvactl.cli", "fit-paper", "leg-4valve",
+                           "--out", str(out)], capture_output=True, text=True, timeout=120)
+    assert none.returncode == 2 and "no valve the paper has figures for" in none.stderr

@@ -82,6 +82,12 @@ def run(args: argparse.Namespace) -> int:
     sc = load_scenario(args.scenario)
     record = paper_record(sc)
     have = sorted({f.valve for f in record})
+    if not have:
+        from lvvactl.hil.bench import paper_figures
+
+        names = ", ".join(paper_figures()["operating_point"])
+        raise ConfigError(f"{sc.path}: valves", f"no valve the paper has figures for (the "
+                          f"paper's valves are named {names})")
     valves = args.valve or have
     for v in valves:
         if v not in have:
