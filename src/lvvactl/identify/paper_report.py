@@ -4,6 +4,7 @@ figure, before and after the best explanation)."""
 from __future__ import annotations
 
 import math
+import textwrap
 from pathlib import Path
 
 import numpy as np
@@ -121,7 +122,7 @@ def figure(doc: dict, path: Path) -> Path:
     import matplotlib.pyplot as plt
 
     valves = list(doc["valves"].items())
-    fig, axes = plt.subplots(len(valves), 1, figsize=(11, 3.6 * len(valves)), squeeze=False)
+    fig, axes = plt.subplots(len(valves), 1, figsize=(14, 3.8 * len(valves)), squeeze=False)
     for ax, (valve, d) in zip(axes[:, 0], valves, strict=True):
         figs = d["figures"]
         k = np.arange(len(figs))
@@ -129,15 +130,15 @@ def figure(doc: dict, path: Path) -> Path:
         after = [f["after"] / f["paper"] if f["after"] is not None else np.nan for f in figs]
         tol = [(f["tolerance_pct"] or 10) / 100 for f in figs]
         ax.bar(k - 0.2, before, 0.4, label="emulated, the paper's model", color="0.6")
-        ax.bar(k + 0.2, after, 0.4, label=f"with the best explanation: {d['best_text']}"[:110],
-               color="tab:blue")
+        best = textwrap.fill(f"with the best explanation: {d['best_text']}", 48)
+        ax.bar(k + 0.2, after, 0.4, label=best, color="tab:blue")
         ax.errorbar(k, np.ones(len(k)), yerr=tol, fmt="k_", capsize=4, label="paper ± target")
         ax.set_xticks(k, [f["figure"].replace(" @ ", "\n@ ") for f in figs], rotation=60,
                       ha="right", fontsize=7)
         ax.set_ylabel("emulated / paper")
         ax.set_title(f"{valve}: RMS miss {d['error_before']['rms_miss_pct']:.1f} % -> " + (
             f"{d['error_after']['rms_miss_pct']:.1f} %" if d["error_after"] else "no help"))
-        ax.legend(fontsize=7, loc="lower right", framealpha=0.9)
+        ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0))
         ax.axhline(1.0, color="k", lw=0.5)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
