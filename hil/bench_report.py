@@ -19,7 +19,9 @@ def format_text(report: BenchReport, header: str = "") -> str:
     lines = [header] if header else []
     fitted = _fitted(report)
     head = f"{'valve':8} {'figure':26} {'paper':>9} {'emulated':>9} {'diff':>8}  "
-    lines.append(head + (f"{'best fit':>9} {'diff':>8}  " if fitted else "") + "target")
+    # the verdict judges the paper's model (the emulated column), not the fitted explanation
+    lines.append(head + (f"{'best fit':>9} {'diff':>8}  target (of emulated)" if fitted
+                         else "target"))
     for r in report.rows:
         scale, unit, _, name = DISPLAY[r.figure]
         label = f"{name} [{unit}]"

@@ -110,3 +110,27 @@ def test_cli_writes_report_figure_json_and_refuses_bad_input(tmp_path):
     none = subprocess.run([sys.executable, "-m", "lvvactl.cli", "fit-paper", "leg-4valve",
                            "--out", str(out)], capture_output=True, text=True, timeout=120)
     assert none.returncode == 2 and "no valve the paper has figures for" in none.stderr
+
+
+def test_run_fits_once_then_reads_the_fresh_report(tmp_path):
+    """`lvvactl run` (the README's main job) shows the fit beside the paper's model: with no
+    report it runs the fit, with a fresh one it reads it (no second fit), --no-fit says
+    missing. The fit here is cut to one effect and valve by writing the report first."""
+    def run(*extra: str) -> subprocess.CompletedProcess:
+        return subprocess.run([sys.executable, "-m", "lvvactl.cli", "run", "--loop", "inprocess",
+                               "--no-figure", "--json", "--out", str(tmp_path / "leg"), *extra],
+                              capture_output=True, text=True, timeout=900)
+
+    skipped = run("--no-fit")
+    assert skipped.returncode == 0, skipped.stderr
+    assert json.loads(skipped.stdout)["explanation"]["status"] == "missing"
+    made = subprocess.run([sys.executable, "-m", "lvvactl.cli", "fit-paper", "--effects",
+                           "viscous", "--no-pairs", "--no-profile-search", "--no-figure",
+                           "--out", str(tmp_path / "fit-paper")], capture_output=True,
+                          text=True, timeout=600)
+    assert made.returncode == 0, made.stderr
+    read = run()
+    assert read.returncode == 0, read.stderr
+    assert "running `lvvactl fit-paper`" not in read.stderr  # fresh: read, not refitted
+    fit = json.loads(read.stdout)["explanation"]
+    assert fit["status"] == "fresh" and set(fit["valves"]) == {"intake", "exhaust"}

@@ -129,9 +129,23 @@ def run(args: argparse.Namespace) -> int:
     (args.out / "report.txt").write_text(text + "\n")
     (args.out / "report.json").write_text(json.dumps(_clean(doc), indent=2, default=_json) + "\n")
     files += [args.out / "report.txt", args.out / "report.json"]
+    if getattr(args, "quiet", False):  # called by `lvvactl run`, which prints its own
+        _say(f"  fitted in {total:.1f} s; wrote: {args.out / 'report.txt'}")
+        return 0
     print(json.dumps(_clean(doc), indent=2, default=_json) if args.json else text)
     _say(f"  fitted in {total:.1f} s; wrote: " + ", ".join(str(f) for f in files))
     return 0
+
+
+def fit_for_bench(scenario: str, out: Path) -> int:
+    """The whole fit with the defaults, its report written to `out` and not printed: what
+    `lvvactl run` shows beside the paper's model when no fresh report is there."""
+    p = argparse.ArgumentParser()
+    sub = p.add_subparsers()
+    register(sub)
+    args = p.parse_args(["fit-paper", scenario, "--out", str(out)])
+    args.quiet = True
+    return run(args)
 
 
 def _json(o: object) -> object:

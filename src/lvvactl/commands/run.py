@@ -25,6 +25,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--json", action="store_true", help="print the report as one JSON document")
     p.add_argument("--quick", action="store_true",
                    help="operating point only: skip the stroke sweep and pressure runs")
+    p.add_argument("--no-fit", action="store_true",
+                   help="do not run `lvvactl fit-paper` when its report is missing or stale "
+                   "(the bench then says so instead of showing the best explanation)")
     p.add_argument("--trace-format", choices=("npz", "csv"), default="npz",
                    help="trace file format (default: npz)")
     p.add_argument("--step", type=positive, default=None, help="plant step [s] (default: the "
@@ -42,6 +45,14 @@ def register(sub: argparse._SubParsersAction) -> None:
                    "they took effect) instead of the scenario's sequence")
     add_check_arg(p)
     p.set_defaults(func=run)
+
+
+def _fit_needed(sc, path: Path) -> bool:  # noqa: ANN001
+    """A scenario the paper has figures for, whose fit report is missing or stale."""
+    from lvvactl.hil.bench import load_fit
+    from lvvactl.hil.paper_runs import paper_record
+
+    return bool(paper_record(sc)) and load_fit(path, sc)["status"] != "fresh"
 
 
 def _say(msg: str) -> None:
@@ -103,8 +114,14 @@ def run(args: argparse.Namespace) -> int:
          + ("" if args.quick else ", stroke sweep and pressure runs"))
     # the explanation of the misses is `lvvactl fit-paper`'s, read from its report beside
     # this one (lvvactl-out/fit-paper): a minute's fit is not rerun on every bench run
-    report = run_bench(sc, traces, extras=not args.quick,
-                       fit_path=out.parent / "fit-paper" / "report.json")
+    fit_path = out.parent / "fit-paper" / "report.json"
+    if not (args.quick or args.no_fit or args.log) and _fit_needed(sc, fit_path):
+        from lvvactl.commands.fit_paper import fit_for_bench
+
+        _say(f"  no fresh fit of the paper's figures in {fit_path.parent}: running "
+             "`lvvactl fit-paper` once (20-60 s; later runs read it; --no-fit skips)")
+        fit_for_bench(str(sc.path), fit_path.parent)
+    report = run_bench(sc, traces, extras=not args.quick, fit_path=fit_path)
     out.mkdir(parents=True, exist_ok=True)
     trace_path = save_traces(traces, out / f"trace.{args.trace_format}")
     files = [trace_path]
