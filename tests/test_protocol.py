@@ -269,3 +269,34 @@ def test_a_late_frame_is_stale_and_counted_once_as_lost(n: int, swap: int, start
     got = [t.classify((start + k) % 256).verdict for k in order]
     assert got[swap] is SeqVerdict.LOST and got[swap + 1] is SeqVerdict.STALE
     assert (t.missing, t.stale, t.ok) == (1, 1, n - 2)
+
+
+def test_screening_counts_each_frame_once_under_its_own_reason():
+    """Every received frame is counted once, and a refused one under the reason that refused
+    it: error, remote, extended-id and FD frames, unknown ids; a known classic frame passes."""
+    from lvvactl.protocol.counters import FrameCounters
+    from lvvactl.protocol.frames import known_ids
+
+    known = known_ids()
+    fid = min(known)
+    cases = [
+        (can.Message(is_error_frame=True), "error_frame"),
+        (can.Message(arbitration_id=fid, is_remote_frame=True, is_extended_id=False),
+         "remote_frame"),
+        (can.Message(arbitration_id=fid, is_extended_id=True), "extended_id"),
+        (can.Message(arbitration_id=fid, is_fd=True, is_extended_id=False, data=bytes(12)),
+         "fd_frame"),
+        (can.Message(arbitration_id=0x7FF, is_extended_id=False, data=b"\0"), "unknown_id"),
+    ]
+    assert 0x7FF not in known
+    c = FrameCounters()
+    for k, (msg, reason) in enumerate(cases, start=1):
+        assert c.screen(msg, known) is False
+        assert c.received == k and getattr(c, reason) == 1 and c.rejected == k, reason
+    ok = can.Message(arbitration_id=fid, is_extended_id=False, data=b"\0")
+    assert c.screen(ok, known) is True
+    assert c.received == len(cases) + 1 and c.rejected == len(cases)
+    c.reject("node_mismatch")  # the decoder's word for a field out of range
+    assert c.out_of_range == 1
+    with pytest.raises(ValueError):
+        c.reject("no_such_reason")
