@@ -109,3 +109,15 @@ def test_a_tabulated_force_constant_scales_force_and_back_emf_alike(no_gas):
         model.plant_current_period(s, e, cnt, free, 2.0, model.branch_buffer())
     assert e[model.E_EMF] == pytest.approx(e[model.W_MAG], rel=2e-3)
     assert abs(e[model.W_MAG]) > 1e-3
+
+
+def test_an_imposed_voltage_is_clipped_at_the_supply_and_counted(exhaust, no_gas):
+    """The voltage-imposed path (identification's driven runs) obeys the 60 V supply: beyond
+    it the coil sees the supply and each period is counted; within it nothing is."""
+    c = model.plant_consts(exhaust, no_gas)._replace(mass=1e9)
+    supply = exhaust.drive.supply_V
+    for u, clipped in ((1.5 * supply, True), (-1.5 * supply, True), (0.5 * supply, False)):
+        s, e, cnt = model.plant_state()
+        _run_voltage(c, s, e, cnt, u, 7)
+        assert cnt[model.VOLTAGE_CLIPS] == (7 if clipped else 0), u
+        assert s[model.U_APPLIED] == (np.sign(u) * supply if clipped else u)
