@@ -187,3 +187,88 @@ def test_i2t_folds_the_limit_back_once_the_peak_budget_is_spent():
         * c.dt < budget  # the first tick after the budget was spent
     assert fold_tick * c.dt == pytest.approx(g.peak_current_time_s, rel=0.05)
     assert out[-1] == pytest.approx(g.continuous_current_A)
+
+
+def test_without_feedback_the_current_stays_off_for_the_whole_loss():
+    (s, si), c = _ctrl()
+    cascade.step(s, si, c, 0, True)
+    cascade.trigger(s, si, c, cascade.OPEN_ACTION, 0.005, 0.01, 0.01)
+    for k in range(3 * c.fb_timeout_ticks):
+        i = cascade.step(s, si, c, 0, False)
+        if k + 1 >= c.fb_timeout_ticks:  # from the timeout on, and for as long as it lasts
+            assert i == 0.0 and s[cascade.I_CMD] == 0.0, k
+    assert si[cascade.MODE] == cascade.FAULT
+
+
+def test_fresh_feedback_each_period_never_times_out_even_at_a_one_period_timeout():
+    g = dataclasses.replace(load_gains("exhaust"), feedback_timeout_s=load_gains(
+        "exhaust").control_period_s)
+    c = cascade.ctrl_consts(g, RES)
+    assert c.fb_timeout_ticks == 1
+    s, si = cascade.ctrl_state()
+    cascade.trigger(s, si, c, cascade.OPEN_ACTION, 0.005, 0.01, 0.01)
+    _follow(s, si, c, 100)
+    assert not int(si[cascade.FLAGS]) & faults.FEEDBACK_LOST
+
+
+def test_feedback_back_after_a_long_loss_closes_from_where_the_valve_is():
+    """The valve hangs at 3 mm while feedback is lost for three timeouts (the close planned at
+    the loss has run out meanwhile); when feedback returns the close starts again from 3 mm."""
+    (s, si), c = _ctrl()
+    cascade.step(s, si, c, 0, True)
+    cascade.trigger(s, si, c, cascade.OPEN_ACTION, 0.006, 0.016, 0.05)
+    _follow(s, si, c, 20)
+    for _ in range(3 * c.fb_timeout_ticks + round(c.fault_close_time / c.dt)):
+        cascade.step(s, si, c, 0, False)
+    cascade.step(s, si, c, 3000, True)  # 3 mm
+    assert s[cascade.X_REF] == pytest.approx(3e-3, rel=1e-3)
+    assert si[cascade.MODE] == cascade.FAULT
+
+
+def test_a_reset_while_the_valve_is_open_leaves_the_opening_alone():
+    """The sequencer sends resets whenever it sees a fault; one that arrives outside a fault
+    (or after it cleared) must not touch a valve in motion."""
+    (s, si), c = _ctrl()
+    cascade.step(s, si, c, 0, True)
+    cascade.trigger(s, si, c, cascade.OPEN_ACTION, 0.006, 0.016, 0.05)
+    _follow(s, si, c, round(0.02 / c.dt))
+    assert si[cascade.MODE] == cascade.OPEN
+    x_ref = s[cascade.X_REF]
+    assert cascade.reset(s, si, c)
+    assert si[cascade.MODE] == cascade.OPEN and s[cascade.X_REF] == x_ref
+
+
+def test_a_close_aims_below_the_seat_and_the_seated_valve_has_no_following_error():
+    (s, si), c = _ctrl()
+    cascade.step(s, si, c, 0, True)
+    cascade.trigger(s, si, c, cascade.OPEN_ACTION, 0.006, 0.016, 0.01)
+    refs, follow = [], []
+    for _ in range(round(0.08 / c.dt)):
+        _follow(s, si, c, 1)
+        refs.append(s[cascade.X_REF])
+        if si[cascade.MODE] == cascade.SEATED:
+            follow.append(s[cascade.FOLLOW])
+    # the gains' landing depth (the last reference before seating is one period short of it)
+    assert min(refs) == pytest.approx(-c.landing_depth, rel=0.05)
+    assert follow and all(f == 0.0 for f in follow)
+
+
+def test_the_gas_feed_forward_adds_the_plants_gas_law_while_opening():
+    """gas_ff_A decays with the largest lift reached as the plant's `decay_with_lift` gas
+    does (plant.gas.pressure_difference): the opening's command carries exactly that extra."""
+    from lvvactl.plant.gas import pressure_difference
+
+    base = load_gains("exhaust")
+    ff = dataclasses.replace(base, gas_ff_A=0.5, gas_ff_decay_lift_m=2e-4)
+    runs = []
+    for g in (base, ff):
+        c = cascade.ctrl_consts(g, RES)
+        s, si = cascade.ctrl_state()
+        cascade.step(s, si, c, 0, True)
+        cascade.trigger(s, si, c, cascade.OPEN_ACTION, 0.006, 0.016, 0.05)
+        out = [cascade.step(s, si, c, n, True) for n in (0, 0, 50, 100, 150, 100)]
+        runs.append(out)
+    top = np.maximum.accumulate(np.array([0, 0, 50, 100, 150, 100]) * RES)
+    empty = np.zeros(1)
+    want = [0.5 * pressure_difference(1, 1.0, 2e-4, x, empty, empty) for x in top]
+    assert np.allclose(np.array(runs[1]) - np.array(runs[0]), want, rtol=1e-9, atol=1e-12)
