@@ -186,8 +186,6 @@ class Selector(TrialSearch):
             if verdict.startswith("unphysical") or "search grid" in verdict:
                 self.refused[t.cand.key] = f"refused: {verdict}"   # flagged, not only passed
             first = first or f"best remaining, {t.cand.key}: {verdict}"
-            if t.gain < self.crit.min_gain:
-                break
         return None, first
 
     def _prune(self, chosen: list[Trial]) -> list[tuple[Trial, str]]:
