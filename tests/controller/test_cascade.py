@@ -90,7 +90,7 @@ def test_an_unknown_trigger_action_is_refused_and_leaves_the_mode():
 
 def test_an_opening_needs_a_positive_lift_and_rise_and_no_negative_hold():
     for lift, rise, hold in ((0.0, 0.01, 0.01), (-1e-3, 0.01, 0.01), (0.005, 0.0, 0.01),
-                             (0.005, 0.01, -1e-3)):
+                             (0.005, -0.01, 0.01), (0.005, 0.01, -1e-3)):
         (s, si), c = _ctrl()
         cascade.step(s, si, c, 0, True)
         assert not cascade.trigger(s, si, c, cascade.OPEN_ACTION, lift, rise, hold), (lift,
@@ -246,8 +246,9 @@ def test_a_close_aims_below_the_seat_and_the_seated_valve_has_no_following_error
     for _ in range(round(0.08 / c.dt)):
         _follow(s, si, c, 1)
         refs.append(s[cascade.X_REF])
-        if si[cascade.MODE] == cascade.SEATED:
+        if si[cascade.MODE] == cascade.SEATED:  # the recorded reference and error: at rest
             follow.append(s[cascade.FOLLOW])
+            assert (s[cascade.X_REF], s[cascade.V_REF], s[cascade.A_REF]) == (0.0, 0.0, 0.0)
     # the gains' landing depth (the last reference before seating is one period short of it)
     assert min(refs) == pytest.approx(-c.landing_depth, rel=0.05)
     assert follow and all(f == 0.0 for f in follow)
@@ -272,3 +273,30 @@ def test_the_gas_feed_forward_adds_the_plants_gas_law_while_opening():
     empty = np.zeros(1)
     want = [0.5 * pressure_difference(1, 1.0, 2e-4, x, empty, empty) for x in top]
     assert np.allclose(np.array(runs[1]) - np.array(runs[0]), want, rtol=1e-9, atol=1e-12)
+
+
+def test_a_second_fault_during_the_fault_close_does_not_restart_it():
+    """The fault reaction runs once: a further fault while closing neither re-plans the close
+    nor delays the landing."""
+    ends = []
+    for second in (False, True):
+        (s, si), c = _ctrl()
+        cascade.step(s, si, c, 0, True)
+        cascade.trigger(s, si, c, cascade.OPEN_ACTION, 0.006, 0.016, 0.05)
+        _follow(s, si, c, 20)
+        cascade.latch_fault(s, si, c, faults.DRIVE_FAULT)
+        _follow(s, si, c, 30)
+        if second:
+            cascade.latch_fault(s, si, c, faults.FOLLOWING_ERROR)
+        ends.append((s[cascade.TJ_T0], s[cascade.TJ_T], s[cascade.TJ_X0]))
+    assert ends[0] == ends[1]
+
+
+def test_a_reset_is_refused_while_feedback_is_lost():
+    (s, si), c = _ctrl()
+    cascade.step(s, si, c, 0, True)
+    cascade.trigger(s, si, c, cascade.OPEN_ACTION, 0.005, 0.01, 0.01)
+    for _ in range(3 * c.fb_timeout_ticks + round(c.fault_close_time / c.dt)):
+        cascade.step(s, si, c, 0, False)  # long after the close's time, on the seat (0 counts)
+    assert not cascade.reset(s, si, c)
+    assert si[cascade.MODE] == cascade.FAULT and int(si[cascade.FLAGS]) & faults.FEEDBACK_LOST
