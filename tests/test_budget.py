@@ -103,7 +103,7 @@ def test_bus_load_report() -> None:
 def test_loop_schedule_takes_dlcs_from_the_dbc() -> None:
     sched = loop_schedule([1, 2], 1000.0, status_hz=50.0, sync=True)
     assert sched[0x181] == (8, 1000.0) and sched[0x202] == (5, 1000.0)
-    assert sched[0x281] == (6, 50.0) and sched[0x080] == (1, 1000.0)
+    assert sched[0x291] == (6, 50.0) and sched[0x080] == (1, 1000.0)  # status: TPDO2 of 0x11
     assert sched[0x701] == (1, 1.0) and sched[0x712] == (1, 1.0)
     assert len(sched) == 1 + 2 * 5
     one_valve = bus_load(loop_schedule([1], 3000.0, heartbeat_hz=0))

@@ -192,7 +192,7 @@ def test_vcan0_two_buses_send_and_receive() -> None:
         db = cantools.database.load_file(DBC)
         for k, msg in enumerate(sent):
             got = b.recv(2.0)
-            assert got is not None and got.arbitration_id == msg.arbitration_id == 0x301
+            assert got is not None and got.arbitration_id == msg.arbitration_id == 0x311
             assert bytes(got.data) == bytes(msg.data) and got.channel == "vcan0"
             plain = db.decode_message(got.arbitration_id, got.data, decode_choices=False)
             assert plain["seq"] == k and plain["action"] == 1 and plain["valve"] == 1

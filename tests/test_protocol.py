@@ -37,12 +37,24 @@ def test_dbc_has_every_frame_at_its_canopen_id() -> None:
     names = {m.frame_id: m.name for m in db.messages}
     expected = {0x080: "SYNC"}
     for n in (1, 2, 3, 4):
+        c = 0x10 + n  # the controller's own node-id: its slots, never drive n's
         expected |= {0x180 + n: f"DRIVE_FEEDBACK_{n}", 0x200 + n: f"CURRENT_COMMAND_{n}",
-                     0x280 + n: f"CONTROLLER_STATUS_{n}", 0x300 + n: f"LEG_TRIGGER_{n}",
-                     0x400 + n: f"CONTROLWORD_{n}",
+                     0x180 + c: f"STATUSWORD_{n}", 0x200 + c: f"CONTROLWORD_{n}",
+                     0x280 + c: f"CONTROLLER_STATUS_{n}", 0x300 + c: f"LEG_TRIGGER_{n}",
+                     0x400 + c: f"STAMPED_CONTROL_{n}",
                      0x700 + n: f"HEARTBEAT_DRIVE_{n}", 0x710 + n: f"HEARTBEAT_CTRL_{n}"}
     expected[0x720] = "HEARTBEAT_SEQUENCER"
     assert names == expected
+    # a real drive at node 1..4 owns its PDO slots 0x180..0x580 + n: only the inner link
+    # (its own TPDO1/RPDO1, which the plant's drive sends and receives) may use them
+    drive_slots = {f + n for f in range(0x180, 0x580, 0x80) for n in (1, 2, 3, 4)}
+    assert {i for i in names if i in drive_slots} == {f + n for f in (0x180, 0x200)
+                                                      for n in (1, 2, 3, 4)}
+    # a real drive at node 1..4 owns its PDO slots 0x180..0x580 + n: only the inner link
+    # (its own TPDO1/RPDO1, which the plant's drive sends and receives) may use them
+    drive_slots = {f + n for f in range(0x180, 0x580, 0x80) for n in (1, 2, 3, 4)}
+    assert {i for i in names if i in drive_slots} == {f + n for f in (0x180, 0x200)
+                                                      for n in (1, 2, 3, 4)}
 
 
 def test_dbc_frames_are_classic_little_endian_and_bounded() -> None:
@@ -171,10 +183,10 @@ def _raw(fid: int, data: bytes, **kw) -> can.Message:
     (_raw(0x181, bytes(8), is_fd=True), "fd_frame"),
     # current_measured raw 25000 = 25 A, beyond the DBC's 20 A
     (_raw(0x181, bytes(5) + (25000).to_bytes(2, "little", signed=True) + b"\0"), "out_of_range"),
-    (_raw(0x281, bytes([0, 7, 0, 0, 0, 0])), "out_of_range"),  # state 7 is not defined
+    (_raw(0x291, bytes([0, 7, 0, 0, 0, 0])), "out_of_range"),  # state 7 is not defined
     (_raw(0x701, bytes([3])), "out_of_range"),  # NMT state 3 is not defined
-    (_raw(0x301, bytes([0, 0, 2, 0, 0, 0, 0, 0])), "node_mismatch"),  # valve 2 on node 1's id
-    (_raw(0x301, bytes(8)), "out_of_range"),  # valve 0
+    (_raw(0x311, bytes([0, 0, 2, 0, 0, 0, 0, 0])), "node_mismatch"),  # valve 2 on node 1's id
+    (_raw(0x311, bytes(8)), "out_of_range"),  # valve 0
 ])
 def test_decoding_bad_frames_gives_a_reason(msg: can.Message, reason: str) -> None:
     got = decode(msg)

@@ -85,6 +85,14 @@ CONTROL: list[Sig] = [
      "Controlword bit 7 (CiA 402 fault reset): clear the controller's latched faults once the "
      "valve is seated, and the drive's.", None),
 ]
+STATUSWORD: list[Sig] = [
+    ("statusword", 0, 16, False, "1", "0", "65535", "", "CiA 402 statusword (0x6041).", None),
+    ("mode_display", 16, 8, True, "1", "-128", "127", "",
+     "Modes of operation display (0x6061): 1 profile position, -1 LEG trigger.", None),
+]
+CONTROLWORD402: list[Sig] = [
+    ("controlword", 0, 16, False, "1", "0", "65535", "", "CiA 402 controlword (0x6040).", None),
+]
 HEARTBEAT: list[Sig] = [
     ("nmt_state", 0, 8, False, "1", "0", "127", "", "CANopen NMT state of the node.", NMT),
 ]
@@ -99,13 +107,23 @@ def messages() -> list[Msg]:
                        [("sync_counter", 0, 8, False, "1", "0", "255", "",
                          "Counter of SYNC frames, modulo 256.", None)],
                        "Start of a control period (CANopen SYNC).")]
+    # the id plan (lvvactl.protocol.enums): drive n's slots for the inner link, its
+    # controller's node-id 0x10 + n slots for the rest
     for base, stem, dlc, sigs, tx, rx, what in (
-        (0x180, "DRIVE_FEEDBACK", 8, FEEDBACK, "DRIVE_{n}", "CTRL_{n}", "Drive feedback"),
-        (0x200, "CURRENT_COMMAND", 5, COMMAND, "CTRL_{n}", "DRIVE_{n}", "Current command"),
-        (0x280, "CONTROLLER_STATUS", 6, STATUS, "CTRL_{n}", "SEQUENCER", "Controller status"),
-        (0x300, "LEG_TRIGGER", 8, TRIGGER, "SEQUENCER", "CTRL_{n}", "LEG trigger"),
-        (0x400, "CONTROLWORD", 2, CONTROL, "SEQUENCER", "CTRL_{n}",
-         "Controlword (bits other than 7 reserved, 0)"),
+        (0x180, "DRIVE_FEEDBACK", 8, FEEDBACK, "DRIVE_{n}", "CTRL_{n}",
+         "Drive feedback (drive TPDO1; controller RPDO4)"),
+        (0x200, "CURRENT_COMMAND", 5, COMMAND, "CTRL_{n}", "DRIVE_{n}",
+         "Current command (drive RPDO1; controller TPDO3)"),
+        (0x190, "STATUSWORD", 3, STATUSWORD, "CTRL_{n}", "SEQUENCER",
+         "CiA 402 statusword (controller TPDO1)"),
+        (0x210, "CONTROLWORD", 2, CONTROLWORD402, "SEQUENCER", "CTRL_{n}",
+         "CiA 402 controlword (controller RPDO1)"),
+        (0x290, "CONTROLLER_STATUS", 6, STATUS, "CTRL_{n}", "SEQUENCER",
+         "Controller status (controller TPDO2)"),
+        (0x310, "LEG_TRIGGER", 8, TRIGGER, "SEQUENCER", "CTRL_{n}",
+         "LEG trigger (controller RPDO2)"),
+        (0x410, "STAMPED_CONTROL", 2, CONTROL, "SEQUENCER", "CTRL_{n}",
+         "Stamped control (controller RPDO3; bits other than 7 reserved, 0)"),
     ):
         for n in VALVES:
             out.append((base + n, f"{stem}_{n}", dlc, tx.format(n=n), rx.format(n=n), sigs,

@@ -74,7 +74,7 @@ FORGED = {
                                                                        0, 0)), "0x182"),
     "a wrong-length frame on the clock's id": (_at(50, _raw(0x182, b"\x33\x00\x01")), "0x182"),
     "a trigger the sequencer did not send": (_at(50, frames.encode_trigger(
-        2, 200, frames.TriggerAction.OPEN, 0.005, 0.01, 0.01)), "0x302"),
+        2, 200, frames.TriggerAction.OPEN, 0.005, 0.01, 0.01)), "0x312"),
     "the plant's STOPPED heartbeat, forged": (_at(50, nmt.heartbeat(
         0x02, frames.NmtState.STOPPED)), "0x702"),
 }

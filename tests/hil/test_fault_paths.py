@@ -489,7 +489,7 @@ def test_the_sequencer_reports_each_fault_with_its_cause_and_resets_it(leg, buse
     b.send(frames.encode_status(2, 0, fault, faults.FEEDBACK_LOST, 0.0, fault_count=1))
     seq.poll()
     assert seq.faults_seen == 1 and seq.fault_events[0].as_dict()["causes"] == ["feedback_lost"]
-    resets = [m for m in iter(lambda: b.recv(0), None) if m.arbitration_id == 0x402]
+    resets = [m for m in iter(lambda: b.recv(0), None) if m.arbitration_id == 0x412]
     assert len(resets) == 1 and frames.decode(resets[0]).signals["fault_reset"]
     # one that came and went between two status frames still counts, by the counter
     b.send(frames.encode_status(2, 1, frames.ControllerState.SEATED, 0, 0.0, fault_count=2))

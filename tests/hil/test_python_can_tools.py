@@ -259,8 +259,8 @@ def test_lvvactl_record_survives_sigint_with_every_frame_and_its_summary(tmp_pat
     assert rec.returncode == 0, err
     summary = json.loads(out)
     assert summary["frames"] == n + 1 and summary["undecodable"] == 1
-    assert summary["frames_by_id"] == {"0x301": n, "0x720": 1}
+    assert summary["frames_by_id"] == {"0x311": n, "0x720": 1}
     assert summary["bus_load_1Mbit_pct"] > 0
     got = list(can.LogReader(tmp_path / "out.blf"))
     assert len(got) == n + 1
-    assert [m.arbitration_id for m in got] == [0x301] * n + [0x720]
+    assert [m.arbitration_id for m in got] == [0x311] * n + [0x720]

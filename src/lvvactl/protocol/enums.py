@@ -3,8 +3,8 @@
 The one place each is defined. It imports nothing heavy (no cantools), so the compiled
 controller can take its mode and action numbers from here; `frames` re-exports all of it.
 
->>> frame_kind_of(0x182), heartbeat_node(0x711)
-(<FrameKind.FEEDBACK: 'feedback'>, 17)
+>>> frame_kind_of(0x182), frame_kind_of(0x192), heartbeat_node(0x711)
+(<FrameKind.FEEDBACK: 'feedback'>, <FrameKind.STATUSWORD: 'statusword'>, 17)
 """
 
 from __future__ import annotations
@@ -22,29 +22,47 @@ TICK_MODULO = 1 << 16
 
 class FrameKind(StrEnum):
     SYNC = "sync"
-    FEEDBACK = "feedback"  # drive -> controller, 0x180 + n
-    COMMAND = "command"  # controller -> drive, 0x200 + n
-    STATUS = "status"  # controller -> sequencer, 0x280 + n
-    TRIGGER = "trigger"  # sequencer -> controller, 0x300 + n
-    CONTROL = "control"  # sequencer -> controller, 0x400 + n: controlword (fault reset)
+    FEEDBACK = "feedback"  # drive n -> controller: drive n's TPDO1, 0x180 + n
+    COMMAND = "command"  # controller -> drive n: drive n's RPDO1, 0x200 + n
+    STATUSWORD = "statusword"  # controller node N: TPDO1 0x180 + N, CiA 402 statusword, mode
+    CONTROLWORD = "controlword"  # master -> controller: RPDO1 0x200 + N, CiA 402 controlword
+    STATUS = "status"  # controller -> sequencer: TPDO2 0x280 + N
+    TRIGGER = "trigger"  # sequencer -> controller: RPDO2 0x300 + N
+    CONTROL = "control"  # sequencer -> controller: RPDO3 0x400 + N, stamped fault reset
     HEARTBEAT = "heartbeat"  # any node, 0x700 + node-id
 
 
-BASE_ID = {FrameKind.SYNC: 0x080, FrameKind.FEEDBACK: 0x180, FrameKind.COMMAND: 0x200,
-           FrameKind.STATUS: 0x280, FrameKind.TRIGGER: 0x300, FrameKind.CONTROL: 0x400,
-           FrameKind.HEARTBEAT: 0x700}
+# The id plan. A valve's drive (the plant's power stage) is CANopen node n = 1..4 and uses its
+# own slots for the fast inner link; the valve's controller (the drive firmware lvvactl
+# emulates) is node N = 0x10 + n and uses its own node-id's slots for everything else, so a
+# real drive at node n never collides with it. BASE_ID[kind] + valve is a frame's id.
+CONTROLLER_OFFSET = 0x10
+VALVE_MAX = 0x0F  # valve numbers 1..15 keep the controllers' ids 0x11..0x1F below the sequencer
+_FUNCTION = {FrameKind.SYNC: 0x080, FrameKind.FEEDBACK: 0x180, FrameKind.COMMAND: 0x200,
+             FrameKind.STATUSWORD: 0x180, FrameKind.CONTROLWORD: 0x200,
+             FrameKind.STATUS: 0x280, FrameKind.TRIGGER: 0x300, FrameKind.CONTROL: 0x400,
+             FrameKind.HEARTBEAT: 0x700}
+CONTROLLER_KINDS = frozenset({FrameKind.STATUSWORD, FrameKind.CONTROLWORD, FrameKind.STATUS,
+                              FrameKind.TRIGGER, FrameKind.CONTROL})
+BASE_ID = {k: f + (CONTROLLER_OFFSET if k in CONTROLLER_KINDS else 0)
+           for k, f in _FUNCTION.items()}
+EMCY_BASE = 0x080  # EMCY 0x080 + node-id (CiA 301)
+SDO_TX_BASE, SDO_RX_BASE = 0x580, 0x600  # server -> client, client -> server
+NMT_ID = 0x000
 
 
 def controller_node_id(valve: int) -> int:
     """CANopen node-id of the controller of `valve` (its heartbeat id is 0x700 + this)."""
-    return 0x10 + valve
+    return CONTROLLER_OFFSET + valve
 
 
 def frame_kind_of(frame_id: int) -> FrameKind | None:
-    """The kind an 11-bit id falls in by its function code (base id), or None."""
-    for kind in (FrameKind.HEARTBEAT, FrameKind.CONTROL, FrameKind.TRIGGER, FrameKind.STATUS,
-                 FrameKind.COMMAND, FrameKind.FEEDBACK):
-        if 0 < frame_id - BASE_ID[kind] <= NODE_ID_MAX:
+    """The kind an 11-bit id falls in by the id plan, or None."""
+    for kind in sorted(BASE_ID, key=BASE_ID.get, reverse=True):
+        n = frame_id - BASE_ID[kind]
+        if kind is FrameKind.HEARTBEAT and 0 < n <= NODE_ID_MAX:
+            return kind
+        if kind not in (FrameKind.HEARTBEAT, FrameKind.SYNC) and 0 < n <= VALVE_MAX:
             return kind
     return FrameKind.SYNC if frame_id == BASE_ID[FrameKind.SYNC] else None
 

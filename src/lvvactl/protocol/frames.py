@@ -46,7 +46,8 @@ from lvvactl.protocol.enums import (  # noqa: F401  (re-exported: frames is the 
 
 _STEMS = {"SYNC": FrameKind.SYNC, "DRIVE_FEEDBACK": FrameKind.FEEDBACK,
           "CURRENT_COMMAND": FrameKind.COMMAND, "CONTROLLER_STATUS": FrameKind.STATUS,
-          "LEG_TRIGGER": FrameKind.TRIGGER, "CONTROLWORD": FrameKind.CONTROL,
+          "LEG_TRIGGER": FrameKind.TRIGGER, "STAMPED_CONTROL": FrameKind.CONTROL,
+          "STATUSWORD": FrameKind.STATUSWORD, "CONTROLWORD": FrameKind.CONTROLWORD,
           "HEARTBEAT": FrameKind.HEARTBEAT}
 _ALL_STATUS = sum(DriveStatus)
 

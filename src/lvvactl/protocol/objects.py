@@ -1,0 +1,216 @@
+"""The controller's (the emulated ACJ-055-18 firmware's) CANopen object dictionary, as data.
+
+One table, three uses: `tools/gen_eds.py` writes the shipped EDS (`acj055.eds`) from it, the
+firmware checks at start that the EDS it loads has every object here with the same type and
+access (`lvvactl.controller.od_check`), and the tests check the EDS's PDO maps against the
+DBC's frames bit for bit. Object numbers follow Copley's CANopen Programmer's Manual and its
+EDS (`CopleyAmp.eds`) where they exist; the departures are marked `departs:` and listed in the
+README's CANopen section.
+
+PDO plan of a controller at node-id N = 0x10 + valve (the drive's power stage is node `valve`
+and keeps its own slots 0x180+valve / 0x200+valve for the fast inner link):
+
+    RPDO1 0x200+N controlword 0x6040               TPDO1 0x180+N statusword 0x6041, 0x6061
+    RPDO2 0x300+N LEG trigger 0x2400               TPDO2 0x280+N controller status 0x2402
+    RPDO3 0x400+N stamped control 0x2401           TPDO3 0x200+valve current command 0x2411
+    RPDO4 0x180+valve drive feedback 0x2410        (the inner link: $NODEID+0x170 / +0x1F0)
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+# CiA 301 data types (EDS DataType)
+BOOLEAN, INTEGER8, INTEGER16, INTEGER32 = 0x01, 0x02, 0x03, 0x04
+UNSIGNED8, UNSIGNED16, UNSIGNED32, VISIBLE_STRING, INTEGER24 = 0x05, 0x06, 0x07, 0x09, 0x10
+TYPE_BITS = {BOOLEAN: 1, INTEGER8: 8, INTEGER16: 16, INTEGER32: 32, UNSIGNED8: 8,
+             UNSIGNED16: 16, UNSIGNED32: 32, INTEGER24: 24}
+
+VENDOR_ID = 0x000000AB  # Copley Controls (CopleyAmp.eds, CML)
+DEVICE_TYPE = 0x00070192  # CopleyAmp.eds: CiA 402 profile 0x192, Copley's type bits 0x0007
+PRODUCT_CODE = 0x00000ACE  # assumed: no public source gives the ACJ-055-18's product code
+REVISION = 0x00010000  # lvvactl's emulated firmware, revision 1.0
+HEARTBEAT_MS = 100  # 0x1017 default: hil's HEARTBEAT_PERIOD_S
+CONSUMER_MS = 1000  # 0x1016 default: hil's PEER_TIMEOUT_S
+MODE_PROFILE_POSITION = 1
+MODE_LEG_TRIGGER = -1  # manufacturer-specific (CiA 402: negative modes are the maker's)
+SUPPORTED_MODES = 0x00010001  # 0x6502: bit 0 PP; bit 16 the maker's first: LEG trigger
+
+
+class Obj(NamedTuple):
+    """One object (sub 0 of a VAR) or sub-object of the dictionary."""
+
+    index: int
+    sub: int  # 0 for a VAR
+    name: str
+    dtype: int
+    access: str  # ro, rw, const
+    default: int | float | str
+    low: int | float | None = None
+    high: int | float | None = None
+    pdo: bool = False  # may be mapped
+    unit: str = ""  # and where a unit or value comes from when not the paper
+
+
+class Rec(NamedTuple):
+    """An ARRAY or RECORD: its name and sub-objects (sub 0, the count, is added)."""
+
+    index: int
+    name: str
+    subs: tuple[Obj, ...]
+    kind: int = 0x9  # 0x8 ARRAY, 0x9 RECORD
+
+
+def _var(index: int, name: str, dtype: int, access: str, default, low=None, high=None,  # noqa: ANN001
+         pdo: bool = False, unit: str = "") -> Obj:
+    return Obj(index, 0, name, dtype, access, default, low, high, pdo, unit)
+
+
+def _rec(index: int, name: str, subs: list[tuple], kind: int = 0x9) -> Rec:
+    """`subs`: (name, dtype, access, default[, low, high, pdo, unit]) for sub 1, 2, ..."""
+    return Rec(index, name, tuple(Obj(index, k, *s) for k, s in enumerate(subs, 1)), kind)
+
+
+def _pdo_comm(index: int, cob: str, ttype: int, timer_ms: int | None) -> Rec:
+    # static PDOs (CiA 301 allows it): the plan is fixed, so every parameter is read-only
+    subs = [("COB-ID", UNSIGNED32, "ro", cob), ("Transmission type", UNSIGNED8, "ro", ttype)]
+    if timer_ms is not None:  # a TPDO: inhibit time (sub 3) and event timer (sub 5)
+        subs += [("Inhibit time", UNSIGNED16, "ro", 0, None, None, False, "100 us")]
+    kind, first = ("T", 0x1800) if index >= 0x1800 else ("R", 0x1400)
+    rec = _rec(index, f"{kind}PDO{index - first + 1} communication parameter", subs)
+    if timer_ms is not None:
+        rec = rec._replace(subs=(*rec.subs, Obj(index, 5, "Event timer", UNSIGNED16, "ro",
+                                                timer_ms, None, None, False, "ms")))
+    return rec
+
+
+def _pdo_map(index: int, name: str, entries: list[tuple[int, int, int]]) -> Rec:
+    """`entries`: (index, sub, bits)."""
+    subs = [(f"Mapped object {k}", UNSIGNED32, "ro", (i << 16) | (s << 8) | b)
+            for k, (i, s, b) in enumerate(entries, 1)]
+    return _rec(index, name, subs)
+
+
+# --- the manufacturer's frame records: each PDO's fields as objects, bit widths as the DBC's ---
+TRIGGER_FIELDS = (("seq", UNSIGNED8, 8), ("cycle", UNSIGNED8, 8), ("valve", UNSIGNED8, 3),
+                  ("action", BOOLEAN, 1), ("lift", UNSIGNED16, 14),
+                  ("rise_time", UNSIGNED16, 15), ("hold", UNSIGNED16, 15))
+CONTROL_FIELDS = (("seq", UNSIGNED8, 8), ("reserved", UNSIGNED8, 7), ("fault_reset", BOOLEAN, 1))
+STATUS_FIELDS = (("seq", UNSIGNED8, 8), ("state", UNSIGNED8, 4), ("fault_count", UNSIGNED8, 4),
+                 ("fault_flags", UNSIGNED16, 16), ("following_error", INTEGER16, 16))
+FEEDBACK_FIELDS = (("seq", UNSIGNED16, 16), ("encoder_counts", INTEGER24, 24),
+                   ("current_measured", INTEGER16, 16), ("status_enabled", BOOLEAN, 1),
+                   ("status_current_limited", BOOLEAN, 1),
+                   ("status_voltage_limited", BOOLEAN, 1), ("status_fault", BOOLEAN, 1),
+                   ("status_timeout_disabled", BOOLEAN, 1))
+COMMAND_FIELDS = (("seq", UNSIGNED16, 16), ("current_command", INTEGER16, 16),
+                  ("enable", BOOLEAN, 1), ("fault_reset", BOOLEAN, 1))
+FRAME_RECORDS = {0x2400: ("LEG trigger", TRIGGER_FIELDS), 0x2401: ("Stamped control",
+                 CONTROL_FIELDS), 0x2402: ("Controller status", STATUS_FIELDS),
+                 0x2410: ("Drive feedback", FEEDBACK_FIELDS),
+                 0x2411: ("Current command", COMMAND_FIELDS)}
+# which PDO carries which record (PDO number -> record index) and its COB-ID in the EDS
+RPDO_RECORDS = {2: (0x2400, "$NODEID+0x300"), 3: (0x2401, "$NODEID+0x400"),
+                4: (0x2410, "$NODEID+0x170")}
+TPDO_RECORDS = {2: (0x2402, "$NODEID+0x280"), 3: (0x2411, "$NODEID+0x1F0")}
+
+
+def _frame_record(index: int) -> Rec:
+    name, fields = FRAME_RECORDS[index]
+    return _rec(index, name, [(f, t, "rw" if index in (0x2400, 0x2401, 0x2410) else "ro", 0,
+                               None, None, True, "raw field, as the DBC signal of this name")
+                              for f, t, _ in fields])
+
+
+def _record_map(index: int) -> list[tuple[int, int, int]]:
+    return [(index, k, bits) for k, (_, _, bits) in enumerate(FRAME_RECORDS[index][1], 1)]
+
+
+def dictionary() -> list[Obj | Rec]:
+    """Every object the firmware implements, in index order."""
+    od: list[Obj | Rec] = [
+        _var(0x1000, "Device type", UNSIGNED32, "ro", DEVICE_TYPE),
+        _var(0x1001, "Error register", UNSIGNED8, "ro", 0, pdo=True),
+        _var(0x1008, "Manufacturer device name", VISIBLE_STRING, "const",
+             "ACJ-055-18 (lvvactl)"),
+        _rec(0x1016, "Consumer heartbeat time", [
+            ("Consumer heartbeat time drive", UNSIGNED32, "rw", 0, None, None, False,
+             "node-id << 16 | ms; set at start to the valve's drive, 1000 ms"),
+            ("Consumer heartbeat time sequencer", UNSIGNED32, "rw", 0x20 << 16 | CONSUMER_MS,
+             None, None, False, "node 0x20, 1000 ms")], kind=0x8),
+        _var(0x1017, "Producer heartbeat time", UNSIGNED16, "rw", HEARTBEAT_MS, unit="ms"),
+        _rec(0x1018, "Identity object", [
+            ("Vendor-ID", UNSIGNED32, "ro", VENDOR_ID),
+            ("Product code", UNSIGNED32, "ro", PRODUCT_CODE),
+            ("Revision number", UNSIGNED32, "ro", REVISION),
+            ("Serial number", UNSIGNED32, "ro", 0, None, None, False, "the node-id, at start")]),
+        _pdo_comm(0x1400, "$NODEID+0x200", 255, None),
+        _pdo_comm(0x1401, RPDO_RECORDS[2][1], 255, None),
+        _pdo_comm(0x1402, RPDO_RECORDS[3][1], 255, None),
+        _pdo_comm(0x1403, RPDO_RECORDS[4][1], 255, None),
+        _pdo_map(0x1600, "RPDO1 mapping parameter", [(0x6040, 0, 16)]),
+        _pdo_map(0x1601, "RPDO2 mapping parameter", _record_map(0x2400)),
+        _pdo_map(0x1602, "RPDO3 mapping parameter", _record_map(0x2401)),
+        _pdo_map(0x1603, "RPDO4 mapping parameter", _record_map(0x2410)),
+        _pdo_comm(0x1800, "$NODEID+0x180", 255, 20),
+        _pdo_comm(0x1801, TPDO_RECORDS[2][1], 255, 0),
+        _pdo_comm(0x1802, TPDO_RECORDS[3][1], 255, 0),
+        _pdo_map(0x1A00, "TPDO1 mapping parameter", [(0x6041, 0, 16), (0x6061, 0, 8)]),
+        _pdo_map(0x1A01, "TPDO2 mapping parameter", _record_map(0x2402)),
+        _pdo_map(0x1A02, "TPDO3 mapping parameter", _record_map(0x2411)),
+        _var(0x2110, "User peak current limit", INTEGER16, "rw", 1500, 0, 2000, unit="0.01 A"),
+        _var(0x2111, "User continuous current limit", INTEGER16, "rw", 600, 0, 2000,
+             unit="0.01 A"),
+        _var(0x2112, "Time at peak current", UNSIGNED16, "rw", 1000, 1, 60000, unit="ms"),
+        _var(0x2120, "Tracking error window", INTEGER32, "rw", 1000, 1, 16383,
+             unit="counts; |following error| beyond it is the latched tracking-error fault"),
+        _var(0x2183, "Latched faults", UNSIGNED32, "ro", 0, pdo=True,
+             unit="bit 9 tracking error (Copley); 16 position limit, 17 feedback lost, "
+             "18 drive fault, 19 heartbeat lost (departs: lvvactl's)"),
+        _rec(0x2381, "Velocity loop gains", [
+            ("Vp", UNSIGNED32, "rw", 0, None, None, False,
+             "1e-6 A s/m (departs: Copley's I16 has no SI scale); from the gains at start"),
+            ("Vi", UNSIGNED32, "rw", 0, None, None, False, "1e-3 A/m (departs, as Vp)")]),
+        _rec(0x2382, "Position loop gains", [
+            ("Pp", UNSIGNED32, "rw", 0, None, None, False, "1e-6 1/s (departs, as Vp)"),
+            ("Vff", UNSIGNED32, "rw", 0, 0, 32768, False, "1/16384 = 100 % (Copley's scale)"),
+            ("Aff", UNSIGNED32, "rw", 0, None, None, False, "1e-9 A s^2/m (departs, as Vp)")]),
+        *(_frame_record(i) for i in sorted(FRAME_RECORDS)),
+        _var(0x6040, "Controlword", UNSIGNED16, "rw", 0, pdo=True),
+        _var(0x6041, "Statusword", UNSIGNED16, "ro", 0, pdo=True),
+        _var(0x6060, "Modes of operation", INTEGER8, "rw", MODE_LEG_TRIGGER, -1, 1, pdo=True,
+             unit="1 profile position, -1 LEG trigger (manufacturer-specific)"),
+        _var(0x6061, "Modes of operation display", INTEGER8, "ro", MODE_LEG_TRIGGER, pdo=True),
+        _var(0x6064, "Position actual value", INTEGER32, "ro", 0, pdo=True,
+             unit="encoder counts"),
+        _var(0x6065, "Following error window", UNSIGNED32, "rw", 500, 0, 16383,
+             unit="counts; beyond it statusword bit 13 (a warning, as on Copley drives)"),
+        _var(0x6067, "Position window", UNSIGNED32, "rw", 20, 0, 16383,
+             unit="counts; target reached inside it"),
+        _var(0x607A, "Target position", INTEGER32, "rw", 0, 0, 16383, pdo=True,
+             unit="encoder counts from the seat; the gains' position limit caps it further"),
+        _var(0x6081, "Profile velocity", UNSIGNED32, "rw", 1000000, 1000, 100000000,
+             unit="0.1 counts/s (Copley); the move's mean speed (departs: see README)"),
+        _var(0x6083, "Profile acceleration", UNSIGNED32, "rw", 100000, 1, 100000000,
+             unit="10 counts/s^2 (Copley); stored, checked, unused (departs)"),
+        _var(0x6084, "Profile deceleration", UNSIGNED32, "rw", 100000, 1, 100000000,
+             unit="10 counts/s^2 (Copley); stored, checked, unused (departs)"),
+        _var(0x60F4, "Following error actual value", INTEGER32, "ro", 0, pdo=True,
+             unit="counts"),
+        _var(0x6502, "Supported drive modes", UNSIGNED32, "ro", SUPPORTED_MODES),
+    ]
+    return sorted(od, key=lambda o: o.index)
+
+
+def flat() -> dict[tuple[int, int], Obj]:
+    """Every (index, sub) the firmware needs, sub 0 of arrays/records excluded."""
+    out: dict[tuple[int, int], Obj] = {}
+    for o in dictionary():
+        for s in (o.subs if isinstance(o, Rec) else (o,)):
+            out[(s.index, s.sub)] = s
+    return out
+
+
+# SI value of one raw unit of each scaled object (the firmware's and the master's conversion)
+SCALE = {(0x2110, 0): 0.01, (0x2111, 0): 0.01, (0x2112, 0): 1e-3, (0x2381, 1): 1e-6,
+         (0x2381, 2): 1e-3, (0x2382, 1): 1e-6, (0x2382, 2): 1 / 16384, (0x2382, 3): 1e-9}
