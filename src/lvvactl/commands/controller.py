@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+from pathlib import Path
 
 from lvvactl.commands.common import add_bus_args, run_node, say
 
@@ -12,6 +13,13 @@ def register(sub: argparse._SubParsersAction) -> None:
                        description="Answer each drive's feedback with a current command, play "
                        "LEG triggers, send status and heartbeats. Stops when the plant stops.")
     add_bus_args(p)
+    p.add_argument("--eds", type=Path, default=None, metavar="FILE",
+                   help="the object dictionary to serve (default: the shipped acj055.eds); "
+                   "one that does not match the firmware's objects is refused at start")
+    p.add_argument("--cia402-start", choices=("enabled", "disabled"), default="enabled",
+                   help="CiA 402 state at start: 'enabled' (operation enabled, LEG-trigger "
+                   "mode -1: what lvvactl's sequencer expects) or 'disabled' (switch-on "
+                   "disabled, for a CANopen master to walk; default: enabled)")
     p.add_argument("--spin", action="store_true",
                    help="real time: poll the bus without sleeping (lower latency, one core)")
     p.set_defaults(func=run)
@@ -21,18 +29,19 @@ def run(args: argparse.Namespace) -> int:
     from lvvactl.controller import faults
     from lvvactl.hil import assemble
     from lvvactl.hil.node_loops import run_controller
-    from lvvactl.protocol import frames, nmt
+    from lvvactl.protocol import frames
 
     def build(bus, sc, setups):  # noqa: ANN001, ANN202
         say(f"lvvactl controller: {len(setups)} valve(s) on {args.bus}")
         node = assemble.controller_node(bus, setups, lockstep=not args.realtime,
                                         own_process=True)
         node.watch = assemble.peer_watch(setups, args.peer_timeout)
+        node.attach_canopen(args.eds, enabled=args.cia402_start == "enabled")
         return node
 
     def loop(node, stop, setups):  # noqa: ANN001, ANN202
         nodes = [s.valve.node for s in setups]
-        producer = nmt.Producer(node.send, [frames.controller_node_id(n) for n in nodes])
+        producer = node.co.producer()  # the devices' NMT slaves (controller/device.py)
         return run_controller(node, stop, producer, nodes, spin=args.spin,
                               peer_timeout_s=args.peer_timeout, rt_priority=args.rt_priority)
 
@@ -43,6 +52,10 @@ def run(args: argparse.Namespace) -> int:
                 "modes": {n: frames.ControllerState(v.mode).name for n, v in node.valves.items()},
                 "faults_latched": {n: v.faults for n, v in node.valves.items()},
                 "resets": {n: v.resets for n, v in node.valves.items()},
-                "refused_triggers": {n: v.refused_triggers for n, v in node.valves.items()}}
+                "refused_triggers": {n: v.refused_triggers for n, v in node.valves.items()},
+                "canopen": {n: {"cia402_state": d.machine.state.name,
+                                "nmt_state": d.local.nmt.state, "emcy_sent": d.emcys,
+                                "mode": d.mode} for n, d in node.co.devices.items()}
+                | {"nmt_ignored": node.co.nmt_ignored, "sdo_refused": node.co.sdo_refused}}
 
     return run_node(args, "controller", build, loop, summary)

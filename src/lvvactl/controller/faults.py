@@ -21,8 +21,12 @@ DRIVE_FAULT = 1 << 5
 restarted controller, or feedback lost so long that no command answered). The controller
 re-enables a drive disabled by that timeout with its next commands (their cause is gone), so
 the valve is closed along the fault's profile and held seated. Remedy: a fault reset."""
+HEARTBEAT_LOST = 1 << 6
+"""A peer in the consumer heartbeat list (object 0x1016: the valve's drive, the sequencer) was
+heard and then went silent for longer than its consumer time (real time; lockstep ends the run
+instead). Remedy: check that node and the bus; a fault reset once it is heard again."""
 
-LATCHING = FOLLOWING_ERROR | FEEDBACK_LOST | POSITION_LIMIT | DRIVE_FAULT
+LATCHING = FOLLOWING_ERROR | FEEDBACK_LOST | POSITION_LIMIT | DRIVE_FAULT | HEARTBEAT_LOST
 """Every fault ends in FAULT mode: the valve closed along the fault's slow profile
 (fault_close_time_s) and held seated; only a fault reset (`cascade.reset`) clears it, once
 seated. Triggers are refused in FAULT."""
@@ -34,6 +38,7 @@ NAMES = {
     TRIGGER_REJECTED: "trigger_rejected",
     CURRENT_FOLDBACK: "current_foldback",
     DRIVE_FAULT: "drive_fault",
+    HEARTBEAT_LOST: "heartbeat_lost",
 }
 
 

@@ -25,6 +25,8 @@ from __future__ import annotations
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from pathlib import Path
+from typing import TYPE_CHECKING
 
 import can
 import numpy as np
@@ -37,6 +39,9 @@ from lvvactl.protocol.counters import FrameCounters
 from lvvactl.protocol.fastcodec import layout
 from lvvactl.protocol.receive import OwnFrames, Receiver
 from lvvactl.protocol.sequence import SequenceTracker
+
+if TYPE_CHECKING:
+    from lvvactl.controller.device import CanopenSide
 
 FK = frames.FrameKind
 MOD = frames.COUNTER_MODULO  # triggers' and status frames' 8-bit seq
@@ -122,14 +127,39 @@ class ControllerNode:
                              [frames.frame_id(FK.HEARTBEAT, frames.controller_node_id(n))
                               for n in self.valves])
         self.watch: nmt.PeerWatch | None = None  # the node's heartbeat consumer, if any
+        self.co: CanopenSide | None = None  # the CANopen devices, once attached
         # The frames' own ranges: what a command or status field can carry. The valve setup
         # clamps the controller's current limit inside the first, so it never bites there.
         self._i_range = (frames.CURRENT_MIN_A, frames.CURRENT_MAX_A)
         self._follow_range = (frames.FOLLOWING_ERROR_MIN_M, frames.FOLLOWING_ERROR_MAX_M)
 
+    def attach_canopen(self, eds: Path | None = None, enabled: bool = True) -> CanopenSide:
+        """Make each valve's controller a CANopen device (controller/device.py) from `eds`
+        (default: the shipped one; ConfigError naming the object if it does not fit).
+        `enabled`: start in operation enabled, LEG-trigger mode (what lvvactl's sequencer
+        expects); else switch-on disabled, for a master to walk."""
+        from lvvactl.controller.device import CanopenSide
+
+        self.co = CanopenSide(self, eds, enabled)
+        self._co_ids = frozenset(self.co.rx_ids | self.co.own_ids)
+        self.own = OwnFrames(self.bus, self.own.ids | self.co.own_ids)
+        return self.co
+
     def send(self, msg: can.Message) -> None:
         self.own.sent(msg)
         self.bus.send(msg)
+
+    def queue_now(self, v: ValveController, action: int, lift: float, rise: float) -> None:
+        """A move the firmware starts itself (profile position, a close): at the next tick."""
+        v.pending.append((v.tick + 1, action, lift, rise, 0.0))
+        v.pending.sort(key=lambda p: p[0])
+
+    def request_reset(self, v: ValveController) -> None:
+        """A fault reset (CiA 402 controlword bit 7): the cascade's, from the next tick."""
+        v.reset_ticks = RESET_TICKS
+
+    def latch(self, v: ValveController, flag: int) -> None:
+        cascade.latch_fault(*v.state, v.consts, flag)
 
     def warm_up(self) -> None:
         """Load every compiled path (step, trigger, faults, the moving loops) before the first
@@ -155,9 +185,13 @@ class ControllerNode:
 
     def handle(self, msg: can.Message) -> int:
         c = self.counters
+        fid = msg.arbitration_id
+        if self.co is not None and fid in self._co_ids:
+            if c.screen(msg, self._co_ids):
+                self.co.handle(msg)
+            return 0
         if not c.screen(msg, self._known):
             return 0
-        fid = msg.arbitration_id
         if fid in self._fb:
             return self._on_feedback(self.valves[self._fb[fid]], msg)
         if fid in self._trig:
@@ -177,6 +211,10 @@ class ControllerNode:
         else:
             c.ignored += 1
         return 0
+
+    def foreign(self, fid: int) -> None:
+        """A frame on one of our own ids from another sender: lockstep cannot go on."""
+        self._foreign(fid)
 
     def _foreign(self, fid: int) -> None:
         if self.lockstep:
@@ -216,6 +254,10 @@ class ControllerNode:
             return
         s = d.signals
         due = self._due(v, s["seq"], "trigger", msg.arbitration_id)
+        if self.co is not None and not self.co.leg_enabled(v.node):
+            v.refused_triggers += 1  # the valve moves only in operation enabled, mode -1
+            self.counters.accepted += 1
+            return
         action = int(s["action"])  # the protocol's numbers are the cascade's
         self._queue(v, (due, action, s["lift"], s["rise_time"], s["hold"]))
 
@@ -280,11 +322,15 @@ class ControllerNode:
             if not v.drive_status & DRIVE_OFF and cascade.reset(*v.state, v.consts):
                 v.reset_ticks = 0
                 v.resets += was_fault
+                if self.co is not None and was_fault:
+                    self.co.devices[v.node].reset_taken()
         i_cmd = cascade.step(*v.state, v.consts, counts, fresh)
         in_fault = v.mode == cascade.FAULT
         v.faults += in_fault and not v.in_fault
         v.in_fault = in_fault
         v.keep()
+        if self.co is not None:
+            self.co.after_step(v)
         i_cmd = min(max(i_cmd, self._i_range[0]), self._i_range[1])
         self.send(layout(FK.COMMAND, v.node).pack(seq % TICK_MOD, i_cmd, 1, drive_reset))
         if self.status_every and v.tick % self.status_every == 0:

@@ -55,7 +55,7 @@ def _entry(od: canopen.ObjectDictionary, index: int, sub: int) -> ODVariable | N
     if isinstance(obj, ODVariable):
         return obj if sub == 0 else None
     assert isinstance(obj, ODRecord | ODArray)
-    return obj[sub] if sub in obj else None
+    return obj.get(sub, None)
 
 
 def check(od: canopen.ObjectDictionary, where: str, node_id: int) -> None:

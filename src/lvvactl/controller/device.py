@@ -1,0 +1,559 @@
+"""The controller as a CANopen device: canopen's LocalNode per valve, on the node's own bus.
+
+canopen (the `canopen` package, 2.4.1) gives the SDO server, the NMT slave, the EMCY
+producer and the object dictionary from the EDS. What it does not do, this module does
+(research notes: /work/notes/canopen.md, pitfalls a-d):
+- no Notifier reads the bus: the node's one receive loop (protocol/receive.py) sees and counts
+  every frame and hands the CANopen ones (NMT 0x000, SDO 0x600+N, the controlword RPDO1
+  0x200+N) to `Network.notify`; the hot path (feedback -> command) never goes through it;
+- every frame canopen sends goes out through the node's `send`, so the node's own-id check
+  (OwnFrames) knows them; its periodic tasks (the heartbeat, 0x1017) are served from the
+  node's loop by the wall clock, never by a python-can thread;
+- NMT: boot-up, then PRE-OPERATIONAL after a gap (a heartbeat right behind the boot-up is
+  missed by canopen's NmtMaster, issue #560), also after a Reset Node / Reset Communication
+  from the bus (canopen leaves the state at 0 there); NMT frames of the wrong length or with
+  an unknown command are counted and dropped; SDO is refused in STOPPED, PDOs and EMCY go out
+  only in OPERATIONAL (canopen gates nothing);
+- limits: the SDO server does not check LowLimit/HighLimit; a write callback does, with the
+  CiA 301 abort codes 0x06090031 (too high) / 0x06090032 (too low);
+- the CiA 402 machine (controller/cia402.py), the profile-position handshake, the statusword
+  TPDO1 (on change and every 20 ms, 0x1800 sub 5), EMCY for every fault, the consumer
+  heartbeat (0x1016) with its named fault.
+"""
+
+from __future__ import annotations
+
+import logging
+import struct
+import time
+from collections.abc import Callable
+from pathlib import Path
+from typing import TYPE_CHECKING
+
+import can
+import canopen
+from canopen.sdo import SdoAbortedError
+
+from lvvactl.controller import cascade, cia402, faults, od_check
+from lvvactl.controller.cia402 import State
+from lvvactl.protocol import frames, nmt, objects
+from lvvactl.protocol.enums import EMCY_BASE, NMT_ID, SDO_RX_BASE, SDO_TX_BASE, NmtState
+
+if TYPE_CHECKING:
+    from lvvactl.controller.node import ControllerNode, ValveController
+
+FK = frames.FrameKind
+BOOT_GAP_S = 0.005  # boot-up -> PRE-OPERATIONAL (pitfall b: 2 ms sufficed, 40 of 40)
+TOO_HIGH, TOO_LOW, READ_ONLY, DEVICE_STATE = 0x06090031, 0x06090032, 0x06010002, 0x08000022
+NMT_COMMANDS = {0x01: "start", 0x02: "stop", 0x80: "pre-operational", 0x81: "reset node",
+                0x82: "reset communication"}
+EMCY_CODE = {  # CiA 301 / CiA 402 (IEC 61800-7-201) codes for the firmware's faults
+    faults.FOLLOWING_ERROR: 0x8611,  # following error
+    faults.POSITION_LIMIT: 0x8612,  # reference limit
+    faults.FEEDBACK_LOST: 0x7305,  # incremental sensor 1 (the encoder's feedback)
+    faults.DRIVE_FAULT: 0x5400,  # power section (the drive disabled itself)
+    faults.HEARTBEAT_LOST: 0x8130,  # life guard / heartbeat error
+}
+ERROR_REGISTER = {0x86: 0x20, 0x73: 0x20, 0x54: 0x01, 0x81: 0x10}  # code's high byte -> 0x1001
+LATCHED_BITS = {faults.FOLLOWING_ERROR: 9, faults.POSITION_LIMIT: 16, faults.FEEDBACK_LOST: 17,
+                faults.DRIVE_FAULT: 18, faults.HEARTBEAT_LOST: 19}  # 0x2183, objects.py
+_NMT_OF = {"INITIALISING": NmtState.BOOT_UP, "PRE-OPERATIONAL": NmtState.PRE_OPERATIONAL,
+           "OPERATIONAL": NmtState.OPERATIONAL, "STOPPED": NmtState.STOPPED}
+log = logging.getLogger(__name__)
+
+
+class _Periodic:
+    """A periodic frame canopen asked for (`send_periodic`), sent from the node's loop."""
+
+    def __init__(self, msg: can.Message, period: float, now: float) -> None:
+        self.msg = msg
+        self.period = period
+        self.due = now + period  # not at once: the boot-up must be seen first (pitfall b)
+        self.stopped = False
+
+    def modify_data(self, msg: can.Message) -> None:
+        self.msg = msg
+
+    def stop(self) -> None:
+        self.stopped = True
+
+
+class _PeriodicBus:
+    """What PeriodicMessageTask needs of a bus: `send_periodic`, served by the network."""
+
+    def __init__(self, network: _Network) -> None:
+        self.network = network
+
+    def send_periodic(self, msg: can.Message, period: float) -> _Periodic:
+        task = _Periodic(msg, period, time.perf_counter())
+        self.network.periodic.append(task)
+        return task
+
+
+class _Network(canopen.Network):
+    """A canopen Network that sends through the node and is fed by the node's loop."""
+
+    def __init__(self, send: Callable[[can.Message], None], bus: can.BusABC) -> None:
+        super().__init__(bus)
+        self._send = send
+        self.periodic: list[_Periodic] = []
+
+    def send_message(self, can_id: int, data: bytes, remote: bool = False) -> None:
+        self._send(can.Message(arbitration_id=can_id, data=bytes(data), is_extended_id=False,
+                               is_remote_frame=remote))
+
+    def send_periodic(self, can_id: int, data: bytes, period: float,  # type: ignore[override]
+                      remote: bool = False) -> canopen.network.PeriodicMessageTask:
+        return canopen.network.PeriodicMessageTask(can_id, data, period, _PeriodicBus(self),
+                                                   remote)
+
+    def serve(self, now: float) -> None:
+        for task in list(self.periodic):
+            if task.stopped:
+                self.periodic.remove(task)
+            elif now >= task.due:
+                task.due = max(task.due + task.period, now)
+                self._send(task.msg)
+
+
+class Device:
+    """One valve's controller as a CiA 402 device (node-id 0x10 + valve)."""
+
+    def __init__(self, side: CanopenSide, v: ValveController, od: canopen.ObjectDictionary,
+                 enabled: bool) -> None:
+        self.side = side
+        self.v = v
+        self.node_id = frames.controller_node_id(v.node)
+        self.local = canopen.LocalNode(self.node_id, od)
+        self.machine = cia402.Machine(enabled)
+        self.i_peak_max = v.consts.i_peak  # the valve setup's clamp: 0x2110 may not exceed it
+        self.target = 0  # 0x607A latched by the last new set-point (counts)
+        self.setpoint_ack = False
+        self.moving_pp = False
+        self.sw_sent: int | None = None
+        self.tpdo_due = 0.0
+        self.boot_at: float | None = None  # a boot-up was sent: PRE-OPERATIONAL at this time
+        self.consumer_lost: set[int] = set()
+        self.emcys = 0
+        self.cache: dict[tuple[int, int], int] = {}
+
+    # --- object dictionary ---
+    def initial_values(self) -> None:
+        """The values the firmware starts with, from the gains record (not the EDS's 0s)."""
+        c, put = self.v.consts, self.put
+        put(0x1018, 4, self.node_id)
+        put(0x1016, 1, (self.v.node << 16) | objects.CONSUMER_MS)
+        put(0x2110, 0, round(c.i_peak * 100))
+        put(0x2111, 0, round(c.i_cont * 100))
+        put(0x2112, 0, round(1000 * c.i2t_budget / max(c.i_peak**2 - c.i_cont**2, 1e-12)))
+        put(0x2120, 0, round(c.follow_limit / c.enc_res))
+        put(0x2381, 1, round(c.vel_gain / 1e-6))
+        put(0x2381, 2, round(c.vel_int_gain / 1e-3))
+        put(0x2382, 1, round(c.pos_gain / 1e-6))
+        put(0x2382, 2, round(c.vel_ff * 16384))
+        put(0x2382, 3, round(c.acc_ff / 1e-9))
+        self.saved = {i: dict(subs) for i, subs in self.local.data_store.items()}
+
+    def put(self, index: int, sub: int, value: int) -> None:
+        """Store a value without firing the write callbacks (they are for the master's)."""
+        self.local.data_store.setdefault(index, {})[sub] = self._var(index, sub).encode_raw(value)
+        self.cache[(index, sub)] = value
+
+    def _var(self, index: int, sub: int) -> canopen.objectdictionary.ODVariable:
+        var = self.local.object_dictionary[index]
+        return var if isinstance(var, canopen.objectdictionary.ODVariable) else var[sub]
+
+    def get(self, index: int, sub: int = 0) -> int:
+        """A stored value (not a live one: those come from `on_read`), cached: the statusword
+        reads some every tick."""
+        key = (index, sub)
+        if key not in self.cache:
+            raw = self.local.data_store.get(index, {}).get(sub)
+            var = self._var(index, sub)
+            self.cache[key] = var.default if raw is None else var.decode_raw(raw)
+        return self.cache[key]
+
+    def on_read(self, index: int, subindex: int, od: canopen.objectdictionary.ODVariable
+                ) -> int | None:
+        v = self.v
+        if index == 0x6041:
+            return self.statusword()
+        if index == 0x6064:
+            return v.last_counts
+        if index == 0x60F4:
+            return round(v.state[0][cascade.FOLLOW] / v.consts.enc_res)
+        if index == 0x2183:
+            return sum(1 << b for f, b in LATCHED_BITS.items() if v.flags & f)
+        return None
+
+    def on_write(self, index: int, subindex: int, od: canopen.objectdictionary.ODVariable,
+                 data: bytes) -> None:
+        """A master's SDO (or RPDO) write: check, then act; raising SdoAbortedError sends
+        that abort code and leaves the value unchanged."""
+        if self.side.nmt_state(self) is NmtState.STOPPED:
+            raise SdoAbortedError(DEVICE_STATE)
+        if not od.writable:
+            raise SdoAbortedError(READ_ONLY)
+        value = od.decode_raw(data)
+        if od.min is not None and value < od.min:
+            raise SdoAbortedError(TOO_LOW)
+        if od.max is not None and value > od.max:
+            raise SdoAbortedError(TOO_HIGH)
+        c = self.v.consts
+        self.cache.pop((index, subindex), None)  # stored after the callbacks: read it again
+        if index == 0x6040:
+            self.controlword(int(value))
+        elif index == 0x6060:
+            self.put(0x6061, 0, int(value))  # the mode applies at once: display = mode
+            self.side.dirty = True
+        elif index == 0x607A and value * c.enc_res > c.pos_limit + 0.5 * c.enc_res:
+            raise SdoAbortedError(TOO_HIGH)  # the gains' position limit
+        elif index == 0x2120:
+            self._consts(follow_limit=value * c.enc_res)
+        elif index == 0x2110:
+            if value / 100 > self.i_peak_max + 1e-9:
+                raise SdoAbortedError(TOO_HIGH)  # the drive's and the frame's current range
+            self._consts(i_peak=value / 100)
+            self._i2t()
+        elif index == 0x2111:
+            if value > self.get(0x2110):
+                raise SdoAbortedError(TOO_HIGH)  # continuous above peak
+            self._consts(i_cont=value / 100)
+            self._i2t()
+        elif index == 0x2112:
+            self._i2t(value / 1000)
+        elif index in (0x2381, 0x2382):
+            key = {(0x2381, 1): "vel_gain", (0x2381, 2): "vel_int_gain", (0x2382, 1): "pos_gain",
+                   (0x2382, 2): "vel_ff", (0x2382, 3): "acc_ff"}[(index, subindex)]
+            self._consts(**{key: value * objects.SCALE[(index, subindex)]})
+
+    def _consts(self, **changes: float) -> None:
+        self.v.consts = self.v.consts._replace(**changes)
+
+    def _i2t(self, t_peak: float | None = None) -> None:
+        c = self.v.consts
+        t = self.get(0x2112) / 1000 if t_peak is None else t_peak
+        self._consts(i2t_budget=max(c.i_peak**2 - c.i_cont**2, 0.0) * t)
+
+    # --- CiA 402 ---
+    @property
+    def mode(self) -> int:
+        return self.get(0x6061)
+
+    def controlword(self, cw: int) -> None:
+        m, v = self.machine, self.v
+        before = m.state
+        new_setpoint = cw & cia402.CW_NEW_SETPOINT and not m.last_cw & cia402.CW_NEW_SETPOINT
+        rising_reset = cw & cia402.CW_FAULT_RESET and not m.last_cw & cia402.CW_FAULT_RESET
+        if rising_reset and before is State.FAULT:
+            self.side.node.request_reset(v)  # the cascade's reset: the valve is seated by now
+        m.controlword(cw)
+        if before is State.OPERATION_ENABLED and m.state is not before:
+            self.side.close(v)  # out of operation enabled: the valve is closed and held
+        if not cw & cia402.CW_NEW_SETPOINT:
+            self.setpoint_ack = False
+        if new_setpoint and m.enabled and self.mode == objects.MODE_PROFILE_POSITION:
+            self.start_move(self.get(0x607A))
+        self.side.dirty = True
+
+    def start_move(self, target: int) -> None:
+        """Profile position: latch the set-point (bit 12), plan the cascade's S-curve from
+        here: its mean speed is 0x6081 (0.1 counts/s)."""
+        v, c = self.v, self.v.consts
+        speed = self.get(0x6081) * 0.1  # counts/s
+        rise = max(abs(target - v.last_counts) / speed, 5 * c.dt)
+        if target * c.enc_res <= c.seat_band:
+            self.side.node.queue_now(v, cascade.CLOSE_ACTION, 0.0, rise)
+        else:
+            self.side.node.queue_now(v, cascade.OPEN_ACTION, target * c.enc_res, rise)
+        self.target = target
+        self.setpoint_ack = True
+        self.moving_pp = True
+
+    def statusword(self) -> int:
+        v, extra = self.v, 0
+        moving = v.mode in (cascade.OPENING, cascade.CLOSING) or any(
+            p[0] > v.tick for p in v.pending)
+        window = self.get(0x6067)
+        if self.mode == objects.MODE_PROFILE_POSITION:
+            if self.setpoint_ack:
+                extra |= cia402.SW_SETPOINT_ACK
+            if not moving and abs(v.last_counts - max(self.target, 0)) <= window:
+                extra |= cia402.SW_TARGET_REACHED
+        elif not moving:
+            extra |= cia402.SW_TARGET_REACHED
+        if abs(v.state[0][cascade.FOLLOW]) > self.get(0x6065) * v.consts.enc_res:
+            extra |= cia402.SW_FOLLOWING_ERROR
+        return self.machine.statusword(extra)
+
+    def after_step(self) -> None:
+        """Each control tick: the fault reaction, a reset that failed, the statusword."""
+        v, m = self.v, self.machine
+        if v.in_fault and not v.reset_ticks and \
+                m.state not in (State.FAULT_REACTION_ACTIVE, State.FAULT):
+            self.fault(v.flags)
+        if m.state is State.FAULT_REACTION_ACTIVE and \
+                v.last_counts * v.consts.enc_res <= v.consts.seat_band:
+            m.reaction_done()  # the safe close is over: the valve is on its seat
+            self.side.dirty = True
+
+    def fault(self, flags: int) -> None:
+        """A fault latched: FAULT_REACTION_ACTIVE, and an EMCY with its code."""
+        self.machine.fault()
+        self.moving_pp = False
+        code = next((c for f, c in EMCY_CODE.items() if flags & f), 0x1000)
+        reg = 0x01 | ERROR_REGISTER.get(code >> 8, 0)
+        self.put(0x1001, 0, reg)
+        if self.side.nmt_state(self) is NmtState.OPERATIONAL:
+            self.local.emcy.send(code, reg, struct.pack("<I", flags)[:4])
+            self.emcys += 1
+        self.side.dirty = True
+
+    def reset_taken(self) -> None:
+        """The cascade took a fault reset. From a master's controlword the machine is in
+        SWITCH_ON_DISABLED already; from lvvactl's stamped control (RPDO3) it is still in
+        (reaction to) FAULT: that reset restores the state the run started in (operation
+        enabled for lvvactl's sequencer), at the same tick as the in-process loop's."""
+        m = self.machine
+        if m.state in (State.FAULT_REACTION_ACTIVE, State.FAULT):
+            m.reaction_done()
+            m.controlword(0)
+            m.controlword(cia402.CW_FAULT_RESET)
+            if self.side.start_enabled:
+                m.controlword(0x06)
+                m.controlword(0x0F)
+        self.reset_done()
+
+    def reset_done(self) -> None:
+        """Clear the error register, EMCY 'no error'."""
+        self.put(0x1001, 0, 0)
+        self.consumer_lost.clear()
+        if self.side.nmt_state(self) is NmtState.OPERATIONAL:
+            self.local.emcy.reset()
+        self.side.dirty = True
+
+    def tpdo1(self) -> can.Message:
+        return can.Message(arbitration_id=frames.frame_id(FK.STATUSWORD, self.v.node),
+                           data=struct.pack("<Hb", self.statusword(), self.mode),
+                           is_extended_id=False)
+
+    def boot(self, now: float) -> None:
+        """Boot-up (NMT state 0 and its frame), PRE-OPERATIONAL after BOOT_GAP_S."""
+        self.local.nmt.state = "INITIALISING"
+        self.boot_at = now + BOOT_GAP_S
+
+    def reset_node(self) -> None:
+        """NMT Reset Node: the application's values back to their start, the drive to
+        SWITCH_ON_DISABLED (the valve closed and held)."""
+        self.local.data_store = {i: dict(s) for i, s in self.saved.items()}
+        self.cache.clear()
+        if self.machine.state not in (State.FAULT, State.FAULT_REACTION_ACTIVE):
+            if self.machine.enabled:
+                self.side.close(self.v)
+            self.machine = cia402.Machine(False)
+
+
+class CanopenSide:
+    """The CANopen devices of a ControllerNode, one per valve, on one canopen Network."""
+
+    def __init__(self, node: ControllerNode, eds: Path | None = None,
+                 enabled: bool = True) -> None:
+        self.node = node
+        self.start_enabled = enabled
+        self.network = _Network(node.send, node.bus)
+        self.devices: dict[int, Device] = {}
+        for n, v in node.valves.items():
+            od = od_check.load(frames.controller_node_id(n), eds)
+            dev = Device(self, v, od, enabled)
+            self.network.add_node(dev.local)
+            dev.local.add_read_callback(dev.on_read)
+            dev.local.add_write_callback(dev.on_write)
+            dev.initial_values()
+            self.devices[n] = dev
+        self.by_id = {d.node_id: d for d in self.devices.values()}
+        self.rx_ids = {NMT_ID} | {SDO_RX_BASE + i for i in self.by_id} | {
+            frames.frame_id(FK.CONTROLWORD, n) for n in self.devices}
+        self.own_ids = {SDO_TX_BASE + i for i in self.by_id} | {
+            EMCY_BASE + i for i in self.by_id} | {
+            frames.frame_id(FK.STATUSWORD, n) for n in self.devices}
+        self.dirty = False
+        self.nmt_ignored = 0  # NMT frames dropped: wrong length, unknown command
+        self.sdo_refused = 0  # SDO requests in STOPPED
+
+    def nmt_state(self, dev: Device) -> NmtState:
+        return _NMT_OF.get(dev.local.nmt.state, NmtState.PRE_OPERATIONAL)
+
+    def close(self, v: ValveController) -> None:
+        """Close the valve along the fault's slow profile and hold it (leaving operation
+        enabled, quick stop): the firmware never drops an open valve."""
+        self.node.queue_now(v, cascade.CLOSE_ACTION, 0.0, v.consts.fault_close_time)
+
+    def leg_enabled(self, valve: int) -> bool:
+        """LEG triggers move the valve only in OPERATION_ENABLED and mode -1."""
+        d = self.devices[valve]
+        return d.machine.enabled and d.mode == objects.MODE_LEG_TRIGGER
+
+    # --- frames in ---
+    def handle(self, msg: can.Message) -> None:
+        """A frame on one of `rx_ids` or `own_ids`, screened by the node already."""
+        c, fid, data = self.node.counters, msg.arbitration_id, bytes(msg.data)
+        if fid in self.own_ids:
+            if self.node.own.foreign(msg):
+                c.wrong_sender += 1
+                self.node.foreign(fid)
+            else:
+                c.ignored += 1
+            return
+        if fid == NMT_ID:
+            self._nmt(msg)
+            return
+        dev = self.by_id.get(fid - SDO_RX_BASE)
+        if dev is not None:
+            if self.nmt_state(dev) is NmtState.STOPPED:
+                self.sdo_refused += 1  # CiA 301: no SDO in STOPPED
+                c.ignored += 1
+                return
+            c.accepted += 1
+            self.network.notify(fid, data, msg.timestamp)
+            self.serve_dirty()
+            return
+        n = fid - frames.BASE_ID[FK.CONTROLWORD]
+        dev = self.devices[n]
+        if len(data) != 2:
+            c.reject("wrong_length")
+        elif self.nmt_state(dev) is not NmtState.OPERATIONAL:
+            c.ignored += 1  # PDOs only in OPERATIONAL
+        else:
+            c.accepted += 1
+            try:
+                dev.on_write(0x6040, 0, dev.local.object_dictionary[0x6040], data)
+                dev.put(0x6040, 0, struct.unpack("<H", data)[0])
+            except SdoAbortedError:
+                c.ignored += 1
+            self.serve_dirty()
+
+    def _nmt(self, msg: can.Message) -> None:
+        c, data = self.node.counters, bytes(msg.data)
+        if len(data) != 2:
+            c.reject("wrong_length")
+            self.nmt_ignored += 1
+            return
+        cmd, target = data
+        if cmd not in NMT_COMMANDS:
+            c.reject("out_of_range")
+            self.nmt_ignored += 1
+            return
+        if target != 0 and target not in self.by_id:
+            c.ignored += 1  # another node's
+            return
+        c.accepted += 1
+        self.network.notify(NMT_ID, data, msg.timestamp)
+        now = time.perf_counter()
+        for dev in self.by_id.values() if target == 0 else [self.by_id[target]]:
+            if cmd in (0x81, 0x82):  # canopen leaves the state at 0, sends nothing (pitfall a)
+                if cmd == 0x81:
+                    dev.reset_node()
+                dev.boot(now)
+        self.dirty = True
+
+    # --- the node's loop ---
+    def serve(self, now: float) -> None:
+        """From the node's loop: boot-ups that are due, periodic frames, the statusword's
+        event timer, the consumer heartbeats."""
+        for dev in self.devices.values():
+            if dev.boot_at is not None and now >= dev.boot_at:
+                dev.boot_at = None
+                dev.local.nmt.state = "PRE-OPERATIONAL"  # starts the heartbeat (0x1017)
+        self.network.serve(now)
+        operational = [d for d in self.devices.values()
+                       if self.nmt_state(d) is NmtState.OPERATIONAL]
+        for dev in operational:
+            timer = dev.get(0x1800, 5) / 1000
+            if self.dirty or (timer and now >= dev.tpdo_due):
+                self._tpdo(dev, now, timer)
+        self.dirty = False
+        self._consumers(now)
+
+    def serve_dirty(self) -> None:
+        if self.dirty:
+            now = time.perf_counter()
+            for dev in self.devices.values():
+                if self.nmt_state(dev) is NmtState.OPERATIONAL:
+                    self._tpdo(dev, now, dev.get(0x1800, 5) / 1000)
+            self.dirty = False
+
+    def _tpdo(self, dev: Device, now: float, timer: float) -> None:
+        self.node.send(dev.tpdo1())
+        dev.tpdo_due = now + timer
+
+    def after_step(self, v: ValveController) -> None:
+        dev = self.devices[v.node]
+        dev.after_step()
+        if self.nmt_state(dev) is NmtState.OPERATIONAL:
+            sw = dev.statusword()
+            if sw != dev.sw_sent:
+                dev.sw_sent = sw
+                self._tpdo(dev, time.perf_counter(), dev.get(0x1800, 5) / 1000)
+
+    def _consumers(self, now: float) -> None:
+        """0x1016: a peer heard and then silent beyond its consumer time latches
+        HEARTBEAT_LOST on the valves it serves (its drive; the sequencer: all)."""
+        watch = self.node.watch
+        if watch is None or self.node.lockstep:
+            return  # lockstep: the loop ends the run on a silent peer (PeerSilent)
+        for dev in self.devices.values():
+            for sub in (1, 2):
+                entry = dev.get(0x1016, sub)
+                peer, ms = entry >> 16 & 0x7F, entry & 0xFFFF
+                if not peer or not ms or peer not in watch.last:
+                    continue
+                silent = watch.states.get(peer) is not NmtState.STOPPED and \
+                    now - watch.last[peer] > ms / 1000
+                if silent and peer not in dev.consumer_lost:
+                    dev.consumer_lost.add(peer)
+                    log.warning("valve %d: heartbeat of 0x%02X lost", dev.v.node, peer)
+                    self.node.latch(dev.v, faults.HEARTBEAT_LOST)
+                elif not silent:
+                    dev.consumer_lost.discard(peer)
+
+    # --- NMT for the node's loop (the producer interface of hil.node_loops) ---
+    def producer(self) -> Heartbeats:
+        return Heartbeats(self)
+
+
+class Heartbeats:
+    """What hil.node_loops asks of a heartbeat producer (boot, operational, tick, stop), done
+    by the devices' NMT slaves: a self-starting device (CiA 302: NMT start-up by itself) goes
+    OPERATIONAL when the node is ready; after an NMT reset it waits for a master's start."""
+
+    SERVE_EVERY_S = 0.001  # the loop spins far faster: serving the devices each ms is enough
+
+    def __init__(self, side: CanopenSide) -> None:
+        self.side = side
+        self._next = 0.0
+
+    def boot(self) -> None:
+        now = time.perf_counter()
+        for dev in self.side.devices.values():
+            dev.boot(now)
+        time.sleep(2 * BOOT_GAP_S)
+        self.tick(time.perf_counter())
+
+    def operational(self) -> None:
+        for dev in self.side.devices.values():
+            dev.local.nmt.state = "OPERATIONAL"
+            self.side.network.send_message(0x700 + dev.node_id, [int(NmtState.OPERATIONAL)])
+        self.side.dirty = True
+        self.tick(time.perf_counter())
+
+    def tick(self, now: float) -> None:
+        if now >= self._next:
+            self._next = now + self.SERVE_EVERY_S
+            self.side.serve(now)
+
+    def stop(self) -> None:
+        for dev in self.side.devices.values():
+            dev.local.nmt.state = "STOPPED"
+
+
+__all__ = ["CanopenSide", "Device", "Heartbeats", "nmt"]

@@ -1,0 +1,129 @@
+"""A third-party CANopen master (python `canopen`, examples/canopen_master.py, which imports
+no lvvactl) drives `lvvactl controller` with `lvvactl plant` running, each in its own process:
+scan, identity by SDO, CiA 301 aborts, the CiA 402 walk to operation enabled, profile-position
+moves to target reached, a provoked following error (EMCY 0x8611, fault bit), fault reset, a
+move again, NMT with an unknown command ignored and counted.
+
+On udp_multicast in the network namespace (tools/netns-run.sh, as .ci/run's first stage) and
+on a real vcan0 inside the QEMU VM (`-m vcan`, .ci/run's VM stage)."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from lvvactl.hil.bus import multicast_on_loopback, socketcan_problem
+
+ROOT = Path(__file__).resolve().parents[2]
+MASTER = ROOT / "examples" / "canopen_master.py"
+EDS = ROOT / "src" / "lvvactl" / "protocol" / "acj055.eds"
+GROUP = "239.74.163.2"
+SCENARIO = "exhaust-1khz"  # one exhaust valve (drive 2, controller 0x12) at 1 kHz
+LIFT = 3000  # counts = 3 mm: inside the exhaust gains' position limit (7.2 mm)
+
+
+def _rt(prio: int) -> list[str]:
+    """SCHED_FIFO where this machine grants it: a 1 kHz loop in Python needs it here."""
+    try:
+        ok = subprocess.run(["chrt", "-f", "1", "true"], capture_output=True).returncode == 0
+    except OSError:
+        ok = False
+    return ["--rt-priority", str(prio)] if ok else []
+
+
+def _lvvactl(args: list[str], cwd: Path, name: str) -> subprocess.Popen:
+    return subprocess.Popen([sys.executable, "-m", "lvvactl.cli", *args, "--json"], cwd=cwd,
+                            stdout=(cwd / f"{name}.json").open("w"),
+                            stderr=(cwd / f"{name}.err").open("w"))
+
+
+def _wait_for(path: Path, text: str, proc: subprocess.Popen, seconds: float = 120.0) -> None:
+    t_end = time.monotonic() + seconds
+    while text not in path.read_text():
+        assert proc.poll() is None, path.read_text()
+        assert time.monotonic() < t_end, f"no '{text}' in {path.name}: {path.read_text()}"
+        time.sleep(0.05)
+
+
+def run_master(tmp_path: Path, bus: str, interface: str, channel: str) -> tuple[dict, dict]:
+    """The three processes; the master's summary and the controller's."""
+    ctrl = _lvvactl(["controller", "--bus", bus, "--scenario", SCENARIO, "--realtime",
+                     "--cia402-start", "disabled", *_rt(60)], tmp_path, "controller")
+    plant = _lvvactl(["plant", "--bus", bus, "--scenario", SCENARIO, "--realtime",
+                      "--no-sequencer", "--duration", "120", *_rt(50)], tmp_path, "plant")
+    try:
+        _wait_for(tmp_path / "plant.err", "running", plant)  # the plant's clock runs
+        master = subprocess.run([sys.executable, str(MASTER), "--interface", interface,
+                                 "--channel", channel, "--node", "0x12", "--eds", str(EDS),
+                                 "--lift", str(LIFT)], capture_output=True, text=True,
+                                timeout=120)
+    finally:
+        plant.send_signal(signal.SIGINT)  # the plant's STOPPED ends the controller
+        plant.wait(60)
+        ctrl.wait(60)
+    lines = [json.loads(line) for line in master.stdout.splitlines() if line.startswith("{")]
+    assert master.returncode == 0 and lines, master.stdout + master.stderr
+    assert ctrl.returncode == 0, (tmp_path / "controller.err").read_text()
+    return lines[-1], json.loads((tmp_path / "controller.json").read_text())
+
+
+def check(summary: dict, ctrl: dict) -> None:
+    assert 0x12 in summary["scanned"]
+    assert summary["heartbeat"] == "OPERATIONAL"
+    ident = summary["identity"]
+    assert (ident["device_type"], ident["vendor_id"], ident["serial"]) == (0x00070192, 0xAB,
+                                                                           0x12)
+    assert ident["name"] == "ACJ-055-18 (lvvactl)"  # a segmented upload
+    assert summary["aborts"] == {"target_too_high": 0x06090031,
+                                 "statusword_read_only": 0x06010002,
+                                 "no_such_object": 0x06020000}
+    assert summary["state_at_start"] == "SWITCH ON DISABLED"  # --cia402-start disabled
+    assert summary["state_enabled"] == "OPERATION ENABLED"
+    assert summary["op_mode"] == "PROFILED POSITION"
+    for key, target in (("move_1", LIFT), ("close_1", 0), ("move_2", LIFT // 2)):
+        move = summary[key]
+        assert move["acknowledged"] and move["target_reached"], (key, move)
+        # the position actual: at the target, inside the position window (0x6067, 20 counts)
+        assert abs(move["position_actual"] - target) <= 20, (key, move)
+        assert move["seconds"] < 1.0, (key, move)
+    fault = summary["fault"]
+    assert fault["emcy_code"] == 0x8611 and fault["emcy_register"] & 0x01, fault
+    assert fault["fault_bit"] and fault["state"] == "FAULT", fault
+    assert fault["latched_faults"] == 1 << 9  # Copley's tracking-error bit in 0x2183
+    after = summary["after_reset"]
+    assert after == {"state": "OPERATION ENABLED", "emcy_reset_seen": True,
+                     "latched_faults": 0}, after
+    assert summary["nmt_after_bad"] == "OPERATIONAL"
+    co = ctrl["canopen"]
+    assert co["nmt_ignored"] == 1  # the NMT command 0x77: counted and dropped
+    assert co["2"]["emcy_sent"] >= 1 and ctrl["resets"]["2"] >= 1
+
+
+@pytest.fixture
+def multicast():
+    if not multicast_on_loopback(GROUP):
+        reason = "multicast does not route via lo: run under tools/netns-run.sh"
+        if os.environ.get("CI"):
+            pytest.fail(f"CI: {reason}")
+        pytest.skip(reason)
+
+
+@pytest.mark.slow
+def test_a_canopen_master_drives_the_controller_on_udp_multicast(tmp_path, multicast):
+    summary, ctrl = run_master(tmp_path, f"udp_multicast:{GROUP}", "udp_multicast", GROUP)
+    check(summary, ctrl)
+
+
+@pytest.mark.vcan
+@pytest.mark.skipif(socketcan_problem("vcan0") is not None,
+                    reason=f"{socketcan_problem('vcan0')} (tools/vcan-qemu.sh runs this in a VM)")
+def test_a_canopen_master_drives_the_controller_on_vcan0(tmp_path):
+    summary, ctrl = run_master(tmp_path, "socketcan:vcan0", "socketcan", "vcan0")
+    check(summary, ctrl)
