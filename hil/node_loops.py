@@ -308,6 +308,14 @@ def run_sequencer(node: SequencerNode, stop: Stop, producer: nmt.Producer,
     plants = set(plant_ids)
     producer.boot()
     wait_for_nodes(node, producer, controller_ids, wait_s, stop=stop)
+    if node.master is not None:  # CANopen: configure the drives by SDO, to operation enabled
+        def pump() -> None:
+            msg = node.rx.recv(0.002)
+            if msg is not None:
+                node.handle(msg)
+            producer.tick(time.perf_counter())
+
+        node.master.configure_while(pump)
     settle_heap()
     if rt_priority is not None:
         run.scheduling = enter_realtime(rt_priority)

@@ -13,7 +13,9 @@ ticks).
 The sequencer watches the controllers' status frames: a controller in FAULT is reported with
 its cause (the fault flags by name) and sent a fault reset (controlword bit 7) every
 `reset_every` ticks until it is out of FAULT; the LEG then resumes with the next trigger.
-Until the CANopen issue's CiA 402 state machine, this is the fault-reset path.
+That reset is the stamped control frame (RPDO3), which names its tick. As a CANopen master
+(`attach_master`, hil/canopen_master.py) the sequencer also configures the drives by SDO and
+walks them to operation enabled before the run, and logs their EMCY.
 
 Triggers come from a scenario (`repeat`: its cycle again and again, for a run of any length)
 or from a recorded log (`triggers_from_log`).
@@ -23,6 +25,7 @@ from __future__ import annotations
 
 from collections.abc import Callable, Iterable, Iterator
 from dataclasses import dataclass, replace
+from typing import TYPE_CHECKING
 
 import can
 
@@ -34,6 +37,10 @@ from lvvactl.protocol.counters import FrameCounters
 from lvvactl.protocol.fastcodec import layout
 from lvvactl.protocol.receive import OwnFrames, Receiver
 from lvvactl.protocol.sequence import SequenceTracker
+
+if TYPE_CHECKING:
+    from lvvactl.hil.canopen_master import DriveMaster
+    from lvvactl.hil.setup import ValveSetup
 
 FK = frames.FrameKind
 MOD = frames.COUNTER_MODULO
@@ -133,6 +140,17 @@ class SequencerNode:
         own = [frames.frame_id(k, n) for n in self.nodes for k in (FK.TRIGGER, FK.CONTROL)]
         self.own = OwnFrames(bus, [*own, frames.frame_id(FK.HEARTBEAT,
                                                          frames.SEQUENCER_NODE_ID)])
+        self.master: DriveMaster | None = None  # the CANopen master side, once attached
+        self._master_ids: frozenset[int] = frozenset()
+
+    def attach_master(self, setups: list[ValveSetup]) -> DriveMaster:
+        """Become the CANopen master of the controllers (hil/canopen_master.py)."""
+        from lvvactl.hil.canopen_master import DriveMaster
+
+        self.master = DriveMaster(self.send, self.bus, setups)
+        self._master_ids = self.master.rx_ids | self.master.own_ids
+        self.own = OwnFrames(self.bus, self.own.ids | self.master.own_ids)
+        return self.master
 
     @property
     def done(self) -> bool:
@@ -163,9 +181,25 @@ class SequencerNode:
         """A frame off the bus: the clock drive's feedback moves time; status frames tell
         faults. Returns triggers sent."""
         c = self.counters
+        fid = msg.arbitration_id
+        if fid in self._master_ids:
+            if not c.screen(msg, self._master_ids):
+                return 0
+            if fid in self.own.ids:  # an SDO request or controlword of ours: the echo
+                if self.own.foreign(msg):
+                    c.wrong_sender += 1
+                    if self.lockstep:
+                        raise ConflictError(f"a frame on 0x{fid:03X}, which only the "
+                                            "sequencer sends: another sender on the bus")
+                else:
+                    c.ignored += 1
+                return 0
+            c.accepted += 1
+            assert self.master is not None
+            self.master.notify(msg)
+            return 0
         if not c.screen(msg, frames.known_ids()):
             return 0
-        fid = msg.arbitration_id
         if fid == self._clock_id:
             return self._on_clock(msg)
         foreign = False
@@ -267,11 +301,14 @@ class SequencerNode:
         return sent
 
     def report(self) -> dict:
-        return {"sent": self.sent, "skipped": self.skipped, "done": self.done, "tick": self.tick,
-                "counters": self.counters.as_dict(), "faults_seen": self.faults_seen,
-                "faults": [f.as_dict() for f in self.fault_events],
-                "resets_sent": self.resets_sent, "recoveries": self.recoveries,
-                "in_fault": sorted(self.in_fault)}
+        out = {"sent": self.sent, "skipped": self.skipped, "done": self.done, "tick": self.tick,
+               "counters": self.counters.as_dict(), "faults_seen": self.faults_seen,
+               "faults": [f.as_dict() for f in self.fault_events],
+               "resets_sent": self.resets_sent, "recoveries": self.recoveries,
+               "in_fault": sorted(self.in_fault)}
+        if self.master is not None:
+            out["canopen"] = self.master.report()
+        return out
 
 
 def shifted(triggers: list[Trigger], ticks: int) -> list[Trigger]:

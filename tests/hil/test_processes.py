@@ -232,7 +232,10 @@ def test_realtime_under_a_0x000_flood_keeps_its_deadlines_or_faults_safely(tmp_p
     for name, rep in (("plant", report), ("controller", c_report), ("sequencer", s_report)):
         c = rep["counters"]
         assert c["received"] == c["accepted"] + c["ignored"] + c["rejected"], name
-        assert c["unknown_id"] >= 0.9 * sent * 0.5, (name, c)  # at least half the flood seen
+        # at least half the flood seen: an unknown id to the plant and the sequencer, NMT
+        # (reset node, all nodes) to the controller, a CANopen device since issue 13
+        seen = rep["canopen"]["nmt_frames"] if name == "controller" else c["unknown_id"]
+        assert seen >= 0.9 * sent * 0.5, (name, c)
     spans = _open_spans(tmp_path / "t.npz")
     assert np.all(spans < 0.1), spans
     rt_report = report["realtime"]

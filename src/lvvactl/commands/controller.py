@@ -56,6 +56,7 @@ def run(args: argparse.Namespace) -> int:
                 "canopen": {n: {"cia402_state": d.machine.state.name,
                                 "nmt_state": d.local.nmt.state, "emcy_sent": d.emcys,
                                 "mode": d.mode} for n, d in node.co.devices.items()}
-                | {"nmt_ignored": node.co.nmt_ignored, "sdo_refused": node.co.sdo_refused}}
+                | {"nmt_frames": node.co.nmt_frames, "nmt_ignored": node.co.nmt_ignored,
+                   "sdo_refused": node.co.sdo_refused}}
 
     return run_node(args, "controller", build, loop, summary)

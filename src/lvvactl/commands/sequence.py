@@ -41,6 +41,7 @@ def run(args: argparse.Namespace) -> int:
         node = assemble.sequencer_node(bus, sc, setups, not args.realtime, args.log,
                                        repeat=args.repeat)
         node.watch = assemble.peer_watch(setups, args.peer_timeout)
+        node.attach_master(setups)  # the controllers' CANopen master (hil/canopen_master.py)
         say(f"lvvactl sequence: {'repeating ' if args.repeat else ''}triggers on {args.bus}")
         return node
 

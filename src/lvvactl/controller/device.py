@@ -201,6 +201,9 @@ class Device:
             raise SdoAbortedError(TOO_HIGH)
         c = self.v.consts
         self.cache.pop((index, subindex), None)  # stored after the callbacks: read it again
+        if 0x2000 <= index < 0x6000 and \
+                self.local.data_store.get(index, {}).get(subindex) == bytes(data):
+            return  # a configuration write of the value held: nothing changes (CME2-style)
         if index == 0x6040:
             self.controlword(int(value))
         elif index == 0x6060:
@@ -343,14 +346,16 @@ class Device:
         self.boot_at = now + BOOT_GAP_S
 
     def reset_node(self) -> None:
-        """NMT Reset Node: the application's values back to their start, the drive to
-        SWITCH_ON_DISABLED (the valve closed and held)."""
+        """NMT Reset Node: the application's values (and the gains they set) back to their
+        start, the CiA 402 machine to its power-on state (switch-on disabled, the valve closed
+        and held; or, started enabled for lvvactl's sequencer, operation enabled)."""
         self.local.data_store = {i: dict(s) for i, s in self.saved.items()}
         self.cache.clear()
+        self._consts(**self.side.start_consts[self.v.node])
         if self.machine.state not in (State.FAULT, State.FAULT_REACTION_ACTIVE):
-            if self.machine.enabled:
+            if self.machine.enabled and not self.side.start_enabled:
                 self.side.close(self.v)
-            self.machine = cia402.Machine(False)
+            self.machine = cia402.Machine(self.side.start_enabled)  # as at power-on
 
 
 class CanopenSide:
@@ -371,12 +376,14 @@ class CanopenSide:
             dev.initial_values()
             self.devices[n] = dev
         self.by_id = {d.node_id: d for d in self.devices.values()}
+        self.start_consts = {n: v.consts._asdict() for n, v in node.valves.items()}
         self.rx_ids = {NMT_ID} | {SDO_RX_BASE + i for i in self.by_id} | {
             frames.frame_id(FK.CONTROLWORD, n) for n in self.devices}
         self.own_ids = {SDO_TX_BASE + i for i in self.by_id} | {
             EMCY_BASE + i for i in self.by_id} | {
             frames.frame_id(FK.STATUSWORD, n) for n in self.devices}
         self.dirty = False
+        self.nmt_frames = 0  # every frame on 0x000
         self.nmt_ignored = 0  # NMT frames dropped: wrong length, unknown command
         self.sdo_refused = 0  # SDO requests in STOPPED
 
@@ -434,6 +441,7 @@ class CanopenSide:
 
     def _nmt(self, msg: can.Message) -> None:
         c, data = self.node.counters, bytes(msg.data)
+        self.nmt_frames += 1
         if len(data) != 2:
             c.reject("wrong_length")
             self.nmt_ignored += 1
@@ -446,11 +454,16 @@ class CanopenSide:
         if target != 0 and target not in self.by_id:
             c.ignored += 1  # another node's
             return
+        devices = list(self.by_id.values()) if target == 0 else [self.by_id[target]]
+        if all(d.boot_at is not None for d in devices):
+            c.ignored += 1  # still initialising from the last reset: no NMT taken (CiA 301)
+            return
         c.accepted += 1
         self.network.notify(NMT_ID, data, msg.timestamp)
         now = time.perf_counter()
-        for dev in self.by_id.values() if target == 0 else [self.by_id[target]]:
-            if cmd in (0x81, 0x82):  # canopen leaves the state at 0, sends nothing (pitfall a)
+        for dev in devices:
+            if cmd in (0x81, 0x82) and dev.boot_at is None:
+                # canopen leaves the state at 0 and sends nothing (pitfall a): boot again
                 if cmd == 0x81:
                     dev.reset_node()
                 dev.boot(now)
