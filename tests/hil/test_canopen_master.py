@@ -26,7 +26,7 @@ MASTER = ROOT / "examples" / "canopen_master.py"
 EDS = ROOT / "src" / "lvvactl" / "protocol" / "acj055.eds"
 GROUP = "239.74.163.2"
 SCENARIO = "exhaust-1khz"  # one exhaust valve (drive 2, controller 0x12) at 1 kHz
-LIFT = 3000  # counts = 3 mm: inside the exhaust gains' position limit (7.2 mm)
+LIFT = 3000  # counts = 3 mm: inside the exhaust gains' position limit (9.2 mm)
 
 
 def _rt(prio: int) -> list[str]:
@@ -52,18 +52,24 @@ def _wait_for(path: Path, text: str, proc: subprocess.Popen, seconds: float = 12
         time.sleep(0.05)
 
 
-def run_master(tmp_path: Path, bus: str, interface: str, channel: str) -> tuple[dict, dict]:
-    """The three processes; the master's summary and the controller's."""
-    ctrl = _lvvactl(["controller", "--bus", bus, "--scenario", SCENARIO, "--realtime",
-                     "--cia402-start", "disabled", *_rt(60)], tmp_path, "controller")
-    plant = _lvvactl(["plant", "--bus", bus, "--scenario", SCENARIO, "--realtime",
-                      "--no-sequencer", "--duration", "120", *_rt(50)], tmp_path, "plant")
+def run_master(tmp_path: Path, bus: str, interface: str, channel: str, realtime: bool = True
+               ) -> tuple[dict, dict]:
+    """The three processes; the master's summary and the controller's. `realtime=False`:
+    plant and controller in lockstep (the valve's time runs as fast as they exchange frames,
+    the master's on the wall clock), for the VM's emulated vcan0, which carries ~800 frames/s:
+    too few for a 1 kHz loop in real time."""
+    pace = ["--realtime", *_rt(60)] if realtime else []
+    ctrl = _lvvactl(["controller", "--bus", bus, "--scenario", SCENARIO, *pace,
+                     "--cia402-start", "disabled"], tmp_path, "controller")
+    pace = ["--realtime", *_rt(50)] if realtime else []
+    plant = _lvvactl(["plant", "--bus", bus, "--scenario", SCENARIO, *pace,
+                      "--no-sequencer", "--duration", "3600"], tmp_path, "plant")
     try:
         _wait_for(tmp_path / "plant.err", "running", plant)  # the plant's clock runs
         master = subprocess.run([sys.executable, str(MASTER), "--interface", interface,
                                  "--channel", channel, "--node", "0x12", "--eds", str(EDS),
                                  "--lift", str(LIFT)], capture_output=True, text=True,
-                                timeout=120)
+                                timeout=300)
     finally:
         plant.send_signal(signal.SIGINT)  # the plant's STOPPED ends the controller
         plant.wait(60)
@@ -92,7 +98,7 @@ def check(summary: dict, ctrl: dict) -> None:
         assert move["acknowledged"] and move["target_reached"], (key, move)
         # the position actual: at the target, inside the position window (0x6067, 20 counts)
         assert abs(move["position_actual"] - target) <= 20, (key, move)
-        assert move["seconds"] < 1.0, (key, move)
+        assert move["seconds"] < 3.0, (key, move)
     fault = summary["fault"]
     assert fault["emcy_code"] == 0x8611 and fault["emcy_register"] & 0x01, fault
     assert fault["fault_bit"] and fault["state"] == "FAULT", fault
@@ -121,9 +127,17 @@ def test_a_canopen_master_drives_the_controller_on_udp_multicast(tmp_path, multi
     check(summary, ctrl)
 
 
+@pytest.mark.slow
+def test_a_canopen_master_drives_a_lockstep_controller_on_udp_multicast(tmp_path, multicast):
+    summary, ctrl = run_master(tmp_path, f"udp_multicast:{GROUP}", "udp_multicast", GROUP,
+                               realtime=False)
+    check(summary, ctrl)
+
+
 @pytest.mark.vcan
 @pytest.mark.skipif(socketcan_problem("vcan0") is not None,
                     reason=f"{socketcan_problem('vcan0')} (tools/vcan-qemu.sh runs this in a VM)")
 def test_a_canopen_master_drives_the_controller_on_vcan0(tmp_path):
-    summary, ctrl = run_master(tmp_path, "socketcan:vcan0", "socketcan", "vcan0")
+    summary, ctrl = run_master(tmp_path, "socketcan:vcan0", "socketcan", "vcan0",
+                               realtime=False)
     check(summary, ctrl)
