@@ -23,6 +23,7 @@ from lvvactl.hil.bus import multicast_on_loopback, socketcan_problem
 
 ROOT = Path(__file__).resolve().parents[2]
 MASTER = ROOT / "examples" / "canopen_master.py"
+SEQUENCER = ROOT / "examples" / "canopen_sequencer.py"
 EDS = ROOT / "src" / "lvvactl" / "protocol" / "acj055.eds"
 GROUP = "239.74.163.2"
 SCENARIO = "exhaust-1khz"  # one exhaust valve (drive 2, controller 0x12) at 1 kHz
@@ -52,7 +53,8 @@ def _wait_for(path: Path, text: str, proc: subprocess.Popen, seconds: float = 12
         time.sleep(0.05)
 
 
-def run_master(tmp_path: Path, bus: str, interface: str, channel: str, realtime: bool = True
+def run_master(tmp_path: Path, bus: str, interface: str, channel: str, realtime: bool = True,
+               script: Path = MASTER, extra: tuple[str, ...] = ("--lift", str(LIFT))
                ) -> tuple[dict, dict]:
     """The three processes; the master's summary and the controller's. `realtime=False`:
     plant and controller in lockstep (the valve's time runs as fast as they exchange frames,
@@ -66,10 +68,9 @@ def run_master(tmp_path: Path, bus: str, interface: str, channel: str, realtime:
                       "--no-sequencer", "--duration", "3600"], tmp_path, "plant")
     try:
         _wait_for(tmp_path / "plant.err", "running", plant)  # the plant's clock runs
-        master = subprocess.run([sys.executable, str(MASTER), "--interface", interface,
+        master = subprocess.run([sys.executable, str(script), "--interface", interface,
                                  "--channel", channel, "--node", "0x12", "--eds", str(EDS),
-                                 "--lift", str(LIFT)], capture_output=True, text=True,
-                                timeout=300)
+                                 *extra], capture_output=True, text=True, timeout=300)
     finally:
         plant.send_signal(signal.SIGINT)  # the plant's STOPPED ends the controller
         plant.wait(60)
@@ -132,6 +133,22 @@ def test_a_canopen_master_drives_a_lockstep_controller_on_udp_multicast(tmp_path
     summary, ctrl = run_master(tmp_path, f"udp_multicast:{GROUP}", "udp_multicast", GROUP,
                                realtime=False)
     check(summary, ctrl)
+
+
+@pytest.mark.slow
+def test_a_sequencer_written_with_canopen_alone_plays_the_leg(tmp_path, multicast):
+    """examples/canopen_sequencer.py: the drive walked to operation enabled in mode -1, ten
+    openings through RPDO2 as the EDS maps it; each seen open (0x6064 by SDO mid-hold)."""
+    summary, ctrl = run_master(tmp_path, f"udp_multicast:{GROUP}", "udp_multicast", GROUP,
+                               script=SEQUENCER,
+                               extra=("--valve", "2", "--cycles", "10", "--lift-um", "5000"))
+    assert summary["state"] == "OPERATION ENABLED" and summary["mode"] == -1
+    lifts = summary["lifts"]
+    assert len(lifts) == 10
+    # mid-hold the valve is open at its lift: within the position window a cycle, a real-time
+    # stall of this shared machine aside (at most one cycle of ten)
+    assert sum(abs(x - 5000) <= 50 for x in lifts) >= 9, lifts
+    assert ctrl["refused_triggers"]["2"] == 0
 
 
 @pytest.mark.vcan
