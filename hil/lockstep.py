@@ -60,12 +60,15 @@ def private_channel(settings: BusSettings) -> BusSettings:
 def run_over_bus(sc: Scenario, bus: str | BusSettings = "virtual", record: Path | None = None,
                  record_every: int | None = None, log: Path | None = None,
                  sequencer_bus: Literal["shared", "own"] = "shared",
-                 inject: Callable[[int], Iterable[can.Message]] | None = None) -> BusRun:
+                 inject: Callable[[int], Iterable[can.Message]] | None = None,
+                 canopen: bool = False) -> BusRun:
     """Lockstep run of a whole scenario over one bus, all nodes in this process; with `log`,
     the sequencer plays the LEG triggers of that python-can log instead of the scenario's.
     `inject(tick)`: frames a third party sends on the bus at each tick, after the feedback
     (a test of what the nodes do with forged, replayed or malformed frames). A frame that
-    would make the run diverge from the in-process loop ends it with a FaultError instead."""
+    would make the run diverge from the in-process loop ends it with a FaultError instead.
+    `canopen`: the controllers as CANopen devices (controller/device.py, started enabled),
+    their statusword TPDOs on the bus beside the loop's frames."""
     settings = private_channel(bus if isinstance(bus, BusSettings) else BusSettings.parse(bus))
     setups = assemble.setups_for(sc)
     tb = setups[0].timebase
@@ -76,6 +79,10 @@ def run_over_bus(sc: Scenario, bus: str | BusSettings = "virtual", record: Path 
         ctrl_bus = buses.enter_context(open_bus(settings))
         plant = assemble.plant_node(plant_bus, setups, n_ticks, every)
         ctrl = assemble.controller_node(ctrl_bus, setups, lockstep=True)
+        if canopen:  # booted and operational before the clock starts, as in their process
+            nmt_side = ctrl.attach_canopen().producer()
+            nmt_side.boot()
+            nmt_side.operational()
         for v in ctrl.valves.values():  # the controller's own record, merged below
             v.record = np.zeros((n_ticks, len(CONTROLLER_CHANNELS)))
         if sequencer_bus == "own":

@@ -183,3 +183,23 @@ def test_cia402_machine_transitions() -> None:
     assert m.controlword(0x00) is State.FAULT
     assert m.controlword(0x80) is State.SWITCH_ON_DISABLED and m.resets == 1
     assert m.statusword() & 0x4F == 0x40 and m.statusword() & (1 << 9)
+
+
+def test_lockstep_with_the_controllers_as_canopen_devices_equals_the_inprocess_loop(tmp_path
+                                                                                  ) -> None:
+    """The CANopen side off the per-tick path: with it, the lockstep trace is still the
+    in-process loop's, sample for sample (the machine starts enabled, as the in-process loop
+    runs from tick 0)."""
+    import dataclasses
+
+    import numpy as np
+
+    from lvvactl.hil.lockstep import run_over_bus
+    from lvvactl.hil.run import run_scenario
+
+    sc = dataclasses.replace(load_scenario("leg-10hz"), duration_s=0.25)
+    res = run_over_bus(sc, canopen=True, record=tmp_path / "bus.blf")
+    ref = run_scenario(sc)
+    assert all(np.array_equal(ref[k].data, res.traces[k].data) for k in ref)
+    assert max(res.traces["exhaust"]["x"]) > 5e-3  # it did open
+    assert res.frames_by_id.get(0x192, 0) >= 2  # the statusword TPDO: moving, target reached

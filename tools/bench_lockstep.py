@@ -46,11 +46,14 @@ def main() -> None:
     def bus_own() -> float:
         return run_over_bus(sc, sequencer_bus="own").wall_s
 
+    def bus_canopen() -> float:  # the controller as a CANopen device (its statusword TPDO)
+        return run_over_bus(sc, canopen=True).wall_s
+
     def bus_recorded() -> float:
         return run_over_bus(sc, record=tmp / "bench.blf").wall_s
 
     cases = {"inprocess": inprocess, "bus": bus, "bus_sequencer_own_connection": bus_own,
-             "bus_with_recorder": bus_recorded}
+             "bus_with_recorder": bus_recorded, "bus_controller_canopen_device": bus_canopen}
     for f in cases.values():  # compile / load caches
         f()
     best = {k: min(f() for _ in range(args.repeat)) for k, f in cases.items()}
