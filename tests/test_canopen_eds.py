@@ -124,3 +124,17 @@ def test_a_file_that_is_no_eds_fails_with_one_line(tmp_path) -> None:
     assert "\n" not in str(exc.value) and str(bad) in str(exc.value)
     with pytest.raises(ConfigError, match="no such EDS file"):
         od_check.load(0x11, tmp_path / "missing.eds")
+
+
+def test_lvvactl_controller_refuses_a_bad_eds_in_one_line(tmp_path) -> None:
+    bad = tmp_path / "bad.eds"
+    bad.write_text(EDS.read_text().replace("[2120]\nParameterName=Tracking error window",
+                                           "[2F20]\nParameterName=Tracking error window"))
+    for extra in (["--check"], []):
+        r = subprocess.run([sys.executable, "-m", "lvvactl.cli", "controller", "--eds",
+                            str(bad), "--scenario", "exhaust-1khz", *extra],
+                           capture_output=True, text=True, timeout=120)
+        lines = [ln for ln in r.stderr.splitlines() if str(bad) in ln]
+        assert r.returncode == 2 and len(lines) == 1, r.stderr
+        assert "object 0x2120 (Tracking error window) is missing" in lines[0]
+        assert "Traceback" not in r.stderr

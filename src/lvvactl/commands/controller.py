@@ -31,6 +31,12 @@ def run(args: argparse.Namespace) -> int:
     from lvvactl.hil.node_loops import run_controller
     from lvvactl.protocol import frames
 
+    def check(sc, setups) -> None:  # noqa: ANN001
+        from lvvactl.controller import od_check
+
+        for s in setups:  # the EDS against the firmware's objects: one line naming the object
+            od_check.load(frames.controller_node_id(s.valve.node), args.eds)
+
     def build(bus, sc, setups):  # noqa: ANN001, ANN202
         say(f"lvvactl controller: {len(setups)} valve(s) on {args.bus}")
         node = assemble.controller_node(bus, setups, lockstep=not args.realtime,
@@ -59,4 +65,4 @@ def run(args: argparse.Namespace) -> int:
                 | {"nmt_frames": node.co.nmt_frames, "nmt_ignored": node.co.nmt_ignored,
                    "sdo_refused": node.co.sdo_refused}}
 
-    return run_node(args, "controller", build, loop, summary)
+    return run_node(args, "controller", build, loop, summary, check)
