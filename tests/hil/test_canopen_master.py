@@ -66,15 +66,17 @@ def run_master(tmp_path: Path, bus: str, interface: str, channel: str, realtime:
     pace = ["--realtime", *_rt(50)] if realtime else []
     plant = _lvvactl(["plant", "--bus", bus, "--scenario", SCENARIO, *pace,
                       "--no-sequencer", "--duration", "3600"], tmp_path, "plant")
+    # under the VM's software emulation three Python processes start in minutes, not seconds
+    slow = 1 if realtime else 5
     try:
-        _wait_for(tmp_path / "plant.err", "running", plant)  # the plant's clock runs
+        _wait_for(tmp_path / "plant.err", "running", plant, 120 * slow)  # the plant's clock
         master = subprocess.run([sys.executable, str(script), "--interface", interface,
                                  "--channel", channel, "--node", "0x12", "--eds", str(EDS),
-                                 *extra], capture_output=True, text=True, timeout=300)
+                                 *extra], capture_output=True, text=True, timeout=300 * slow)
     finally:
         plant.send_signal(signal.SIGINT)  # the plant's STOPPED ends the controller
-        plant.wait(60)
-        ctrl.wait(60)
+        plant.wait(60 * slow)
+        ctrl.wait(60 * slow)
     lines = [json.loads(line) for line in master.stdout.splitlines() if line.startswith("{")]
     assert master.returncode == 0 and lines, master.stdout + master.stderr
     assert ctrl.returncode == 0, (tmp_path / "controller.err").read_text()

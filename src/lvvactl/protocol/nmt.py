@@ -1,7 +1,8 @@
 """Who is on the bus: heartbeats produced and consumed, in one place.
 
-A stand-in for CANopen's NMT and heartbeat protocol until the CANopen issue replaces it with
-the real one (a library's NMT master and heartbeat consumers). What it does now:
+The controller's devices run canopen's NMT slave (lvvactl.controller.device), whose heartbeat
+and NMT state these peers read like any other; the plant's drives and the sequencer produce
+theirs here. What it does:
 - `parse`: a heartbeat is accepted only as a classic data frame on 0x701..0x77F with one byte
   holding a defined NMT state; anything else on those ids is rejected with a reason.
 - `Producer`: each node's heartbeat every `HEARTBEAT_PERIOD_S` of wall time: boot-up first,
