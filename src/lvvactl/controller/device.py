@@ -130,6 +130,7 @@ class Device:
         self.target = 0  # 0x607A latched by the last new set-point (counts)
         self.setpoint_ack = False
         self.moving_pp = False
+        self.settled_from: int | None = None  # tick since which it is inside 0x6067
         self.sw_sent: int | None = None
         self.tpdo_due = 0.0
         self.boot_at: float | None = None  # a boot-up was sent: PRE-OPERATIONAL at this time
@@ -281,7 +282,13 @@ class Device:
         if self.mode == objects.MODE_PROFILE_POSITION:
             if self.setpoint_ack:
                 extra |= cia402.SW_SETPOINT_ACK
-            if not moving and abs(v.last_counts - max(self.target, 0)) <= window:
+            inside = not moving and abs(v.last_counts - max(self.target, 0)) <= window
+            if not inside:
+                self.settled_from = None
+            elif self.settled_from is None:
+                self.settled_from = v.tick
+            # Copley's move done: inside the window (0x6067) for the window time (0x6068)
+            if inside and (v.tick - self.settled_from) * v.consts.dt * 1000 >= self.get(0x6068):
                 extra |= cia402.SW_TARGET_REACHED
         elif not moving:
             extra |= cia402.SW_TARGET_REACHED
@@ -502,11 +509,10 @@ class CanopenSide:
     def after_step(self, v: ValveController) -> None:
         dev = self.devices[v.node]
         dev.after_step()
-        if self.nmt_state(dev) is NmtState.OPERATIONAL:
-            sw = dev.statusword()
-            if sw != dev.sw_sent:
-                dev.sw_sent = sw
-                self._tpdo(dev, time.perf_counter(), dev.get(0x1800, 5) / 1000)
+        sw = dev.statusword()  # each tick: the settling time (0x6068) counts ticks
+        if sw != dev.sw_sent and self.nmt_state(dev) is NmtState.OPERATIONAL:
+            dev.sw_sent = sw
+            self._tpdo(dev, time.perf_counter(), dev.get(0x1800, 5) / 1000)
 
     def _consumers(self, now: float) -> None:
         """0x1016: a peer heard and then silent beyond its consumer time latches

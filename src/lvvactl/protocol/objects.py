@@ -187,6 +187,9 @@ def dictionary() -> list[Obj | Rec]:
              unit="counts; beyond it statusword bit 13 (a warning, as on Copley drives)"),
         _var(0x6067, "Position window", UNSIGNED32, "rw", 20, 0, 16383,
              unit="counts; target reached inside it"),
+        _var(0x6068, "Position window time", UNSIGNED16, "rw", 10, 0, 60000,
+             unit="ms; target reached once inside 0x6067 this long (Copley's move done); "
+             "10 ms assumed"),
         _var(0x607A, "Target position", INTEGER32, "rw", 0, 0, 16383, pdo=True,
              unit="encoder counts from the seat; the gains' position limit caps it further"),
         _var(0x6081, "Profile velocity", UNSIGNED32, "rw", 1000000, 1000, 100000000,
