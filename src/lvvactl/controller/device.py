@@ -26,7 +26,6 @@ from __future__ import annotations
 import logging
 import struct
 import time
-from collections.abc import Callable
 from pathlib import Path
 from typing import TYPE_CHECKING
 
@@ -36,6 +35,7 @@ from canopen.sdo import SdoAbortedError
 
 from lvvactl.controller import cascade, cia402, faults, od_check
 from lvvactl.controller.cia402 import State
+from lvvactl.controller.co_network import NodeNetwork
 from lvvactl.protocol import frames, nmt, objects
 from lvvactl.protocol.enums import EMCY_BASE, NMT_ID, SDO_RX_BASE, SDO_TX_BASE, NmtState
 
@@ -60,60 +60,6 @@ LATCHED_BITS = {faults.FOLLOWING_ERROR: 9, faults.POSITION_LIMIT: 16, faults.FEE
 _NMT_OF = {"INITIALISING": NmtState.BOOT_UP, "PRE-OPERATIONAL": NmtState.PRE_OPERATIONAL,
            "OPERATIONAL": NmtState.OPERATIONAL, "STOPPED": NmtState.STOPPED}
 log = logging.getLogger(__name__)
-
-
-class _Periodic:
-    """A periodic frame canopen asked for (`send_periodic`), sent from the node's loop."""
-
-    def __init__(self, msg: can.Message, period: float, now: float) -> None:
-        self.msg = msg
-        self.period = period
-        self.due = now + period  # not at once: the boot-up must be seen first (pitfall b)
-        self.stopped = False
-
-    def modify_data(self, msg: can.Message) -> None:
-        self.msg = msg
-
-    def stop(self) -> None:
-        self.stopped = True
-
-
-class _PeriodicBus:
-    """What PeriodicMessageTask needs of a bus: `send_periodic`, served by the network."""
-
-    def __init__(self, network: _Network) -> None:
-        self.network = network
-
-    def send_periodic(self, msg: can.Message, period: float) -> _Periodic:
-        task = _Periodic(msg, period, time.perf_counter())
-        self.network.periodic.append(task)
-        return task
-
-
-class _Network(canopen.Network):
-    """A canopen Network that sends through the node and is fed by the node's loop."""
-
-    def __init__(self, send: Callable[[can.Message], None], bus: can.BusABC) -> None:
-        super().__init__(bus)
-        self._send = send
-        self.periodic: list[_Periodic] = []
-
-    def send_message(self, can_id: int, data: bytes, remote: bool = False) -> None:
-        self._send(can.Message(arbitration_id=can_id, data=bytes(data), is_extended_id=False,
-                               is_remote_frame=remote))
-
-    def send_periodic(self, can_id: int, data: bytes, period: float,  # type: ignore[override]
-                      remote: bool = False) -> canopen.network.PeriodicMessageTask:
-        return canopen.network.PeriodicMessageTask(can_id, data, period, _PeriodicBus(self),
-                                                   remote)
-
-    def serve(self, now: float) -> None:
-        for task in list(self.periodic):
-            if task.stopped:
-                self.periodic.remove(task)
-            elif now >= task.due:
-                task.due = max(task.due + task.period, now)
-                self._send(task.msg)
 
 
 class Device:
@@ -372,7 +318,7 @@ class CanopenSide:
                  enabled: bool = True) -> None:
         self.node = node
         self.start_enabled = enabled
-        self.network = _Network(node.send, node.bus)
+        self.network = NodeNetwork(node.send, node.bus)
         self.devices: dict[int, Device] = {}
         for n, v in node.valves.items():
             od = od_check.load(frames.controller_node_id(n), eds)
