@@ -41,7 +41,8 @@ def test_dbc_has_every_frame_at_its_canopen_id() -> None:
         expected |= {0x180 + n: f"DRIVE_FEEDBACK_{n}", 0x200 + n: f"CURRENT_COMMAND_{n}",
                      0x180 + c: f"STATUSWORD_{n}", 0x200 + c: f"CONTROLWORD_{n}",
                      0x280 + c: f"CONTROLLER_STATUS_{n}", 0x300 + c: f"LEG_TRIGGER_{n}",
-                     0x400 + c: f"STAMPED_CONTROL_{n}",
+                     0x400 + c: f"STAMPED_CONTROL_{n}", 0x080 + c: f"EMCY_{n}",
+                     0x580 + c: f"SDO_TX_{n}", 0x600 + c: f"SDO_RX_{n}",
                      0x700 + n: f"HEARTBEAT_DRIVE_{n}", 0x710 + n: f"HEARTBEAT_CTRL_{n}"}
     expected[0x720] = "HEARTBEAT_SEQUENCER"
     assert names == expected

@@ -93,6 +93,20 @@ STATUSWORD: list[Sig] = [
 CONTROLWORD402: list[Sig] = [
     ("controlword", 0, 16, False, "1", "0", "65535", "", "CiA 402 controlword (0x6040).", None),
 ]
+EMCY: list[Sig] = [
+    ("error_code", 0, 16, False, "1", "0", "65535", "",
+     "CiA 301/402 error code (0x8611 following error, 0x0000 error reset, ...).", None),
+    ("error_register", 16, 8, False, "1", "0", "255", "", "Object 0x1001.", None),
+    ("manufacturer_data", 24, 40, False, "1", "0", "1099511627775", "",
+     "The controller's fault flags (low 32 bits).", None),
+]
+SDO: list[Sig] = [
+    ("command", 0, 8, False, "1", "0", "255", "", "SDO command specifier byte.", None),
+    ("index", 8, 16, False, "1", "0", "65535", "", "Object index (initiate frames).", None),
+    ("subindex", 24, 8, False, "1", "0", "255", "", "Sub-index (initiate frames).", None),
+    ("data", 32, 32, False, "1", "0", "4294967295", "",
+     "Expedited data or abort code (segments: bytes 1-7 are data).", None),
+]
 HEARTBEAT: list[Sig] = [
     ("nmt_state", 0, 8, False, "1", "0", "127", "", "CANopen NMT state of the node.", NMT),
 ]
@@ -124,6 +138,11 @@ def messages() -> list[Msg]:
          "LEG trigger (controller RPDO2)"),
         (0x410, "STAMPED_CONTROL", 2, CONTROL, "SEQUENCER", "CTRL_{n}",
          "Stamped control (controller RPDO3; bits other than 7 reserved, 0)"),
+        (0x090, "EMCY", 8, EMCY, "CTRL_{n}", "SEQUENCER", "Emergency of the controller"),
+        (0x590, "SDO_TX", 8, SDO, "CTRL_{n}", "SEQUENCER",
+         "SDO server -> client, the controller"),
+        (0x610, "SDO_RX", 8, SDO, "SEQUENCER", "CTRL_{n}",
+         "SDO client -> server, the controller"),
     ):
         for n in VALVES:
             out.append((base + n, f"{stem}_{n}", dlc, tx.format(n=n), rx.format(n=n), sigs,

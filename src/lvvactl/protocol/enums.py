@@ -29,6 +29,9 @@ class FrameKind(StrEnum):
     STATUS = "status"  # controller -> sequencer: TPDO2 0x280 + N
     TRIGGER = "trigger"  # sequencer -> controller: RPDO2 0x300 + N
     CONTROL = "control"  # sequencer -> controller: RPDO3 0x400 + N, stamped fault reset
+    EMCY = "emcy"  # controller -> any: 0x080 + N, CiA 301 emergency
+    SDO_TX = "sdo_tx"  # controller (SDO server) -> client: 0x580 + N
+    SDO_RX = "sdo_rx"  # client -> controller: 0x600 + N
     HEARTBEAT = "heartbeat"  # any node, 0x700 + node-id
 
 
@@ -41,9 +44,11 @@ VALVE_MAX = 0x0F  # valve numbers 1..15 keep the controllers' ids 0x11..0x1F bel
 _FUNCTION = {FrameKind.SYNC: 0x080, FrameKind.FEEDBACK: 0x180, FrameKind.COMMAND: 0x200,
              FrameKind.STATUSWORD: 0x180, FrameKind.CONTROLWORD: 0x200,
              FrameKind.STATUS: 0x280, FrameKind.TRIGGER: 0x300, FrameKind.CONTROL: 0x400,
+             FrameKind.EMCY: 0x080, FrameKind.SDO_TX: 0x580, FrameKind.SDO_RX: 0x600,
              FrameKind.HEARTBEAT: 0x700}
 CONTROLLER_KINDS = frozenset({FrameKind.STATUSWORD, FrameKind.CONTROLWORD, FrameKind.STATUS,
-                              FrameKind.TRIGGER, FrameKind.CONTROL})
+                              FrameKind.TRIGGER, FrameKind.CONTROL, FrameKind.EMCY,
+                              FrameKind.SDO_TX, FrameKind.SDO_RX})
 BASE_ID = {k: f + (CONTROLLER_OFFSET if k in CONTROLLER_KINDS else 0)
            for k, f in _FUNCTION.items()}
 EMCY_BASE = 0x080  # EMCY 0x080 + node-id (CiA 301)

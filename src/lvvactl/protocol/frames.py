@@ -48,6 +48,7 @@ _STEMS = {"SYNC": FrameKind.SYNC, "DRIVE_FEEDBACK": FrameKind.FEEDBACK,
           "CURRENT_COMMAND": FrameKind.COMMAND, "CONTROLLER_STATUS": FrameKind.STATUS,
           "LEG_TRIGGER": FrameKind.TRIGGER, "STAMPED_CONTROL": FrameKind.CONTROL,
           "STATUSWORD": FrameKind.STATUSWORD, "CONTROLWORD": FrameKind.CONTROLWORD,
+          "EMCY": FrameKind.EMCY, "SDO_TX": FrameKind.SDO_TX, "SDO_RX": FrameKind.SDO_RX,
           "HEARTBEAT": FrameKind.HEARTBEAT}
 _ALL_STATUS = sum(DriveStatus)
 
