@@ -80,7 +80,9 @@ def run_over_bus(sc: Scenario, bus: str | BusSettings = "virtual", record: Path 
         plant = assemble.plant_node(plant_bus, setups, n_ticks, every)
         ctrl = assemble.controller_node(ctrl_bus, setups, lockstep=True)
         if canopen:  # booted and operational before the clock starts, as in their process
-            nmt_side = ctrl.attach_canopen().producer()
+            from lvvactl.controller import device  # canopen loaded only when asked for
+
+            nmt_side = device.attach(ctrl).producer()
             nmt_side.boot()
             nmt_side.operational()
         for v in ctrl.valves.values():  # the controller's own record, merged below

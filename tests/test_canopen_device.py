@@ -11,7 +11,7 @@ import can
 import canopen
 import pytest
 
-from lvvactl.controller import cia402, faults, od_check
+from lvvactl.controller import cia402, device, faults, od_check
 from lvvactl.controller.cia402 import State
 from lvvactl.hil import assemble
 from lvvactl.hil.scenario import load_scenario
@@ -29,7 +29,7 @@ def rig(request):
     node = assemble.controller_node(can.Bus(interface="virtual", channel=channel), setups,
                                     lockstep=False, own_process=True)
     node.watch = assemble.peer_watch(setups, 1.0)
-    co = node.attach_canopen(enabled=False)
+    co = device.attach(node, enabled=False)
     producer = co.producer()
     producer.boot()
     producer.operational()

@@ -26,7 +26,7 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from lvvactl.controller import faults
+    from lvvactl.controller import device, faults
     from lvvactl.hil import assemble
     from lvvactl.hil.node_loops import run_controller
     from lvvactl.protocol import frames
@@ -42,7 +42,7 @@ def run(args: argparse.Namespace) -> int:
         node = assemble.controller_node(bus, setups, lockstep=not args.realtime,
                                         own_process=True)
         node.watch = assemble.peer_watch(setups, args.peer_timeout)
-        node.attach_canopen(args.eds, enabled=args.cia402_start == "enabled")
+        device.attach(node, args.eds, enabled=args.cia402_start == "enabled")
         return node
 
     def loop(node, stop, setups):  # noqa: ANN001, ANN202

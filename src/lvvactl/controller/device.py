@@ -348,6 +348,10 @@ class CanopenSide:
         enabled, quick stop): the firmware never drops an open valve."""
         self.node.queue_now(v, cascade.CLOSE_ACTION, 0.0, v.consts.fault_close_time)
 
+    def reset_taken(self, valve: int) -> None:
+        """The node's cascade took a fault reset for `valve`: its CiA 402 machine follows."""
+        self.devices[valve].reset_taken()
+
     def leg_enabled(self, valve: int) -> bool:
         """LEG triggers move the valve only in OPERATION_ENABLED and mode -1."""
         d = self.devices[valve]
@@ -522,3 +526,11 @@ class Heartbeats:
 
 
 __all__ = ["CanopenSide", "Device", "Heartbeats", "nmt"]
+
+
+def attach(node: ControllerNode, eds: Path | None = None, enabled: bool = True) -> CanopenSide:
+    """Make each valve's controller of `node` a CANopen device from `eds` (default: the
+    shipped one; ConfigError naming the object if it does not fit) and attach them to the
+    node's loop. `enabled`: start in operation enabled, LEG-trigger mode (what lvvactl's
+    sequencer expects); else switch-on disabled, for a master to walk."""
+    return node.attach_canopen(CanopenSide(node, eds, enabled))

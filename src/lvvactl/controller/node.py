@@ -25,8 +25,7 @@ from __future__ import annotations
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import Protocol
 
 import can
 import numpy as np
@@ -40,8 +39,22 @@ from lvvactl.protocol.fastcodec import layout
 from lvvactl.protocol.receive import OwnFrames, Receiver
 from lvvactl.protocol.sequence import SequenceTracker
 
-if TYPE_CHECKING:
-    from lvvactl.controller.device import CanopenSide
+
+class CanopenSide(Protocol):
+    """What the node asks of its CANopen devices (controller/device.py builds them and
+    attaches them with `device.attach`): the node's loop hands them their frames and its
+    ticks; it never needs to know how they are made."""
+
+    rx_ids: set[int]
+    own_ids: set[int]
+
+    def handle(self, msg: can.Message) -> None: ...
+
+    def leg_enabled(self, valve: int) -> bool: ...
+
+    def reset_taken(self, valve: int) -> None: ...
+
+    def after_step(self, v: ValveController) -> None: ...
 
 FK = frames.FrameKind
 MOD = frames.COUNTER_MODULO  # triggers' and status frames' 8-bit seq
@@ -133,17 +146,12 @@ class ControllerNode:
         self._i_range = (frames.CURRENT_MIN_A, frames.CURRENT_MAX_A)
         self._follow_range = (frames.FOLLOWING_ERROR_MIN_M, frames.FOLLOWING_ERROR_MAX_M)
 
-    def attach_canopen(self, eds: Path | None = None, enabled: bool = True) -> CanopenSide:
-        """Make each valve's controller a CANopen device (controller/device.py) from `eds`
-        (default: the shipped one; ConfigError naming the object if it does not fit).
-        `enabled`: start in operation enabled, LEG-trigger mode (what lvvactl's sequencer
-        expects); else switch-on disabled, for a master to walk."""
-        from lvvactl.controller.device import CanopenSide
-
-        self.co = CanopenSide(self, eds, enabled)
-        self._co_ids = frozenset(self.co.rx_ids | self.co.own_ids)
-        self.own = OwnFrames(self.bus, self.own.ids | self.co.own_ids)
-        return self.co
+    def attach_canopen(self, side: CanopenSide) -> CanopenSide:
+        """Serve `side`'s CANopen frames from this node's loop (`device.attach` builds it)."""
+        self.co = side
+        self._co_ids = frozenset(side.rx_ids | side.own_ids)
+        self.own = OwnFrames(self.bus, self.own.ids | side.own_ids)
+        return side
 
     def send(self, msg: can.Message) -> None:
         self.own.sent(msg)
@@ -323,7 +331,7 @@ class ControllerNode:
                 v.reset_ticks = 0
                 v.resets += was_fault
                 if self.co is not None and was_fault:
-                    self.co.devices[v.node].reset_taken()
+                    self.co.reset_taken(v.node)
         i_cmd = cascade.step(*v.state, v.consts, counts, fresh)
         in_fault = v.mode == cascade.FAULT
         v.faults += in_fault and not v.in_fault
