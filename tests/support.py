@@ -15,6 +15,29 @@ def one_cycle(sc, valve: str, cycles: int = 1) -> list[Event]:
 
 
 
+def fifo_args(priority: int = 50) -> list[str]:
+    """`--rt-priority N` where this machine grants SCHED_FIFO (root or CAP_SYS_NICE), else
+    nothing: a real-time loop in Python on a shared machine needs it to keep its periods."""
+    import subprocess
+
+    try:
+        ok = subprocess.run(["chrt", "-f", "1", "true"], capture_output=True).returncode == 0
+    except OSError:
+        ok = False
+    return ["--rt-priority", str(priority)] if ok else []
+
+
+def need_multicast(group: str) -> None:
+    """Skip unless multicast to `group` routes via lo (the network namespace of
+    tools/netns-run.sh provides it; under CI=true conftest.py turns the skip into a failure)."""
+    import pytest
+
+    from lvvactl.hil.bus import multicast_on_loopback
+
+    if not multicast_on_loopback(group):
+        pytest.skip("multicast does not route via lo: run under tools/netns-run.sh")
+
+
 class StallMonitor:
     """tools/stall_probe.py beside a real-time run, one per CPU, under SCHED_FIFO above the
     LEG's nodes (started before the nodes; `start()` when the run starts): a real-time

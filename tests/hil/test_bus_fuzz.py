@@ -14,7 +14,6 @@ here (count and drop); lockstep ends on a foreign frame instead (test_authentici
 
 from __future__ import annotations
 
-import os
 import socket
 import uuid
 from collections.abc import Iterator
@@ -26,9 +25,10 @@ import numpy as np
 import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
+from support import need_multicast
 
 from lvvactl.hil import assemble
-from lvvactl.hil.bus import multicast_on_loopback, open_bus
+from lvvactl.hil.bus import open_bus
 from lvvactl.hil.lockstep import run_over_bus
 from lvvactl.hil.recorder import Recorder
 from lvvactl.protocol import frames
@@ -130,11 +130,7 @@ DATAGRAM = st.one_of(
 
 @pytest.fixture
 def multicast():
-    if not multicast_on_loopback(GROUP):
-        reason = "multicast does not route via lo: run under tools/netns-run.sh"
-        if os.environ.get("CI"):
-            pytest.fail(f"CI: {reason}")
-        pytest.skip(reason)
+    need_multicast(GROUP)
     sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     sock.setsockopt(socket.IPPROTO_IP, socket.IP_MULTICAST_TTL, 1)
     yield sock

@@ -10,7 +10,6 @@ on a real vcan0 inside the QEMU VM (`-m vcan`, .ci/run's VM stage)."""
 from __future__ import annotations
 
 import json
-import os
 import signal
 import subprocess
 import sys
@@ -18,8 +17,9 @@ import time
 from pathlib import Path
 
 import pytest
+from support import fifo_args, need_multicast
 
-from lvvactl.hil.bus import multicast_on_loopback, socketcan_problem
+from lvvactl.hil.bus import socketcan_problem
 
 ROOT = Path(__file__).resolve().parents[2]
 MASTER = ROOT / "examples" / "canopen_master.py"
@@ -28,15 +28,6 @@ EDS = ROOT / "src" / "lvvactl" / "protocol" / "acj055.eds"
 GROUP = "239.74.163.2"
 SCENARIO = "exhaust-1khz"  # one exhaust valve (drive 2, controller 0x12) at 1 kHz
 LIFT = 3000  # counts = 3 mm: inside the exhaust gains' position limit (9.2 mm)
-
-
-def _rt(prio: int) -> list[str]:
-    """SCHED_FIFO where this machine grants it: a 1 kHz loop in Python needs it here."""
-    try:
-        ok = subprocess.run(["chrt", "-f", "1", "true"], capture_output=True).returncode == 0
-    except OSError:
-        ok = False
-    return ["--rt-priority", str(prio)] if ok else []
 
 
 def _lvvactl(args: list[str], cwd: Path, name: str) -> subprocess.Popen:
@@ -60,10 +51,10 @@ def run_master(tmp_path: Path, bus: str, interface: str, channel: str, realtime:
     plant and controller in lockstep (the valve's time runs as fast as they exchange frames,
     the master's on the wall clock), for the VM's emulated vcan0, which carries ~800 frames/s:
     too few for a 1 kHz loop in real time."""
-    pace = ["--realtime", *_rt(60)] if realtime else []
+    pace = ["--realtime", *fifo_args(60)] if realtime else []
     ctrl = _lvvactl(["controller", "--bus", bus, "--scenario", SCENARIO, *pace,
                      "--cia402-start", "disabled"], tmp_path, "controller")
-    pace = ["--realtime", *_rt(50)] if realtime else []
+    pace = ["--realtime", *fifo_args(50)] if realtime else []
     plant = _lvvactl(["plant", "--bus", bus, "--scenario", SCENARIO, *pace,
                       "--no-sequencer", "--duration", "3600"], tmp_path, "plant")
     # under the VM's software emulation three Python processes start in minutes, not seconds
@@ -117,11 +108,7 @@ def check(summary: dict, ctrl: dict) -> None:
 
 @pytest.fixture
 def multicast():
-    if not multicast_on_loopback(GROUP):
-        reason = "multicast does not route via lo: run under tools/netns-run.sh"
-        if os.environ.get("CI"):
-            pytest.fail(f"CI: {reason}")
-        pytest.skip(reason)
+    need_multicast(GROUP)
 
 
 @pytest.mark.slow

@@ -7,15 +7,14 @@ from __future__ import annotations
 
 import ast
 import json
-import os
 import subprocess
 import sys
 from pathlib import Path
 
 import numpy as np
 import pytest
+from support import fifo_args, need_multicast
 
-from lvvactl.hil.bus import multicast_on_loopback
 from lvvactl.hil.trace import load_traces
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -27,11 +26,7 @@ LIFT_M = 0.005  # not the scenario's 6.24 mm: the example's own target
 
 @pytest.fixture(autouse=True)
 def _multicast():
-    if not multicast_on_loopback(GROUP):
-        reason = "multicast does not route via lo: run under tools/netns-run.sh"
-        if os.environ.get("CI"):
-            pytest.fail(f"CI: {reason}")
-        pytest.skip(reason)
+    need_multicast(GROUP)
 
 
 def test_the_example_imports_nothing_of_lvvactl():
@@ -43,25 +38,15 @@ def test_the_example_imports_nothing_of_lvvactl():
     assert "lvvactl" not in names and {"can", "cantools"} <= names
 
 
-def _fifo() -> list[str]:
-    """SCHED_FIFO for the plant where this machine grants it (root), as the other real-time
-    tests: under the default scheduler a shared machine time-slices the loop away."""
-    try:
-        done = subprocess.run(["chrt", "-f", "1", "true"], capture_output=True)
-    except OSError:
-        return []
-    return ["--rt-priority", "50"] if done.returncode == 0 else []
-
-
 def _run(tmp_path: Path, realtime: bool, seconds: float) -> tuple[dict, dict]:
-    rt = ["--realtime", *_fifo()] if realtime else []
+    rt = ["--realtime", *fifo_args()] if realtime else []
     plant = subprocess.Popen(
         [sys.executable, "-m", "lvvactl.cli", "plant", *rt, "--bus", BUS, "--scenario",
          "exhaust-1khz", "--no-sequencer", "--duration", str(seconds), "--trace", "t.npz",
          "--json"], cwd=tmp_path, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     # in real time the example answers under SCHED_FIFO above the plant, as lvvactl's
     # controller does (a loop time-sliced away for milliseconds misses its commands)
-    chrt = ["chrt", "-f", "60"] if realtime and _fifo() else []
+    chrt = ["chrt", "-f", "60"] if realtime and fifo_args() else []
     ctrl = subprocess.run([*chrt, sys.executable, str(EXAMPLE), "--bus", BUS, "--node", "2",
                            "--lift-m", str(LIFT_M), "--timeout-s", "60"],
                           capture_output=True, text=True, timeout=120)

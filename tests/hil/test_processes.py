@@ -7,7 +7,6 @@ missing route fails instead of skipping."""
 from __future__ import annotations
 
 import json
-import os
 import signal
 import subprocess
 import sys
@@ -16,9 +15,8 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from support import with_priority
+from support import fifo_args, need_multicast, with_priority
 
-from lvvactl.hil.bus import multicast_on_loopback
 from lvvactl.hil.trace import load_traces
 
 GROUP = "239.74.163.2"
@@ -28,20 +26,7 @@ SCENARIO = "exhaust-1khz"  # one exhaust valve at 1 kHz, opening at 10 ms of eac
 
 @pytest.fixture(autouse=True)
 def _multicast():
-    if not multicast_on_loopback(GROUP):
-        reason = "multicast does not route via lo: run under tools/netns-run.sh"
-        if os.environ.get("CI"):
-            pytest.fail(f"CI: {reason}")
-        pytest.skip(reason)
-
-
-def _rt() -> list[str]:
-    """SCHED_FIFO where this machine grants it (root): the real-time figures need it."""
-    try:
-        done = subprocess.run(["chrt", "-f", "1", "true"], capture_output=True)
-    except OSError:
-        return []
-    return ["--rt-priority", "50"] if done.returncode == 0 else []
+    need_multicast(GROUP)
 
 
 class Node:
@@ -103,7 +88,7 @@ def test_lockstep_a_silent_peer_ends_every_node_naming_it(tmp_path, victim):
 
 
 def test_realtime_a_restarted_controller_and_sequencer_rejoin(tmp_path):
-    rt = ["--realtime", *_rt()]
+    rt = ["--realtime", *fifo_args()]
     ctrl = Node("ctrl1", ["controller", *rt], tmp_path)
     seq = Node("seq1", ["sequence", "--repeat", *rt], tmp_path)
     plant = Node("plant", ["plant", *rt, "--duration", "8", "--trace", "t.npz",
@@ -134,7 +119,7 @@ def test_realtime_a_restarted_controller_and_sequencer_rejoin(tmp_path):
 
 
 def test_realtime_a_restarted_plant_rejoins(tmp_path):
-    rt = ["--realtime", *_rt()]
+    rt = ["--realtime", *fifo_args()]
     ctrl = Node("ctrl", ["controller", *rt], tmp_path)
     seq = Node("seq", ["sequence", "--repeat", *rt], tmp_path)
     first = Node("plant1", ["plant", *rt, "--duration", "60"], tmp_path)
@@ -181,7 +166,7 @@ def test_realtime_beside_a_cpu_hog_faults_safely_reports_the_causes_and_comes_ba
     (while starved it can do nothing: the valve may then stay open past a cycle, see the
     README). Either way every fault is reported by the sequencer with its cause, each is
     reset, the LEG opens again, and the valve ends closed."""
-    rt = ["--realtime", *(_rt() if sched == "fifo" else [])]
+    rt = ["--realtime", *(fifo_args() if sched == "fifo" else [])]
     if sched == "fifo" and len(rt) == 1:
         pytest.skip("SCHED_FIFO refused here")
     hog = _hog(tmp_path)
@@ -215,7 +200,7 @@ def test_realtime_under_a_0x000_flood_keeps_its_deadlines_or_faults_safely(tmp_p
     """Point 10: a node flooding the bus with CANopen NMT frames (0x000) as fast as it can,
     under SCHED_FIFO like the LEG's nodes. Every frame is counted; the LEG keeps its
     deadlines, or faults safely and comes back."""
-    rt = ["--realtime", *_rt()]
+    rt = ["--realtime", *fifo_args()]
     ctrl = Node("ctrl", ["controller", *rt], tmp_path)
     seq = Node("seq", ["sequence", "--repeat", *rt], tmp_path)
     plant = Node("plant", [*["plant", *rt], "--duration", "3", "--trace", "t.npz",
