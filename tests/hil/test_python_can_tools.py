@@ -25,6 +25,7 @@ import socket
 import subprocess
 import sys
 import time
+from collections.abc import Callable
 from pathlib import Path
 
 import can
@@ -155,7 +156,8 @@ def _need(ok: np.ndarray, what: str) -> None:
                  "few on time to compare")
 
 
-def _assert_realtime_held(rep: dict, cycles: int | None, why: object = None) -> None:
+def _missed(rep: dict) -> list[str]:
+    """The real-time bounds this run missed."""
     rt_report = rep["plant"]["realtime"]
     missed = [f"missed {rt_report['missed_pct']:.2f} % > {MISSED_PCT_MAX} %"
               ] if rt_report["missed_pct"] > MISSED_PCT_MAX else []
@@ -163,12 +165,35 @@ def _assert_realtime_held(rep: dict, cycles: int | None, why: object = None) -> 
                ] if rt_report["late_pct"] > LATE_PCT_MAX else []
     missed += [f"{rep['controller']['faults_latched']['2']} fault(s) latched"
                ] if rep["controller"]["faults_latched"] != {"2": 0} else []
-    if missed and rep["stall"]["max_s"] >= MACHINE_STALL_S:
+    return missed
+
+
+def _machine_spoiled(rep: dict) -> bool:
+    """A bound missed while the idle probe saw the machine itself stall the run."""
+    return bool(_missed(rep)) and rep["stall"]["max_s"] >= MACHINE_STALL_S
+
+
+def _once_more_if_spoiled(run: Callable[[str], dict], name: str) -> dict:
+    """The run, and once more if the machine spoiled it (this shared VM holds an idle FIFO
+    task for 2-80 ms now and then, even when quiet): a second measurement, not a looser
+    bound. The report keeps the spoiled attempt's figures."""
+    rep = run(name)
+    if _machine_spoiled(rep):
+        spoiled = {"missed": _missed(rep), "stall_max_s": rep["stall"]["max_s"]}
+        rep = run(f"{name}-again")
+        rep["spoiled_attempt"] = spoiled
+    return rep
+
+
+def _assert_realtime_held(rep: dict, cycles: int | None, why: object = None) -> None:
+    missed = _missed(rep)
+    if _machine_spoiled(rep):
         load = Path("/proc/loadavg").read_text().split()[:3]
+        again = f" (twice: first {rep['spoiled_attempt']})" if "spoiled_attempt" in rep else ""
         _premise(False, f"the machine stalled a real-time task that only sleeps for "
                  f"{rep['stall']['max_s'] * 1e3:.1f} ms during the run (load average "
-                 f"{' '.join(load)}): {'; '.join(missed)} cannot be judged")
-    assert not missed, (missed, rt_report, rep["stall"])
+                 f"{' '.join(load)}): {'; '.join(missed)} cannot be judged{again}")
+    assert not missed, (missed, rep["plant"]["realtime"], rep["stall"])
     assert rep["plant"]["counters"]["lost"] == 0 == rep["controller"]["counters"]["lost"]
     if cycles is not None:  # the valve moved every cycle
         assert len(_openings(rep["trace"])) == cycles, why or _openings(rep["trace"])
@@ -177,14 +202,20 @@ def _assert_realtime_held(rep: dict, cycles: int | None, why: object = None) -> 
 @pytest.fixture(scope="module")
 def first(tmp_path_factory, rt) -> tuple[dict, Path]:
     """A real-time run of the LEG, recorded by python-can's own logger."""
-    d = tmp_path_factory.mktemp("rt")
-    logger = _can_tool("logger", "-f", "bus.log", cwd=d)
-    time.sleep(2.0)
-    assert logger.poll() is None, logger.stderr.read()
-    rep = _run(d, "first", rt, RUN_S, ["--repeat"])
-    logger.send_signal(signal.SIGINT)
-    logger.wait(timeout=30)
-    return rep, d
+    folders: list[Path] = []
+
+    def logged(name: str) -> dict:  # each attempt its own folder and log
+        folders.append(tmp_path_factory.mktemp(name))
+        logger = _can_tool("logger", "-f", "bus.log", cwd=folders[-1])
+        time.sleep(2.0)
+        assert logger.poll() is None, logger.stderr.read()
+        rep = _run(folders[-1], "first", rt, RUN_S, ["--repeat"])
+        logger.send_signal(signal.SIGINT)
+        logger.wait(timeout=30)
+        return rep
+
+    rep = _once_more_if_spoiled(logged, "rt")
+    return rep, folders[-1]
 
 
 def test_realtime_holds_with_the_valve_moving_the_whole_run(first):
@@ -210,10 +241,15 @@ def test_can_logger_records_the_emulator_and_can_player_replays_its_triggers(fir
             if x.kind is frames.FrameKind.TRIGGER:
                 w.on_message_received(msg)
     player = []
-    second = _run(d, "second", rt, RUN_S + 3.0, None,  # the player starts in 0.5-2 s
-                  started=lambda: player.append(_can_tool("player", "triggers.log", cwd=d,
-                                                          rt=True)))
-    player[0].wait(timeout=60)
+
+    def played(name: str) -> dict:
+        rep = _run(d, name, rt, RUN_S + 3.0, None,  # the player starts in 0.5-2 s
+                   started=lambda: player.append(_can_tool("player", "triggers.log", cwd=d,
+                                                           rt=True)))
+        player[-1].wait(timeout=60)
+        return rep
+
+    second = _once_more_if_spoiled(played, "second")
     _assert_realtime_held(second, None)
     a, b = _peaks(rep["trace"]), _peaks(second["trace"])
     assert len(a) == len(b) == round(RUN_S / 0.1), (_openings(rep["trace"]),
@@ -230,7 +266,8 @@ def test_a_realtime_recording_replays_at_its_ticks_within_the_latency(first, rt)
     (read off the feedback around them): each opening lands where it did, within the
     measured latency (a trigger late by a tick, at most two)."""
     rep, d = first
-    replay = _run(d, "replay", rt, RUN_S, ["--log", "bus.log"])
+    replay = _once_more_if_spoiled(lambda name: _run(d, name, rt, RUN_S, ["--log", "bus.log"]),
+                                   "replay")
     a, b = _openings(rep["trace"]), _openings(replay["trace"])
     why = (a, b, replay["sequencer"], replay["controller"], replay["plant"]["missed_command_ticks"])
     _assert_realtime_held(replay, round(RUN_S / 0.1), why)
