@@ -70,8 +70,13 @@ def main(argv: list[str] | None = None) -> int:
         node.sdo[0x6060].raw = -1  # LEG trigger mode (BaseNode402 has no name for it)
         node.state = "OPERATION ENABLED"
         trigger = node.rpdo[2]  # its fields (offset, width) as the EDS maps them
+        resets = 0
         for k in range(args.cycles):
             t0 = time.monotonic()
+            if node.is_faulted():  # a fault (its EMCY came too): reset, walk back, go on
+                node.reset_from_fault()
+                node.state = "OPERATION ENABLED"
+                resets += 1
             net.send_message(trigger.cob_id, pack(trigger, {
                 "seq": (k * 7) % 256,  # not a tick: the drive takes it on arrival
                 "cycle": k % 256, "valve": args.valve, "action": 1,  # open
@@ -81,8 +86,12 @@ def main(argv: list[str] | None = None) -> int:
             lifts.append(node.sdo[0x6064].raw)
             print(json.dumps({"cycle": k, "position_actual": lifts[-1]}), flush=True)
             time.sleep(max(0.0, args.period - (time.monotonic() - t0)))
+        if node.is_faulted():  # one in the last cycle: leave the drive ready again
+            node.reset_from_fault()
+            node.state = "OPERATION ENABLED"
+            resets += 1
         print(json.dumps({"cycles": args.cycles, "lifts": lifts, "state": node.state,
-                          "mode": node.sdo[0x6061].raw}), flush=True)
+                          "mode": node.sdo[0x6061].raw, "fault_resets": resets}), flush=True)
     finally:
         net.disconnect()
     return 0

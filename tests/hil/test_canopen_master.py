@@ -131,7 +131,10 @@ def test_a_sequencer_written_with_canopen_alone_plays_the_leg(tmp_path, multicas
     summary, ctrl = run_master(tmp_path, f"udp_multicast:{GROUP}", "udp_multicast", GROUP,
                                script=SEQUENCER,
                                extra=("--valve", "2", "--cycles", "10", "--lift-um", "5000"))
-    assert summary["state"] == "OPERATION ENABLED" and summary["mode"] == -1
+    # a fault the shared machine's stalls cause (a following error) is reset and the LEG goes
+    # on, as a sequencer must: it ends enabled in mode -1, each fault the drive latched reset
+    assert summary["state"] == "OPERATION ENABLED" and summary["mode"] == -1, summary
+    assert summary["fault_resets"] == sum(ctrl["faults_latched"].values()), (summary, ctrl)
     lifts = summary["lifts"]
     assert len(lifts) == 10
     # mid-hold the valve is open at its lift: within the position window a cycle, a real-time
