@@ -59,7 +59,9 @@ class CanopenSide(Protocol):
 FK = frames.FrameKind
 MOD = frames.COUNTER_MODULO  # triggers' and status frames' 8-bit seq
 TICK_MOD = frames.TICK_MODULO  # feedback and command seq
-DRIVE_OFF = frames.DriveStatus.FAULT | frames.DriveStatus.TIMEOUT_DISABLED
+# plain ints: an IntFlag's & costs a Python call in the per-tick path
+DRIVE_OFF = int(frames.DriveStatus.FAULT | frames.DriveStatus.TIMEOUT_DISABLED)
+TIMEOUT_OFF = int(frames.DriveStatus.TIMEOUT_DISABLED)
 RESET_TICKS = 20  # a reset request stays in force this long: the drive's answer takes a tick
 RESET_ACTION = -1  # a queued fault reset, beside the triggers' OPEN and CLOSE
 RT_HOLD_TICKS = 2  # real time: a trigger naming a tick this close ahead waits for it
@@ -322,7 +324,7 @@ class ControllerNode:
         reset = v.reset_ticks > 0
         # a drive that disabled itself because commands stopped is re-enabled as soon as they
         # come again (its cause is gone), so the fault's close can run: no valve left open
-        drive_reset = reset or bool(v.drive_status & frames.DriveStatus.TIMEOUT_DISABLED)
+        drive_reset = reset or bool(v.drive_status & TIMEOUT_OFF)
         if reset:
             v.reset_ticks -= 1
             was_fault = v.mode == cascade.FAULT

@@ -44,15 +44,24 @@ class Layout:
         self.used = 0  # bits some signal owns; a frame setting any other is refused
         for f in self.fields:
             self.used |= ((1 << f.length) - 1) << f.start
+        # the per-frame work as plain tuples, worked out once: the lockstep loop packs and
+        # unpacks two frames a control period (attribute look-ups and masks were a sixth of
+        # its time)
+        self._rows = tuple(
+            (f.start, (1 << f.length) - 1, (1 << (f.length - 1)) if f.signed else 0,
+             1 << f.length, f.scale, f.offset, f.lo - 1e-6 * f.scale, f.hi + 1e-6 * f.scale,
+             f.name, f.lo, f.hi) for f in self.fields)
 
     def pack(self, *values: float) -> can.Message:
         """Values in DBC signal order; raises FrameValueError outside the DBC range."""
+        if len(values) != len(self._rows):
+            raise ValueError(f"{len(values)} values for {len(self._rows)} signals")
         word = 0
-        for f, v in zip(self.fields, values, strict=True):
-            if not f.lo - 1e-6 * f.scale <= v <= f.hi + 1e-6 * f.scale:
-                raise frames.FrameValueError(f"{f.name} = {v} outside [{f.lo}, {f.hi}]")
-            raw = round((v - f.offset) / f.scale)
-            word |= (raw & ((1 << f.length) - 1)) << f.start
+        rows = zip(self._rows, values, strict=False)  # the counts checked just above
+        for (start, mask, _, _, scale, offset, lo, hi, name, lo0, hi0), v in rows:
+            if not lo <= v <= hi:
+                raise frames.FrameValueError(f"{name} = {v} outside [{lo0}, {hi0}]")
+            word |= (round((v - offset) / scale) & mask) << start
         return can.Message(arbitration_id=self.frame_id, is_extended_id=False,
                            data=word.to_bytes(self.length, "little"))
 
@@ -65,12 +74,12 @@ class Layout:
         if word & ~self.used:
             return None
         out = []
-        for f in self.fields:
-            raw = (word >> f.start) & ((1 << f.length) - 1)
-            if f.signed and raw >> (f.length - 1):
-                raw -= 1 << f.length
-            v = raw * f.scale + f.offset
-            if not f.lo - 1e-6 * f.scale <= v <= f.hi + 1e-6 * f.scale:
+        for start, mask, sign, span, scale, offset, lo, hi, _, _, _ in self._rows:
+            raw = (word >> start) & mask
+            if raw & sign:
+                raw -= span
+            v = raw * scale + offset
+            if not lo <= v <= hi:
                 return None
             out.append(v)
         return tuple(out)
