@@ -264,37 +264,13 @@ def run_controller(node: ControllerNode, stop: Stop, producer: nmt.Producer,
     if rt_priority is not None:
         run.scheduling = enter_realtime(rt_priority)
     producer.operational()
-    next_watch = time.perf_counter() + WATCH_EVERY_S
     if is_realtime():  # a FIFO task that spins starves its core: sleep in select() instead
         spin = False
         timeout = 0.001
     else:
         timeout = 0.0 if spin else 0.001 if node.lockstep else 0.0002
-    try:
-        while not stop.requested:
-            msg = node.rx.recv(timeout)
-            if spin and msg is None:
-                os.sched_yield()
-            now = time.perf_counter()
-            if msg is not None:
-                node.handle(msg)
-                if watch.stopped_by in plants:
-                    run.stopped_by = watch.name(watch.stopped_by)
-                    break
-            producer.tick(now)
-            if not node.lockstep:
-                node.watchdog(now)
-            elif now >= next_watch:
-                _check_peers(watch, now)
-                next_watch = now + WATCH_EVERY_S
-        else:
-            run.stopped_by = "signal"
-    except FaultError as exc:
-        run.error = exc
-    finally:
-        leave_realtime()
-    run.peer_restarts = watch.restarts
-    return run
+    return _serve(node, run, stop, producer, plants, timeout, spin,
+                  None if node.lockstep else node.watchdog)
 
 
 def run_sequencer(node: SequencerNode, stop: Stop, producer: nmt.Producer,
@@ -321,10 +297,23 @@ def run_sequencer(node: SequencerNode, stop: Stop, producer: nmt.Producer,
         run.scheduling = enter_realtime(rt_priority)
     node.start()  # lockstep: the first triggers are out; now the plant may start
     producer.operational()
+    return _serve(node, run, stop, producer, plants, 0.001)
+
+
+def _serve(node: ControllerNode | SequencerNode, run: NodeRun, stop: Stop,
+           producer: nmt.Producer, plants: set[int], timeout: float, spin: bool = False,
+           realtime_watchdog: Callable[[float], None] | None = None) -> NodeRun:
+    """The receive loop a controller and a sequencer share: handle frames until a plant says
+    STOPPED, a signal, or a fault; heartbeats out; in lockstep the peers watched every
+    WATCH_EVERY_S, in real time `realtime_watchdog` (if any) each pass."""
+    watch = node.watch
+    assert watch is not None
     next_watch = time.perf_counter() + WATCH_EVERY_S
     try:
         while not stop.requested:
-            msg = node.rx.recv(0.001)
+            msg = node.rx.recv(timeout)
+            if spin and msg is None:
+                os.sched_yield()
             now = time.perf_counter()
             if msg is not None:
                 node.handle(msg)
@@ -332,7 +321,10 @@ def run_sequencer(node: SequencerNode, stop: Stop, producer: nmt.Producer,
                     run.stopped_by = watch.name(watch.stopped_by)
                     break
             producer.tick(now)
-            if node.lockstep and now >= next_watch:
+            if not node.lockstep:
+                if realtime_watchdog is not None:
+                    realtime_watchdog(now)
+            elif now >= next_watch:
                 _check_peers(watch, now)
                 next_watch = now + WATCH_EVERY_S
         else:

@@ -8,9 +8,10 @@ it).
 
 from __future__ import annotations
 
-import argparse
 import sys
 from pathlib import Path
+
+from generated_file import generator_main  # tools/, beside this script
 
 DBC_PATH = Path(__file__).resolve().parents[1] / "src" / "lvvactl" / "protocol" / "lvva.dbc"
 VALVES = (1, 2, 3, 4)
@@ -176,17 +177,7 @@ def render() -> str:
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--check", action="store_true", help="compare, do not write")
-    args = parser.parse_args(argv)
-    text = render()
-    if args.check:
-        same = DBC_PATH.exists() and DBC_PATH.read_text() == text
-        print(f"{DBC_PATH}: {'up to date' if same else 'differs from tools/gen_dbc.py'}")
-        return 0 if same else 1
-    DBC_PATH.write_text(text)
-    print(f"wrote {DBC_PATH}")
-    return 0
+    return generator_main(DBC_PATH, render, __doc__, "tools/gen_dbc.py", argv)
 
 
 if __name__ == "__main__":

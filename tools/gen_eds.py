@@ -6,9 +6,10 @@ the committed EDS differs from what the table gives (tests/test_canopen_eds.py r
 
 from __future__ import annotations
 
-import argparse
 import sys
 from pathlib import Path
+
+from generated_file import generator_main  # tools/, beside this script
 
 from lvvactl.protocol import objects as O  # noqa: N812
 
@@ -90,17 +91,7 @@ def render() -> str:
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--check", action="store_true", help="compare, do not write")
-    args = parser.parse_args(argv)
-    text = render()
-    if args.check:
-        same = EDS_PATH.exists() and EDS_PATH.read_text() == text
-        print(f"{EDS_PATH}: {'up to date' if same else 'differs from tools/gen_eds.py'}")
-        return 0 if same else 1
-    EDS_PATH.write_text(text)
-    print(f"wrote {EDS_PATH}")
-    return 0
+    return generator_main(EDS_PATH, render, __doc__, "tools/gen_eds.py", argv)
 
 
 if __name__ == "__main__":
