@@ -154,6 +154,9 @@ def main(argv: list[str] | None = None) -> int:
 
         node.sdo[0x2120].raw = window
         node.reset_from_fault()
+        t_end = time.monotonic() + 1.0  # the drive's "error reset" EMCY comes on its own
+        while not any(e.code == 0 for e in emcys) and time.monotonic() < t_end:
+            time.sleep(0.01)
         summary["after_reset"] = {"state": node.state,
                                   "emcy_reset_seen": any(e.code == 0 for e in emcys),
                                   "latched_faults": node.sdo[0x2183].raw}

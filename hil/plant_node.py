@@ -147,6 +147,7 @@ class PlantNode:
         self.forward: dict[int, Callable[[can.Message], int]] = {}
         self.rss_start = math.nan  # resident memory at the run's start (a process node)
         self.missed_ticks: list[int] = []  # ticks a command did not come for (the first ones)
+        self.late_ticks: list[int] = []  # ticks a late command stood in for (the first ones)
         self.tick = 0
 
     def send(self, msg: can.Message) -> None:
@@ -215,6 +216,8 @@ class PlantNode:
             # the answer to the previous feedback, late: a drive keeps the newest command it
             # received, so it stands in if this tick's command does not come
             c.late += 1
+            if len(self.late_ticks) < MISSED_TICKS_KEPT:
+                self.late_ticks.append(self.tick - 1)
             self._take(d, msg, current, enable, fault_reset, self.tick - 1)
             return 0
         c.stale += 1  # an answer to an older feedback (or none): too late to use

@@ -141,10 +141,12 @@ def _peaks(tr) -> list[float]:
 
 
 def _on_time(rep: dict, openings: np.ndarray) -> np.ndarray:
-    """Openings whose commands all came on time while the valve rose to its peak: from the
-    trigger (10 ms before it crosses half its lift, at `openings`) to 12 ms after (the peak
-    is at the end of the 16 ms rise); the plant's report lists the ticks it missed one."""
-    missed = np.array(rep["plant"]["missed_command_ticks"], float) * 1e-3  # 1 kHz
+    """Openings whose commands all came on time (none missed, none late) while the valve rose
+    to its peak: from the trigger (10 ms before it crosses half its lift, at `openings`) to
+    12 ms after (the peak is at the end of the 16 ms rise); the plant's report lists the ticks
+    whose command it missed and those a late one stood in for."""
+    plant = rep["plant"]  # a command missed, or late (the previous one stood in): not on time
+    missed = np.array(plant["missed_command_ticks"] + plant["late_command_ticks"], float) * 1e-3
     return np.array([not np.any((missed >= t - 0.010) & (missed <= t + 0.012))
                      for t in openings], bool)
 

@@ -89,6 +89,7 @@ def run(args: argparse.Namespace) -> int:
         out = {"ticks": node.tick, "simulated_s": node.tick * dt,
                "counters": node.counters.as_dict(),
                "missed_command_ticks": node.missed_ticks,
+               "late_command_ticks": node.late_ticks,
                "finite": all(d.finite() for d in node.drives.values()),
                "openings": {d.setup.valve.name: d.openings for d in node.drives.values()},
                "lift_max_m": {d.setup.valve.name: d.lift_max_m for d in node.drives.values()},
