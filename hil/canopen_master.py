@@ -57,8 +57,7 @@ def gain_writes(setup: ValveSetup) -> list[tuple[int, int, int, str]]:
     c = setup.ctrl_consts
     t_peak = c.i2t_budget / max(c.i_peak**2 - c.i_cont**2, 1e-12)
     si = {(0x2110, 0): c.i_peak, (0x2111, 0): c.i_cont, (0x2112, 0): t_peak,
-          (0x2381, 1): c.vel_gain, (0x2381, 2): c.vel_int_gain, (0x2382, 1): c.pos_gain,
-          (0x2382, 2): c.vel_ff, (0x2382, 3): c.acc_ff}
+          **{key: getattr(c, const) for key, (const, _) in objects.GAIN_OBJECTS.items()}}
     table = objects.flat()
     out = [(i, s, round(v / objects.SCALE[(i, s)]), table[(i, s)].name)
            for (i, s), v in si.items()]

@@ -32,6 +32,8 @@ from lvvactl.protocol import frames, nmt
 
 FK = frames.FrameKind
 WATCH_EVERY_S = 0.05  # how often a loop looks at its peers' silence
+LINGER_S = 0.05  # real time: a sequencer handles frames this long after the plant's STOPPED
+EVENTS_KEPT = 10_000  # the real-time report times this many missed deadlines, late commands
 ANSWER_SPIN_RT_S = 0.0003  # SCHED_FIFO: spin this long for a command, then sleep in select()
 
 
@@ -133,6 +135,11 @@ class RealtimeReport:
     late_commands: int = 0
     stalls: int = 0
     stalls_s: float = 0.0  # time lost in them
+    # when (time.perf_counter, the clock every process on the machine shares) each missed
+    # deadline fell and how late it was, and each tick whose command came late: a test holds
+    # them against what an idle probe met at the same moment (tests/support.py StallMonitor)
+    missed_at: list[tuple[float, float]] = field(default_factory=list)
+    late_at: list[float] = field(default_factory=list)
 
     def as_dict(self) -> dict:
         return {"ticks": self.ticks, "command_latency": self.latency.summary(),
@@ -141,7 +148,8 @@ class RealtimeReport:
                 "missed_pct": 100.0 * self.missed_deadlines / max(self.ticks, 1),
                 "late_commands": self.late_commands,
                 "late_pct": 100.0 * self.late_commands / max(self.ticks, 1),
-                "stalls": self.stalls, "stalls_s": self.stalls_s}
+                "stalls": self.stalls, "stalls_s": self.stalls_s,
+                "missed_at": self.missed_at, "late_at": self.late_at}
 
 
 def run_plant(node: PlantNode, n_ticks: int, dt: float, lockstep: bool, stop: Stop,
@@ -225,6 +233,8 @@ def _realtime_tick(node: PlantNode, deadline: float, dt: float, report: Realtime
     report.lateness.add(late)
     if late > 0.5 * dt:
         report.missed_deadlines += 1
+        if len(report.missed_at) < EVENTS_KEPT:
+            report.missed_at.append((deadline, late))
     node.publish()
     t_pub = time.perf_counter()
     end = deadline + 0.9 * dt
@@ -233,6 +243,8 @@ def _realtime_tick(node: PlantNode, deadline: float, dt: float, report: Realtime
         left = end - now
         if left <= 0:
             report.late_commands += len(node.waiting_for())
+            if len(report.late_at) < EVENTS_KEPT:
+                report.late_at.append(deadline)
             break
         # spin first: a select() that sleeps costs ~100-200 µs of wake-up on this VM's idle
         # cores; under SCHED_FIFO only a short while, then sleep (the core is not ours alone)
@@ -297,15 +309,19 @@ def run_sequencer(node: SequencerNode, stop: Stop, producer: nmt.Producer,
         run.scheduling = enter_realtime(rt_priority)
     node.start()  # lockstep: the first triggers are out; now the plant may start
     producer.operational()
-    return _serve(node, run, stop, producer, plants, 0.001)
+    return _serve(node, run, stop, producer, plants, 0.001,
+                  linger_s=0.0 if node.lockstep else LINGER_S)
 
 
 def _serve(node: ControllerNode | SequencerNode, run: NodeRun, stop: Stop,
            producer: nmt.Producer, plants: set[int], timeout: float, spin: bool = False,
-           realtime_watchdog: Callable[[float], None] | None = None) -> NodeRun:
+           realtime_watchdog: Callable[[float], None] | None = None,
+           linger_s: float = 0.0) -> NodeRun:
     """The receive loop a controller and a sequencer share: handle frames until a plant says
     STOPPED, a signal, or a fault; heartbeats out; in lockstep the peers watched every
-    WATCH_EVERY_S, in real time `realtime_watchdog` (if any) each pass."""
+    WATCH_EVERY_S, in real time `realtime_watchdog` (if any) each pass. `linger_s`: after a
+    plant's STOPPED, go on handling frames this long (real time: the frames others sent
+    before they saw it, such as a last fault's status, are still on their way)."""
     watch = node.watch
     assert watch is not None
     next_watch = time.perf_counter() + WATCH_EVERY_S
@@ -323,12 +339,20 @@ def _serve(node: ControllerNode | SequencerNode, run: NodeRun, stop: Stop,
             producer.tick(now)
             if not node.lockstep:
                 if realtime_watchdog is not None:
-                    realtime_watchdog(now)
+                    realtime_watchdog(now)  # it may have handled the STOPPED: look again
+                    if watch.stopped_by in plants:
+                        run.stopped_by = watch.name(watch.stopped_by)
+                        break
             elif now >= next_watch:
                 _check_peers(watch, now)
                 next_watch = now + WATCH_EVERY_S
         else:
             run.stopped_by = "signal"
+        t_end = time.perf_counter() + linger_s
+        while run.stopped_by != "signal" and (left := t_end - time.perf_counter()) > 0:
+            msg = node.rx.recv(left)
+            if msg is not None:
+                node.handle(msg)
     except FaultError as exc:
         run.error = exc
     finally:

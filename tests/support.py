@@ -74,8 +74,12 @@ class StallMonitor:
             out, _ = p.communicate(timeout=30)
             got.append(json.loads(out) if out.strip() else {"max_s": float("nan"),
                                                             "over_2ms": 0})
+        stalls = sorted(s for g in got for s in g.get("stalls", []))
+        for g in got:
+            g.pop("stalls", None)
         self.result = {"max_s": max(g["max_s"] for g in got),
-                       "over_2ms": sum(g["over_2ms"] for g in got), "per_cpu": got}
+                       "over_2ms": sum(g["over_2ms"] for g in got), "per_cpu": got,
+                       "stalls": stalls}
         return self.result
 
 

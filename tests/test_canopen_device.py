@@ -203,3 +203,23 @@ def test_lockstep_with_the_controllers_as_canopen_devices_equals_the_inprocess_l
     assert all(np.array_equal(ref[k].data, res.traces[k].data) for k in ref)
     assert max(res.traces["exhaust"]["x"]) > 5e-3  # it did open
     assert res.frames_by_id.get(0x192, 0) >= 2  # the statusword TPDO: moving, target reached
+
+
+def test_the_tuning_sheets_emulator_integers_downloaded_by_sdo_become_the_controllers_gains(rig):
+    """`lvvactl tune`'s sheet names the emulated drive's object and integer for each loop gain
+    (tuning/copley.py); a real master downloading them sets the gains the cascade runs on."""
+    from lvvactl.tuning.copley import copley_rows
+
+    node, _, m, _, _ = rig
+    si = {"vel_gain_A_s_per_m": 7.5, "vel_integrator_gain_A_per_m": 1200.0,
+          "pos_gain_1_per_s": 150.0, "vel_ff": 0.9, "acc_ff_A_s2_per_m": 0.0111}
+    rows = [r for r in copley_rows(si) if r["emulator_object"]]
+    assert {r["field"] for r in rows} == set(si)
+    for r in rows:
+        index, sub = (int(p, 16) if k == 0 else int(p)
+                      for k, p in enumerate(r["emulator_object"].split(".")))
+        m.sdo[index][sub].raw = r["emulator_value"]
+    c = node.valves[2].consts
+    got = {"vel_gain_A_s_per_m": c.vel_gain, "vel_integrator_gain_A_per_m": c.vel_int_gain,
+           "pos_gain_1_per_s": c.pos_gain, "vel_ff": c.vel_ff, "acc_ff_A_s2_per_m": c.acc_ff}
+    assert got == pytest.approx(si, rel=1e-4)  # one raw unit: 1/16384 of Vff is the coarsest

@@ -60,6 +60,15 @@ m = {"max_s": max(q["max_s"] for q in probes), "p999_s": max(q["p999_s"] for q i
      "over_2ms": sum(q["over_2ms"] for q in probes), "over_5ms": sum(q["over_5ms"] for q in probes)}
 rt = p["realtime"]; lat = rt["command_latency"]
 hz = round(rt["ticks"] / p["simulated_s"]) if p["simulated_s"] else 0
+# the misses an idle probe met too (the machine's), per kind (lvvactl.hil.stalls)
+from lvvactl.hil import assemble
+from lvvactl.hil.scenario import load_scenario
+from lvvactl.hil.stalls import attribute
+stalls = sorted(x for q in probes for x in q.get("stalls", []))
+cc = assemble.setups_for(load_scenario(sys.argv[3]))[0].ctrl_consts
+node = next(iter(c["faults_latched"]))
+why = attribute(rt, c["faults_latched_at_s"][node], c["faults_latched"][node], stalls, cc.dt,
+                cc.fb_timeout_ticks * cc.dt)
 openings = sum(p["openings"].values())
 cycles = round(p["simulated_s"] / 0.1)
 print(f"{sys.argv[3]}: {p['simulated_s']:.0f} s at {hz} Hz, {rt['ticks']} ticks; "
@@ -70,6 +79,12 @@ print(f"command latency: median {lat['median_s']*1e6:.0f} us, p99 {lat['p99_s']*
 print(f"missed deadlines {rt['missed_deadlines']} ({rt['missed_pct']:.3f} %, goal <= 0.5 %), "
       f"late commands {rt['late_commands']} ({rt['late_pct']:.3f} %), stalls {rt['stalls']} "
       f"({rt['stalls_s']*1e3:.1f} ms in all)")
+print("where an idle probe above the nodes was held at the same moment (the machine's): "
+      + ", ".join(f"{k} {v['all'] - v['unexplained']} of {v['all']}"
+                  for k, v in why.items() if k != "ticks")
+      + f"; the rest: missed {100 * why['missed']['unexplained'] / why['ticks']:.3f} %, "
+      f"late {100 * why['late']['unexplained'] / why['ticks']:.3f} %, "
+      f"{why['faults']['unexplained']} fault(s)")
 print(f"frames lost: plant {p['counters']['lost']}, controller {c['counters']['lost']} (goal 0)")
 print(f"openings {openings} of {cycles} cycles; triggers sent {s['sent']}; faults seen "
       f"{s['faults_seen']} {[f['causes'] for f in s['faults'][:5]]}, resets {s['resets_sent']}, "
@@ -92,5 +107,8 @@ print(json.dumps({"scenario": sys.argv[3], "seconds": p["simulated_s"], "rate_hz
                   "recoveries": s["recoveries"], "controller_faults": c["faults"],
                   "rss_start_MB": p["rss_start_MB"], "rss_end_MB": p["rss_end_MB"],
                   "machine_stall_max_s": m["max_s"], "machine_p999_s": m["p999_s"],
-                  "machine_over_2ms": m["over_2ms"], "machine_over_5ms": m["over_5ms"]}))
+                  "machine_over_2ms": m["over_2ms"], "machine_over_5ms": m["over_5ms"],
+                  "unexplained_missed_pct": 100 * why["missed"]["unexplained"] / why["ticks"],
+                  "unexplained_late_pct": 100 * why["late"]["unexplained"] / why["ticks"],
+                  "unexplained_faults": why["faults"]["unexplained"]}))
 PY

@@ -51,6 +51,26 @@ def test_lost_feedback_faults_and_cuts_the_current():
     assert int(si[cascade.FLAGS]) & faults.FEEDBACK_LOST and out[-1] == 0.0
 
 
+def test_feedback_that_stops_mid_rise_is_blamed_on_the_feedback_not_a_following_error():
+    """The valve rising fast, then no sample: the reference runs ahead of the last position
+    by more than the following-error limit before the timeout, yet the cause is the feedback
+    (the plant killed mid-rise, issue 9's restart test)."""
+    (s, si), c = _ctrl("exhaust-1khz")
+    cascade.step(s, si, c, 0, True)
+    cascade.trigger(s, si, c, cascade.OPEN_ACTION, 0.00624, 0.016, 0.024)
+    x = 0.0
+    for _ in range(8):  # tracking the rise exactly
+        cascade.step(s, si, c, round(x / RES), True)
+        x = s[cascade.X_REF]
+    last, ahead = round(x / RES), []
+    for _ in range(c.fb_timeout_ticks):
+        cascade.step(s, si, c, last, False)
+        ahead.append(s[cascade.X_REF] - x)
+    assert max(ahead) > c.follow_limit  # the reference ran past the limit
+    assert faults.describe(int(si[cascade.FLAGS])) == ["feedback_lost"]
+    assert si[cascade.MODE] == cascade.FAULT
+
+
 def test_trigger_beyond_the_position_limit_is_refused():
     (s, si), c = _ctrl()
     assert not cascade.trigger(s, si, c, cascade.OPEN_ACTION, 0.02, 0.01, 0.0)

@@ -12,6 +12,7 @@ The nodes run over real virtual `can.Bus` connections; time is driven by the tes
 
 from __future__ import annotations
 
+import functools
 import uuid
 
 import can
@@ -132,13 +133,18 @@ def test_a_gap_in_feedback_is_counted_lost_and_the_tick_follows(exhaust, buses):
     assert [c[0] for c in cmds] == [0, 4]  # each command answers its feedback's tick
 
 
+def _running(bus, exhaust, peer: can.BusABC):
+    """A real-time controller on a test-driven clock that has stepped on feedback 0."""
+    clock = Clock()
+    ctrl = _controller(bus, exhaust, clock=clock)
+    peer.send(_fb(0))
+    ctrl.poll()
+    return clock, ctrl, ctrl.valves[2]
+
+
 def test_missing_feedback_latches_feedback_lost_and_zero_current(exhaust, buses):
     a, b, _ = buses
-    clock = Clock()
-    ctrl = _controller(a, exhaust, clock=clock)
-    v = ctrl.valves[2]
-    b.send(_fb(0))
-    ctrl.poll()
+    clock, ctrl, v = _running(a, exhaust, b)
     cascade.trigger(*v.state, v.consts, cascade.OPEN_ACTION, 0.005, 0.016, 0.02)
     b.send(_fb(1))
     ctrl.poll()
@@ -150,6 +156,56 @@ def test_missing_feedback_latches_feedback_lost_and_zero_current(exhaust, buses)
     assert v.flags & faults.FEEDBACK_LOST and v.mode == cascade.FAULT
     cmds = _commands(b)
     assert cmds[-1][1] == 0.0
+
+
+def test_a_starved_controller_steps_on_the_feedback_waiting_rather_than_latching_it_lost(
+        exhaust, buses):
+    """A loop the scheduler held for longer than the timeout wakes to a backlog of feedback:
+    that feedback came, so it is stepped on, not taken for lost (a CI run under three CPU
+    hogs latched FEEDBACK_LOST so, with the frames waiting)."""
+    a, b, _ = buses
+    clock, ctrl, v = _running(a, exhaust, b)
+    for k in range(1, 6):  # sent while the controller was held
+        b.send(_fb(k))
+    clock.t += 3 * v.consts.fb_timeout_ticks * v.consts.dt
+    assert ctrl.watchdog(clock()) == 5  # one command for each feedback waiting
+    assert v.tick == 5 and not v.flags & faults.FEEDBACK_LOST and v.mode != cascade.FAULT
+    clock.t += 1.1 * v.consts.fb_timeout_ticks * v.consts.dt  # and now none is waiting
+    assert ctrl.watchdog(clock()) == v.consts.fb_timeout_ticks
+    assert v.flags & faults.FEEDBACK_LOST
+
+
+def test_the_plants_stopped_waiting_ends_the_wait_for_feedback_without_a_fault(exhaust, buses):
+    a, b, _ = buses
+    clock, ctrl, v = _running(a, exhaust, b)
+    ctrl.watch = assemble.peer_watch(exhaust, 1.0)
+    b.send(frames.encode_heartbeat(2, frames.NmtState.STOPPED))  # the plant (drive 2) ended
+    clock.t += 3 * v.consts.fb_timeout_ticks * v.consts.dt
+    assert ctrl.watchdog(clock()) == 0
+    assert ctrl.watch.stopped_by == 2 and v.faults == 0 and v.mode != cascade.FAULT
+
+
+def test_real_time_tells_a_fault_at_once_lockstep_on_the_status_ticks(exhaust, buses):
+    """Real time: the status frame goes out as the fault latches (a fault in a run's last
+    ticks went unreported, up to 30 ticks to the next status); lockstep keeps its ticks."""
+    for lockstep, told in ((False, True), (True, False)):
+        a, b, _ = buses
+        ctrl = _controller(a, exhaust, lockstep=lockstep)
+        v = ctrl.valves[2]
+        for k in range(3):
+            b.send(_fb(k))
+        ctrl.poll()
+        while b.recv(0) is not None:
+            pass
+        ctrl.latch(v, faults.DRIVE_FAULT)
+        b.send(_fb(3))  # tick 3: not a status tick (every 30)
+        ctrl.poll()
+        status = [frames.decode(m) for m in iter(functools.partial(b.recv, 0), None)
+                  if m.arbitration_id == frames.frame_id(FK.STATUS, 2)]
+        assert bool(status) is told, lockstep
+        if told:
+            assert status[0].signals["state"] == frames.ControllerState.FAULT
+            assert status[0].signals["fault_count"] == 1
 
 
 def _loop(plant, ctrl, pbus, clock, ticks, deliver=lambda k: True):

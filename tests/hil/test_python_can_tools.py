@@ -8,12 +8,14 @@ limit, 10 ms feedback timeout, 16 ms rise), no fault latched, peaks equal within
 Real time needs the real-time scheduler on a shared 2-core machine (hil/realtime.py); where
 it is refused the test skips, and under CI=true fails. The host can still stall a real-time
 task (a busy hypervisor: a SCHED_FIFO process that only sleeps has met 72-230 ms stalls here
-at a load average of 3-5): a stall monitor (one idle probe per CPU) runs beside each run, and
-bounds missed while it saw a stall of `MACHINE_STALL_S` or more are the machine's, not the
-code's (skip with the figures; under CI=true, fail). Peaks are compared on the openings whose
-commands all came on time (a late one is replaced by the last, as a drive does, and moves the
-peak by up to 10 %); at least half of them must be. These need IPv4 multicast on lo:
-`.ci/run` runs the suite inside tools/netns-run.sh.
+at a load average of 3-5): a stall monitor (one idle probe per CPU, above every node) runs
+beside each run, and a missed deadline, late command or fault that falls where a probe met a
+stall is the machine's, not the code's; the bounds hold on the rest. A fault the machine
+made (the safe reaction: the valve closes) changes the run, so it is measured again, up to
+`ATTEMPTS` runs in all (then skip with the figures; under CI=true, fail). Peaks are compared
+on the openings whose commands all came on time (a late one is replaced by the last, as a
+drive does, and moves the peak by up to 10 %); at least half of them must be. These need
+IPv4 multicast on lo: `.ci/run` runs the suite inside tools/netns-run.sh.
 """
 
 from __future__ import annotations
@@ -33,8 +35,10 @@ import numpy as np
 import pytest
 from support import RT_PRIORITY, StallMonitor, with_priority
 
+from lvvactl.controller.gains import load_gains
 from lvvactl.hil.bus import multicast_on_loopback, open_bus
 from lvvactl.hil.recorder import DecodedLog
+from lvvactl.hil.stalls import attribute
 from lvvactl.hil.trace import load_traces
 from lvvactl.protocol import frames
 
@@ -49,7 +53,9 @@ RUN_S = 1.5  # fifteen cycles at 10 Hz, the valve moving in every one
 # median 0.40 %, p99 2.07 %, max 3.27 % (the machine's own stalls, tools/stall_probe.py).
 MISSED_PCT_MAX = 0.5
 LATE_PCT_MAX = 2.5
-MACHINE_STALL_S = 0.002  # two periods: a stall this long makes late commands by itself
+ATTEMPTS = 3  # runs, while a machine stall made a fault latch (each a new measurement)
+DT_S = 1e-3  # the scenario's control period
+FB_TIMEOUT_S = load_gains(SCENARIO).feedback_timeout_s
 
 
 def _premise(ok: bool, reason: str) -> None:
@@ -88,7 +94,14 @@ def _can_tool(tool: str, *args: str, cwd: Path, rt: bool = False) -> subprocess.
     fifo = ["chrt", "-f", str(RT_PRIORITY["sequence"])] if rt else []
     return subprocess.Popen([*fifo, sys.executable, "-m", f"can.{tool}", "-i", "udp_multicast",
                              "-c", GROUP, *args], cwd=cwd, stdout=subprocess.PIPE,
-                            stderr=subprocess.PIPE, text=True)
+                            stderr=subprocess.PIPE, text=True, preexec_fn=_sigint_default)
+
+
+def _sigint_default() -> None:
+    """python-can's tools stop on Ctrl-C (KeyboardInterrupt), which Python gives only where
+    SIGINT is not ignored: a suite started in the background by a shell script ignores it,
+    and the logger never stopped (seen here)."""
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
 
 
 def _wait_for_line(p: subprocess.Popen, text: str, seconds: float = 60.0) -> None:
@@ -135,19 +148,23 @@ def _openings(tr) -> np.ndarray:
     return t[1:][(x[1:] > 0.5 * LIFT_M) & (x[:-1] <= 0.5 * LIFT_M)]
 
 
+PEAK_WINDOW_S = 0.05  # an opening's peak is sought this long after it crosses half its lift
+
+
 def _peaks(tr) -> list[float]:
     x, t = tr["x"], tr["t"]
-    return [float(x[(t >= a) & (t < a + 0.05)].max()) for a in _openings(tr)]
+    return [float(x[(t >= a) & (t < a + PEAK_WINDOW_S)].max()) for a in _openings(tr)]
 
 
 def _on_time(rep: dict, openings: np.ndarray) -> np.ndarray:
-    """Openings whose commands all came on time (none missed, none late) while the valve rose
-    to its peak: from the trigger (10 ms before it crosses half its lift, at `openings`) to
-    12 ms after (the peak is at the end of the 16 ms rise); the plant's report lists the ticks
-    whose command it missed and those a late one stood in for."""
+    """Openings whose commands all came on time (none missed, none late) over the span whose
+    peak is compared: from the trigger (10 ms before the valve crosses half its lift, at
+    `openings`) to the end of the peak's window (through the hold: a 9 ms gap in the commands
+    there, a machine stall, once let the valve sag and overshoot 4 % on its way back); the
+    plant's report lists the ticks whose command it missed and those a late one stood in for."""
     plant = rep["plant"]  # a command missed, or late (the previous one stood in): not on time
     missed = np.array(plant["missed_command_ticks"] + plant["late_command_ticks"], float) * 1e-3
-    return np.array([not np.any((missed >= t - 0.010) & (missed <= t + 0.012))
+    return np.array([not np.any((missed >= t - 0.010) & (missed <= t + PEAK_WINDOW_S))
                      for t in openings], bool)
 
 
@@ -158,44 +175,59 @@ def _need(ok: np.ndarray, what: str) -> None:
                  "few on time to compare")
 
 
+def _unexplained(rep: dict) -> dict:
+    """Missed deadlines, late commands and latched faults that no stall of the machine
+    explains (hil/stalls.py): an idle probe above every node met nothing where each fell."""
+    ctrl = rep["controller"]
+    u = attribute(rep["plant"]["realtime"], ctrl["faults_latched_at_s"]["2"],
+                  ctrl["faults_latched"]["2"], rep["stall"]["stalls"], DT_S, FB_TIMEOUT_S)
+    return {k: (v["unexplained"] if isinstance(v, dict) else v) for k, v in u.items()}
+
+
 def _missed(rep: dict) -> list[str]:
-    """The real-time bounds this run missed."""
-    rt_report = rep["plant"]["realtime"]
-    missed = [f"missed {rt_report['missed_pct']:.2f} % > {MISSED_PCT_MAX} %"
-              ] if rt_report["missed_pct"] > MISSED_PCT_MAX else []
-    missed += [f"late {rt_report['late_pct']:.2f} % > {LATE_PCT_MAX} %"
-               ] if rt_report["late_pct"] > LATE_PCT_MAX else []
-    missed += [f"{rep['controller']['faults_latched']['2']} fault(s) latched"
-               ] if rep["controller"]["faults_latched"] != {"2": 0} else []
+    """The real-time bounds this run missed, on what the machine's stalls do not explain."""
+    u = _unexplained(rep)
+    missed_pct, late_pct = 100.0 * u["missed"] / u["ticks"], 100.0 * u["late"] / u["ticks"]
+    missed = [f"missed {missed_pct:.2f} % > {MISSED_PCT_MAX} % with no machine stall"
+              ] if missed_pct > MISSED_PCT_MAX else []
+    missed += [f"late {late_pct:.2f} % > {LATE_PCT_MAX} % with no machine stall"
+               ] if late_pct > LATE_PCT_MAX else []
+    missed += [f"{u['faults']} fault(s) latched with no machine stall"] if u["faults"] else []
     return missed
 
 
 def _machine_spoiled(rep: dict) -> bool:
-    """A bound missed while the idle probe saw the machine itself stall the run."""
-    return bool(_missed(rep)) and rep["stall"]["max_s"] >= MACHINE_STALL_S
+    """A fault latched that a stall of the machine explains (a 21 ms stall against the 10 ms
+    feedback timeout, at CI): the safe reaction, but the run no longer shows the LEG's
+    cycles, so it is measured again."""
+    return rep["controller"]["faults_latched"]["2"] > _unexplained(rep)["faults"]
 
 
 def _once_more_if_spoiled(run: Callable[[str], dict], name: str) -> dict:
-    """The run, and once more if the machine spoiled it (this shared VM holds an idle FIFO
-    task for 2-80 ms now and then, even when quiet): a second measurement, not a looser
-    bound. The report keeps the spoiled attempt's figures."""
-    rep = run(name)
-    if _machine_spoiled(rep):
-        spoiled = {"missed": _missed(rep), "stall_max_s": rep["stall"]["max_s"]}
-        rep = run(f"{name}-again")
-        rep["spoiled_attempt"] = spoiled
+    """The run, and again (up to ATTEMPTS in all) while the machine spoiled it (this shared
+    VM holds an idle FIFO task for 2-80 ms now and then, even when quiet): a new measurement,
+    not a looser bound. The report keeps the spoiled attempts' figures."""
+    rep, spoiled = run(name), []
+    for k in range(1, ATTEMPTS):
+        if not _machine_spoiled(rep):
+            break
+        spoiled.append({"faults_latched_at_s": rep["controller"]["faults_latched_at_s"],
+                        "stall_max_s": rep["stall"]["max_s"]})
+        rep = run(f"{name}-again{k}")
+    rep["spoiled_attempts"] = spoiled
     return rep
 
 
 def _assert_realtime_held(rep: dict, cycles: int | None, why: object = None) -> None:
-    missed = _missed(rep)
     if _machine_spoiled(rep):
         load = Path("/proc/loadavg").read_text().split()[:3]
-        again = f" (twice: first {rep['spoiled_attempt']})" if "spoiled_attempt" in rep else ""
         _premise(False, f"the machine stalled a real-time task that only sleeps for "
-                 f"{rep['stall']['max_s'] * 1e3:.1f} ms during the run (load average "
-                 f"{' '.join(load)}): {'; '.join(missed)} cannot be judged{again}")
-    assert not missed, (missed, rep["plant"]["realtime"], rep["stall"])
+                 f"{rep['stall']['max_s'] * 1e3:.1f} ms, and a fault latched with it, in each "
+                 f"of {ATTEMPTS} runs (load average {' '.join(load)}; before: "
+                 f"{rep['spoiled_attempts']}): the LEG's real time cannot be judged")
+    rt_report = {k: v for k, v in rep["plant"]["realtime"].items()
+                 if k not in ("missed_at", "late_at")}
+    assert not _missed(rep), (_missed(rep), _unexplained(rep), rt_report, rep["stall"]["max_s"])
     assert rep["plant"]["counters"]["lost"] == 0 == rep["controller"]["counters"]["lost"]
     if cycles is not None:  # the valve moved every cycle
         assert len(_openings(rep["trace"])) == cycles, why or _openings(rep["trace"])

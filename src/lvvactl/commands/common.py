@@ -58,7 +58,17 @@ def emit(summary: dict, as_json: bool) -> None:
         print(json.dumps(summary, indent=2, default=str))
         return
     for k, v in summary.items():
-        print(f"{k}: {v}")
+        print(f"{k}: {_short(v)}")
+
+
+def _short(v: Any) -> Any:
+    """A summary value for reading: long lists (the ticks and times a run missed) cut to
+    their first few and their length; --json gives them whole."""
+    if isinstance(v, dict):
+        return {k: _short(x) for k, x in v.items()}
+    if isinstance(v, list | tuple) and len(v) > 6:
+        return f"[{', '.join(str(_short(x)) for x in v[:3])}, ... {len(v)} in all]"
+    return v
 
 
 def run_node(args: argparse.Namespace, command: str,

@@ -57,6 +57,7 @@ def run(args: argparse.Namespace) -> int:
                 "fault_names": {n: faults.describe(v.flags) for n, v in node.valves.items()},
                 "modes": {n: frames.ControllerState(v.mode).name for n, v in node.valves.items()},
                 "faults_latched": {n: v.faults for n, v in node.valves.items()},
+                "faults_latched_at_s": {n: v.fault_at for n, v in node.valves.items()},
                 "resets": {n: v.resets for n, v in node.valves.items()},
                 "refused_triggers": {n: v.refused_triggers for n, v in node.valves.items()},
                 "canopen": {n: {"cia402_state": d.machine.state.name,

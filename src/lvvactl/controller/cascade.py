@@ -260,7 +260,10 @@ def step(s: np.ndarray, si: np.ndarray, c: CtrlConsts, counts: int, fresh: bool)
     # 5. position loop and its watchdogs
     err = xr - x
     s[FOLLOW] = err
-    if mode != FAULT:
+    # judged on a measured position only: on a missing sample the reference moves on while x
+    # holds, so a rising valve whose feedback stopped would blame a following error (seen at
+    # CI: a plant killed mid-rise) for what the watchdog then finds is lost feedback
+    if mode != FAULT and fresh:
         if abs(err) > c.follow_limit:
             _latch(s, si, c, faults.FOLLOWING_ERROR, t)
         elif x > c.pos_limit + c.follow_limit:

@@ -94,11 +94,8 @@ class Device:
         put(0x2111, 0, round(c.i_cont * 100))
         put(0x2112, 0, round(1000 * c.i2t_budget / max(c.i_peak**2 - c.i_cont**2, 1e-12)))
         put(0x2120, 0, round(c.follow_limit / c.enc_res))
-        put(0x2381, 1, round(c.vel_gain / 1e-6))
-        put(0x2381, 2, round(c.vel_int_gain / 1e-3))
-        put(0x2382, 1, round(c.pos_gain / 1e-6))
-        put(0x2382, 2, round(c.vel_ff * 16384))
-        put(0x2382, 3, round(c.acc_ff / 1e-9))
+        for (index, sub), (const, _) in objects.GAIN_OBJECTS.items():
+            put(index, sub, round(getattr(c, const) / objects.SCALE[(index, sub)]))
         self.saved = {i: dict(subs) for i, subs in self.local.data_store.items()}
 
     def put(self, index: int, sub: int, value: int) -> None:
@@ -172,10 +169,9 @@ class Device:
             self._i2t()
         elif index == 0x2112:
             self._i2t(value / 1000)
-        elif index in (0x2381, 0x2382):
-            key = {(0x2381, 1): "vel_gain", (0x2381, 2): "vel_int_gain", (0x2382, 1): "pos_gain",
-                   (0x2382, 2): "vel_ff", (0x2382, 3): "acc_ff"}[(index, subindex)]
-            self._consts(**{key: value * objects.SCALE[(index, subindex)]})
+        elif (index, subindex) in objects.GAIN_OBJECTS:
+            const, _ = objects.GAIN_OBJECTS[(index, subindex)]
+            self._consts(**{const: value * objects.SCALE[(index, subindex)]})
 
     def _consts(self, **changes: float) -> None:
         self.v.consts = self.v.consts._replace(**changes)

@@ -66,6 +66,8 @@ RESET_TICKS = 20  # a reset request stays in force this long: the drive's answer
 RESET_ACTION = -1  # a queued fault reset, beside the triggers' OPEN and CLOSE
 RT_HOLD_TICKS = 2  # real time: a trigger naming a tick this close ahead waits for it
 RT_LATE_TICKS = 16  # real time: one naming a tick this recent is counted late
+FAULT_TIMES_KEPT = 64  # the report gives when each fault latched, the first this many
+DRAIN_MAX = 256  # the watchdog handles at most this many waiting frames before it judges
 
 
 class ConflictError(FaultError):
@@ -92,6 +94,7 @@ class ValveController:
     reset_ticks: int = 0  # ticks a fault-reset request stays in force
     resets: int = 0  # fault resets that returned the valve to SEATED
     faults: int = 0  # times the controller went into FAULT
+    fault_at: list[float] = field(default_factory=list)  # the node's clock then (first ones)
     in_fault: bool = False
     refused_triggers: int = 0  # triggers the cascade refused (in FAULT, or out of range)
     record: np.ndarray | None = None  # per tick after its step: cascade.RECORD channels
@@ -336,14 +339,22 @@ class ControllerNode:
                     self.co.reset_taken(v.node)
         i_cmd = cascade.step(*v.state, v.consts, counts, fresh)
         in_fault = v.mode == cascade.FAULT
-        v.faults += in_fault and not v.in_fault
+        latched = in_fault and not v.in_fault
+        if latched:
+            v.faults += 1
+            if len(v.fault_at) < FAULT_TIMES_KEPT:
+                v.fault_at.append(self.clock())
         v.in_fault = in_fault
         v.keep()
         if self.co is not None:
             self.co.after_step(v)
         i_cmd = min(max(i_cmd, self._i_range[0]), self._i_range[1])
         self.send(layout(FK.COMMAND, v.node).pack(seq % TICK_MOD, i_cmd, 1, drive_reset))
-        if self.status_every and v.tick % self.status_every == 0:
+        # real time: a fault is told at once, not up to status_every ticks later (a fault
+        # latched in a run's last ticks went unreported); lockstep keeps the in-process
+        # loop's timing, where the status comes on its ticks
+        if self.status_every and (v.tick % self.status_every == 0
+                                  or latched and not self.lockstep):
             self.send(self.status(v, seq))
         if self.heartbeat_every and v.tick % self.heartbeat_every == 0:
             self.send(frames.encode_heartbeat(frames.controller_node_id(v.node),
@@ -359,17 +370,34 @@ class ControllerNode:
     def watchdog(self, now: float) -> int:
         """Real time: latch FEEDBACK_LOST for valves without feedback for the gains' feedback
         timeout, and command zero current; returns commands sent. Only then: stepping on mere
-        jitter would run the trajectory's clock ahead of the valve."""
+        jitter would run the trajectory's clock ahead of the valve. The frames already waiting
+        are handled first: a loop the scheduler starved wakes to a backlog, and the feedback
+        in it came (the plant's STOPPED too: then nothing is latched)."""
         sent = 0
+        if not any(self._feedback_late(v, now) for v in self.valves.values()):
+            return 0
+        for _ in range(DRAIN_MAX):  # bounded: a flood of other frames cannot hold it off
+            msg = self.rx.recv(0)
+            if msg is None:
+                break
+            sent += self.handle(msg)
+        if self.watch is not None and self.watch.stopped_by in self.valves:
+            return sent  # the plant hosting our drives has ended: no feedback is due
+        now = self.clock()
         for v in self.valves.values():
             c = v.consts
-            if v.tick < 0 or now - v.last_feedback_wall < c.fb_timeout_ticks * c.dt:
+            if not self._feedback_late(v, now):
                 continue
             v.last_feedback_wall = now
             for _ in range(c.fb_timeout_ticks):  # the cascade counts the missing periods
                 v.tick += 1
                 sent += self._step(v, v.last_counts, False, v.tick)
         return sent
+
+    @staticmethod
+    def _feedback_late(v: ValveController, now: float) -> bool:
+        c = v.consts
+        return v.tick >= 0 and now - v.last_feedback_wall >= c.fb_timeout_ticks * c.dt
 
     def peer_restarted(self, node_id: int) -> None:
         """A drive sent its boot-up heartbeat: its counter starts again, so does our view of

@@ -214,6 +214,14 @@ def flat() -> dict[tuple[int, int], Obj]:
     return out
 
 
+# The loop gains the EDS serves, one place for the firmware, the master and the tuning sheet:
+# (index, sub) -> (the controller's constant, the gains file's key)
+GAIN_OBJECTS = {(0x2381, 1): ("vel_gain", "vel_gain_A_s_per_m"),
+                (0x2381, 2): ("vel_int_gain", "vel_integrator_gain_A_per_m"),
+                (0x2382, 1): ("pos_gain", "pos_gain_1_per_s"),
+                (0x2382, 2): ("vel_ff", "vel_ff"),
+                (0x2382, 3): ("acc_ff", "acc_ff_A_s2_per_m")}
+
 # SI value of one raw unit of each scaled object (the firmware's and the master's conversion)
 SCALE = {(0x2110, 0): 0.01, (0x2111, 0): 0.01, (0x2112, 0): 1e-3, (0x2381, 1): 1e-6,
          (0x2381, 2): 1e-3, (0x2382, 1): 1e-6, (0x2382, 2): 1 / 16384, (0x2382, 3): 1e-9}
