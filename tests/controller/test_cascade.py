@@ -320,3 +320,25 @@ def test_a_reset_is_refused_while_feedback_is_lost():
         cascade.step(s, si, c, 0, False)  # long after the close's time, on the seat (0 counts)
     assert not cascade.reset(s, si, c)
     assert si[cascade.MODE] == cascade.FAULT and int(si[cascade.FLAGS]) & faults.FEEDBACK_LOST
+
+
+@pytest.mark.parametrize("counts, seated", [(2, True), (3, False)])
+def test_a_close_ends_on_the_seat_within_the_seat_band_inclusive(counts, seated):
+    """`seat_band_m` 0.02 mm (the paper's position error), "within this of the seat counts as
+    seated": on a 10 µm encoder 2 counts is exactly the band (2 × 1e-5 == 2e-5 in floats, so
+    the boundary itself is tested: with 1 µm, 20 × 1e-6 rounds below 2e-5), and seated; 3
+    counts is outside, and the close goes on."""
+    res = 1e-5
+    c = cascade.ctrl_consts(load_gains("exhaust"), res)
+    s, si = cascade.ctrl_state()
+    assert counts * res == c.seat_band if seated else counts * res > c.seat_band
+    cascade.step(s, si, c, 0, True)
+    cascade.trigger(s, si, c, cascade.OPEN_ACTION, 0.006, 0.016, 0.01)
+    for _ in range(round(0.030 / c.dt)):  # the rise (16 ms) and the hold (10 ms), followed
+        cascade.step(s, si, c, max(0, round(s[cascade.X_REF] / res)), True)
+    assert si[cascade.MODE] == cascade.CLOSING
+    while s[cascade.X_REF] > c.seat_band:  # the close's profile down to the band
+        cascade.step(s, si, c, max(0, round(s[cascade.X_REF] / res)), True)
+    for _ in range(round(0.020 / c.dt)):  # its time runs out, the valve held at `counts`
+        cascade.step(s, si, c, counts, True)
+    assert bool(si[cascade.MODE] == cascade.SEATED) is seated, si[cascade.MODE]
