@@ -140,6 +140,7 @@ class RealtimeReport:
     # them against what an idle probe met at the same moment (tests/support.py StallMonitor)
     missed_at: list[tuple[float, float]] = field(default_factory=list)
     late_at: list[float] = field(default_factory=list)
+    span_s: list[float] = field(default_factory=lambda: [0.0, 0.0])  # the clock's start, end
 
     def as_dict(self) -> dict:
         return {"ticks": self.ticks, "command_latency": self.latency.summary(),
@@ -149,7 +150,7 @@ class RealtimeReport:
                 "late_commands": self.late_commands,
                 "late_pct": 100.0 * self.late_commands / max(self.ticks, 1),
                 "stalls": self.stalls, "stalls_s": self.stalls_s,
-                "missed_at": self.missed_at, "late_at": self.late_at}
+                "missed_at": self.missed_at, "late_at": self.late_at, "span_s": self.span_s}
 
 
 def run_plant(node: PlantNode, n_ticks: int, dt: float, lockstep: bool, stop: Stop,
@@ -178,6 +179,8 @@ def run_plant(node: PlantNode, n_ticks: int, dt: float, lockstep: bool, stop: St
     if started is not None:
         started()
     t0 = time.perf_counter() + 0.01
+    if run.report is not None:
+        run.report.span_s = [t0, t0]
     try:
         for k in range(n_ticks):
             if stop.requested:
@@ -202,6 +205,8 @@ def run_plant(node: PlantNode, n_ticks: int, dt: float, lockstep: bool, stop: St
         producer.stop()
     finally:
         leave_realtime()
+        if run.report is not None:
+            run.report.span_s[1] = time.perf_counter()
     run.peer_restarts = node.watch.restarts
     return run
 

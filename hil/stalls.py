@@ -35,6 +35,30 @@ def stalled_between(stalls: Sequence[Sequence[float]], t_from: float, t_to: floa
     return bool(np.any((due - PROBE_SLEEP_S <= t_to) & (due + late >= t_from)))
 
 
+def chance(stalls: Sequence[Sequence[float]], t_from: float, t_to: float,
+           before: float, after: float) -> float:
+    """The share of [t_from, t_to] in which an event would be explained with this window (a
+    stall overlapping [t - before, t + after]): how often a miss at a moment chosen blind
+    would be excused. Only well below 1 does an excuse say anything.
+
+    >>> chance([(1.0, 0.001)], 0.0, 2.0, 0.0005, 0.0005)  # held 0.9995-1.001, widened: 2.5 ms
+    0.00125
+    """
+    s = np.asarray(stalls, float).reshape(-1, 2)
+    if not len(s) or t_to <= t_from:
+        return 0.0
+    lo = np.clip(s[:, 0] - PROBE_SLEEP_S - after, t_from, t_to)
+    hi = np.clip(s[:, 0] + s[:, 1] + before, t_from, t_to)
+    order = np.argsort(lo)
+    covered, end = 0.0, t_from
+    for a, b in zip(lo[order], hi[order], strict=True):  # the union of the spans
+        a = max(a, end)
+        if b > a:
+            covered += b - a
+            end = b
+    return round(float(covered / (t_to - t_from)), 12)
+
+
 def attribute(realtime: dict, fault_at: Sequence[float], counted_faults: int,
               stalls: Sequence[Sequence[float]], dt: float, feedback_timeout_s: float) -> dict:
     """How many of a run's missed deadlines, late commands and faults no stall explains.
@@ -44,7 +68,8 @@ def attribute(realtime: dict, fault_at: Sequence[float], counted_faults: int,
     stall between one period before it and its wake-up; a late command by one within a period
     either side of its feedback (the answer was due 0.9 periods after); a fault by one within
     two feedback timeouts before it latched. Events beyond those the reports time count as
-    unexplained. Returns {kind: {"all": n, "unexplained": n}} and "ticks"."""
+    unexplained. Returns {kind: {"all": n, "unexplained": n}}, "ticks", and "chance": the
+    share of the run (its `span_s`) in which a late command would have been excused blind."""
     missed = [d for d, late in realtime["missed_at"]
               if not stalled_between(stalls, d - dt, d + late)]
     late = [d for d in realtime["late_at"] if not stalled_between(stalls, d - dt, d + dt)]
@@ -58,4 +83,5 @@ def attribute(realtime: dict, fault_at: Sequence[float], counted_faults: int,
                      - len(realtime["late_at"])},
             "faults": {"all": counted_faults,
                        "unexplained": len(faults) + counted_faults - len(fault_at)},
-            "ticks": max(realtime["ticks"], 1)}
+            "ticks": max(realtime["ticks"], 1),
+            "chance": chance(stalls, *realtime["span_s"], dt, dt)}

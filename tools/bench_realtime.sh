@@ -81,10 +81,11 @@ print(f"missed deadlines {rt['missed_deadlines']} ({rt['missed_pct']:.3f} %, goa
       f"({rt['stalls_s']*1e3:.1f} ms in all)")
 print("where an idle probe above the nodes was held at the same moment (the machine's): "
       + ", ".join(f"{k} {v['all'] - v['unexplained']} of {v['all']}"
-                  for k, v in why.items() if k != "ticks")
+                  for k, v in why.items() if isinstance(v, dict))
       + f"; the rest: missed {100 * why['missed']['unexplained'] / why['ticks']:.3f} %, "
       f"late {100 * why['late']['unexplained'] / why['ticks']:.3f} %, "
-      f"{why['faults']['unexplained']} fault(s)")
+      f"{why['faults']['unexplained']} fault(s) (blind, a late command would have been "
+      f"excused in {100 * why['chance']:.1f} % of the run)")
 print(f"frames lost: plant {p['counters']['lost']}, controller {c['counters']['lost']} (goal 0)")
 print(f"openings {openings} of {cycles} cycles; triggers sent {s['sent']}; faults seen "
       f"{s['faults_seen']} {[f['causes'] for f in s['faults'][:5]]}, resets {s['resets_sent']}, "
@@ -110,5 +111,6 @@ print(json.dumps({"scenario": sys.argv[3], "seconds": p["simulated_s"], "rate_hz
                   "machine_over_2ms": m["over_2ms"], "machine_over_5ms": m["over_5ms"],
                   "unexplained_missed_pct": 100 * why["missed"]["unexplained"] / why["ticks"],
                   "unexplained_late_pct": 100 * why["late"]["unexplained"] / why["ticks"],
-                  "unexplained_faults": why["faults"]["unexplained"]}))
+                  "unexplained_faults": why["faults"]["unexplained"],
+                  "excused_blind_share": why["chance"]}))
 PY

@@ -54,6 +54,7 @@ RUN_S = 1.5  # fifteen cycles at 10 Hz, the valve moving in every one
 MISSED_PCT_MAX = 0.5
 LATE_PCT_MAX = 2.5
 ATTEMPTS = 3  # runs, while a machine stall made a fault latch (each a new measurement)
+CHANCE_MAX = 0.2  # excuses count only where a miss chosen blind would be excused less often
 DT_S = 1e-3  # the scenario's control period
 FB_TIMEOUT_S = load_gains(SCENARIO).feedback_timeout_s
 
@@ -199,8 +200,10 @@ def _missed(rep: dict) -> list[str]:
 def _machine_spoiled(rep: dict) -> bool:
     """A fault latched that a stall of the machine explains (a 21 ms stall against the 10 ms
     feedback timeout, at CI): the safe reaction, but the run no longer shows the LEG's
-    cycles, so it is measured again."""
-    return rep["controller"]["faults_latched"]["2"] > _unexplained(rep)["faults"]
+    cycles; or the machine stalled so often that a miss at a moment chosen blind would be
+    excused in more than CHANCE_MAX of the run, so excuses say nothing. Measured again."""
+    u = _unexplained(rep)
+    return rep["controller"]["faults_latched"]["2"] > u["faults"] or u["chance"] > CHANCE_MAX
 
 
 def _once_more_if_spoiled(run: Callable[[str], dict], name: str) -> dict:
@@ -212,7 +215,8 @@ def _once_more_if_spoiled(run: Callable[[str], dict], name: str) -> dict:
         if not _machine_spoiled(rep):
             break
         spoiled.append({"faults_latched_at_s": rep["controller"]["faults_latched_at_s"],
-                        "stall_max_s": rep["stall"]["max_s"]})
+                        "stall_max_s": rep["stall"]["max_s"],
+                        "excused_blind": _unexplained(rep)["chance"]})
         rep = run(f"{name}-again{k}")
     rep["spoiled_attempts"] = spoiled
     return rep
@@ -222,9 +226,11 @@ def _assert_realtime_held(rep: dict, cycles: int | None, why: object = None) -> 
     if _machine_spoiled(rep):
         load = Path("/proc/loadavg").read_text().split()[:3]
         _premise(False, f"the machine stalled a real-time task that only sleeps for "
-                 f"{rep['stall']['max_s'] * 1e3:.1f} ms, and a fault latched with it, in each "
-                 f"of {ATTEMPTS} runs (load average {' '.join(load)}; before: "
-                 f"{rep['spoiled_attempts']}): the LEG's real time cannot be judged")
+                 f"{rep['stall']['max_s'] * 1e3:.1f} ms, and a fault latched with it or a "
+                 f"miss would be excused blind in {100 * _unexplained(rep)['chance']:.0f} % "
+                 f"of the run (> {100 * CHANCE_MAX:.0f} %), in each of {ATTEMPTS} runs (load "
+                 f"average {' '.join(load)}; before: {rep['spoiled_attempts']}): the LEG's "
+                 "real time cannot be judged")
     rt_report = {k: v for k, v in rep["plant"]["realtime"].items()
                  if k not in ("missed_at", "late_at")}
     assert not _missed(rep), (_missed(rep), _unexplained(rep), rt_report, rep["stall"]["max_s"])
