@@ -8,6 +8,7 @@ from pathlib import Path
 
 import can
 
+from lvvactl.controller.gains import load_gains
 from lvvactl.controller.node import ControllerNode, ValveController
 from lvvactl.errors import ConfigError
 from lvvactl.hil.budget import bus_load, loop_schedule
@@ -30,6 +31,29 @@ def setups_for(sc: Scenario) -> list[ValveSetup]:
         raise ConfigError(f"{sc.path}: valves", "all valves on one bus need one control rate "
                           f"(got {sorted(rates)} Hz)")
     return setups
+
+
+def with_gains(sc: Scenario, setups: list[ValveSetup], gains: dict[str, str | Path],
+               where: str) -> list[ValveSetup]:
+    """The setups with other gains files for some valves ({valve name: file}), reconciled
+    and checked as the scenario's are (the limits clamped to the drive's, the events within
+    the position limit), at the scenario's control rate: the plant's clock does not change
+    with a drive's gains."""
+    names = {s.valve.name: k for k, s in enumerate(setups)}
+    out = list(setups)
+    for name, path in gains.items():
+        if name not in names:
+            raise ConfigError(f"{where} {name}={path}", f"no valve {name!r} in {sc.path} "
+                              f"(its valves: {', '.join(names)})")
+        old = setups[names[name]]
+        new = setup_valve(old.valve, f"{where} {name}={path}", gains=load_gains(path))
+        if new.gains.control_rate_hz != old.gains.control_rate_hz:
+            raise ConfigError(f"{path}: control_rate_hz",
+                              f"{new.gains.control_rate_hz:g} Hz, but the scenario's bus runs "
+                              f"at {old.gains.control_rate_hz:g} Hz")
+        check_events(sc.events_for(name), new, f"{where} {name}={path}")
+        out[names[name]] = new
+    return out
 
 
 def control_dt(setups: list[ValveSetup]) -> float:

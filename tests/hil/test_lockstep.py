@@ -168,3 +168,38 @@ def test_replaying_a_lockstep_recording_reproduces_the_run_to_the_tick(leg, tmp_
         assert code == 0
         assert _equal(recorded.traces, load_traces(out / "trace.npz"))
         assert json.loads((out / "report.json").read_text())["valves"]  # the bench ran on it
+
+
+@pytest.mark.skipif(not multicast_on_loopback(GROUP),
+                    reason="multicast does not route via lo: run under tools/netns-run.sh")
+def test_sequence_gains_loads_a_gains_file_into_the_drive_by_sdo_before_the_run(tmp_path):
+    """`lvvactl sequence --gains exhaust=FILE`: the master downloads the file's gains by SDO
+    before the plant's clock starts (as CME2 loads a drive), so the lockstep run is the
+    in-process run with that file as the valve's gains, not the scenario's."""
+    import yaml
+
+    from lvvactl.controller.gains import gains_file
+
+    data = yaml.safe_load(gains_file("exhaust-1khz").read_text())
+    data["pos_gain_1_per_s"]["value"] = 60.0  # a slower position loop: a later lift
+    data["vel_gain_A_s_per_m"]["value"] = 4.0
+    tuned = tmp_path / "tuned.yaml"
+    tuned.write_text(yaml.safe_dump(data))
+    bus = f"udp_multicast:{GROUP}"
+    common = ["--bus", bus, "--scenario", "exhaust-1khz"]
+    procs = [_spawn(["controller", *common], tmp_path),
+             _spawn(["sequence", *common, "--gains", f"exhaust={tuned}"], tmp_path)]
+    plant = _spawn(["plant", *common, "--duration", "0.15", "--trace", "t.npz"], tmp_path)
+    out, err = plant.communicate(timeout=300)
+    for p in procs:
+        p.wait(timeout=30)
+    assert plant.returncode == 0, err
+    got = load_traces(tmp_path / "t.npz")["exhaust"]
+    sc = dataclasses.replace(load_scenario("exhaust-1khz"), duration_s=0.15)
+    with_file = dataclasses.replace(sc, valves=[dataclasses.replace(sc.valves[0],
+                                                                    gains=str(tuned))])
+    want, scenario_gains = run_scenario(with_file)["exhaust"], run_scenario(sc)["exhaust"]
+    differ = np.max(np.abs(scenario_gains["x"] - want["x"]))
+    assert differ > 1e-4  # the two gains files move the valve apart by more than 0.1 mm
+    # sample for sample up to the SDO units' rounding (1e-6 of a gain): the file's gains run
+    assert np.max(np.abs(got["x"] - want["x"])) < 1e-6 * differ

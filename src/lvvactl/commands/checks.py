@@ -79,6 +79,17 @@ def writable_file(suffixes: tuple[str, ...]) -> Callable[[str], Path]:
     return parse
 
 
+def valve_file(text: str) -> tuple[str, Path]:
+    """VALVE=FILE: a valve's name and a file that exists (its content is checked later,
+    against the scenario, with the line that is wrong)."""
+    name, sep, path = text.partition("=")
+    if not sep or not name or not path:
+        raise argparse.ArgumentTypeError(f"{text!r}: give VALVE=FILE, e.g. exhaust=tuned.yaml")
+    if not Path(path).is_file():
+        raise argparse.ArgumentTypeError(f"{text}: no file {path}")
+    return name, Path(path)
+
+
 def trace_bytes(ticks: int, periods_per_tick: int, record_every: int, channels: int,
                 valves: int) -> int:
     """Memory a plant trace takes (it is preallocated: samples × channels × 8 bytes)."""

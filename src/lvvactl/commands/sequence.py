@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from lvvactl.commands.checks import seconds
+from lvvactl.commands.checks import seconds, valve_file
 from lvvactl.commands.common import add_bus_args, run_node, say
 
 
@@ -21,6 +21,12 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="repeat the scenario's cycle until the plant stops")
     p.add_argument("--wait", type=seconds(0.0, 3600.0), default=30.0, metavar="S",
                    help="seconds to wait for the controllers (default: 30)")
+    p.add_argument("--gains", type=valve_file, action="append", default=[],
+                   metavar="VALVE=FILE",
+                   help="load this gains file (e.g. what `lvvactl tune` wrote) into the "
+                   "valve's drive by SDO before the run, as CME2 does, instead of the "
+                   "scenario's; repeatable, one per valve. Its control rate must be the "
+                   "scenario's")
     p.set_defaults(func=run)
 
 
@@ -36,12 +42,16 @@ def run(args: argparse.Namespace) -> int:
     def check(sc, setups) -> None:  # noqa: ANN001
         if args.log is not None:  # the log readable, its triggers the scenario's valves'
             assemble.scenario_triggers(sc, setups, args.log)
+        assemble.with_gains(sc, setups, dict(args.gains), "--gains")
 
     def build(bus, sc, setups):  # noqa: ANN001, ANN202
         node = assemble.sequencer_node(bus, sc, setups, not args.realtime, args.log,
                                        repeat=args.repeat)
         node.watch = assemble.peer_watch(setups, args.peer_timeout)
-        node.attach_master(setups)  # the controllers' CANopen master (hil/canopen_master.py)
+        # the controllers' CANopen master (hil/canopen_master.py) writes each drive's gains
+        node.attach_master(assemble.with_gains(sc, setups, dict(args.gains), "--gains"))
+        for name, path in args.gains:
+            say(f"lvvactl sequence: {name}'s drive gets the gains of {path} by SDO")
         say(f"lvvactl sequence: {'repeating ' if args.repeat else ''}triggers on {args.bus}")
         return node
 
