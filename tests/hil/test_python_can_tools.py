@@ -149,7 +149,11 @@ def _openings(tr) -> np.ndarray:
     return t[1:][(x[1:] > 0.5 * LIFT_M) & (x[:-1] <= 0.5 * LIFT_M)]
 
 
-PEAK_WINDOW_S = 0.05  # an opening's peak is sought this long after it crosses half its lift
+# an opening's peak is sought this long after it crosses half its lift: the rise ends ~6 ms
+# after (16 ms from the trigger, 10 ms before the crossing), then 6 ms to settle; through the
+# hold a command gap moves the valve too (a 9 ms gap, a machine stall, once let it sag and
+# overshoot 4 % on its way back), which the 1 % comparison is not about
+PEAK_WINDOW_S = 0.012
 
 
 def _peaks(tr) -> list[float]:
@@ -160,9 +164,8 @@ def _peaks(tr) -> list[float]:
 def _on_time(rep: dict, openings: np.ndarray) -> np.ndarray:
     """Openings whose commands all came on time (none missed, none late) over the span whose
     peak is compared: from the trigger (10 ms before the valve crosses half its lift, at
-    `openings`) to the end of the peak's window (through the hold: a 9 ms gap in the commands
-    there, a machine stall, once let the valve sag and overshoot 4 % on its way back); the
-    plant's report lists the ticks whose command it missed and those a late one stood in for."""
+    `openings`) to the end of the peak's window; the plant's report lists the ticks whose
+    command it missed and those a late one stood in for."""
     plant = rep["plant"]  # a command missed, or late (the previous one stood in): not on time
     missed = np.array(plant["missed_command_ticks"] + plant["late_command_ticks"], float) * 1e-3
     return np.array([not np.any((missed >= t - 0.010) & (missed <= t + PEAK_WINDOW_S))
@@ -292,9 +295,12 @@ def test_can_logger_records_the_emulator_and_can_player_replays_its_triggers(fir
     second = _once_more_if_spoiled(played, "second")
     _assert_realtime_held(second, None)
     a, b = _peaks(rep["trace"]), _peaks(second["trace"])
-    assert len(a) == len(b) == round(RUN_S / 0.1), (_openings(rep["trace"]),
-                                                    _openings(second["trace"]),
-                                                    second["controller"], second["plant"])
+    c = second["controller"]
+    assert len(a) == len(b) == round(RUN_S / 0.1), {
+        "first": _openings(rep["trace"]).round(4).tolist(),
+        "second": _openings(second["trace"]).round(4).tolist(),
+        "refused": c["refused_triggers"], "faults": c["faults_latched"],
+        "ctrl_counters": c["counters"], "player": player[-1].communicate()}
     ok = _on_time(rep, _openings(rep["trace"])) & _on_time(second, _openings(second["trace"]))
     _need(ok, "peaks")
     # the same openings, peak for peak, wherever both had their commands on time
