@@ -70,18 +70,18 @@ def attribute(realtime: dict, fault_at: Sequence[float], counted_faults: int,
     two feedback timeouts before it latched. Events beyond those the reports time count as
     unexplained. Returns {kind: {"all": n, "unexplained": n}}, "ticks", and "chance": the
     share of the run (its `span_s`) in which a late command would have been excused blind."""
-    missed = [d for d, late in realtime["missed_at"]
-              if not stalled_between(stalls, d - dt, d + late)]
-    late = [d for d in realtime["late_at"] if not stalled_between(stalls, d - dt, d + dt)]
-    faults = [f for f in fault_at
-              if not stalled_between(stalls, f - 2 * feedback_timeout_s, f)]
-    return {"missed": {"all": realtime["missed_deadlines"],
-                       "unexplained": len(missed) + realtime["missed_deadlines"]
-                       - len(realtime["missed_at"])},
-            "late": {"all": realtime["late_commands"],
-                     "unexplained": len(late) + realtime["late_commands"]
-                     - len(realtime["late_at"])},
-            "faults": {"all": counted_faults,
-                       "unexplained": len(faults) + counted_faults - len(fault_at)},
+    s = np.asarray(stalls, float).reshape(-1, 2)  # once, not for every event
+    missed = [d for d, late in realtime["missed_at"] if not stalled_between(s, d - dt, d + late)]
+    late = [d for d in realtime["late_at"] if not stalled_between(s, d - dt, d + dt)]
+    faults = [f for f in fault_at if not stalled_between(s, f - 2 * feedback_timeout_s, f)]
+    return {"missed": _split(realtime["missed_deadlines"], realtime["missed_at"], missed),
+            "late": _split(realtime["late_commands"], realtime["late_at"], late),
+            "faults": _split(counted_faults, fault_at, faults),
             "ticks": max(realtime["ticks"], 1),
-            "chance": chance(stalls, *realtime["span_s"], dt, dt)}
+            "chance": chance(s, *realtime["span_s"], dt, dt)}
+
+
+def _split(counted: int, timed: Sequence, unexplained_timed: list) -> dict:
+    """All events of a kind, and those no stall explains: the timed ones that none does, and
+    every one beyond those the report timed."""
+    return {"all": counted, "unexplained": len(unexplained_timed) + counted - len(timed)}
