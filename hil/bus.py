@@ -17,6 +17,10 @@ Notes per interface:
 - socketcan: needs a kernel with CAN; `tools/setup-vcan.sh` makes vcan0, `tools/vcan-qemu.sh`
   runs the tests in a VM when this kernel has no CAN.
 - a hardware adapter gets `bitrate=1000000` (the drive bus) unless the string says otherwise.
+- udp_multicast and socketcan sockets get a receive buffer of `RECEIVE_BUFFER_BYTES` (as far
+  as net.core.rmem_max allows): the kernel's default holds 256 frames on lo, about 100
+  lockstep ticks, which a node the scheduler holds for 25 ms overflows; the frames it drops
+  are lost to that node for good (a lockstep clock then jumps).
 """
 
 from __future__ import annotations
@@ -47,6 +51,7 @@ OPTIONS: dict[str, frozenset[str]] = {
 DEFAULT_BITRATE = 1_000_000
 NO_CAN_REASON = "kernel has no CAN (AF_CAN socket failed)"
 _VCAN_REMEDY = "run sudo tools/setup-vcan.sh, or tools/vcan-qemu.sh to test in a VM"
+RECEIVE_BUFFER_BYTES = 4 << 20  # ≈ 10 000 frames on lo (measured: 256 with the default)
 
 
 class BusUnavailableError(ConfigError):
@@ -183,6 +188,18 @@ def open_bus(settings: BusSettings | str = "virtual") -> can.BusABC:
                 where, f"group {group} {route}, not lo; run under tools/netns-run.sh or add "
                 "allow_network=true to send onto the network")
     try:
-        return can.Bus(**settings.bus_kwargs())
+        bus = can.Bus(**settings.bus_kwargs())
     except Exception as exc:  # an adapter's driver may raise anything when it is missing
         raise BusUnavailableError(where, f"{type(exc).__name__}: {exc}") from exc
+    sock = bus_socket(bus)
+    if sock is not None:
+        sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, RECEIVE_BUFFER_BYTES)
+    return bus
+
+
+def bus_socket(bus: can.BusABC) -> socket.socket | None:
+    """The kernel socket under a udp_multicast or socketcan bus (python-can 4.x keeps it in
+    `_multicast._socket` and `socket`), or None for any other interface."""
+    inner = getattr(getattr(bus, "_multicast", None), "_socket", None) or getattr(
+        bus, "socket", None)
+    return inner if isinstance(inner, socket.socket) else None

@@ -6,7 +6,9 @@ Start-up: the sequencer waits for the controllers it serves, sends what falls du
 lead, then announces itself; the plant waits for all of them, then runs. The plant ends a run
 with a STOPPED heartbeat, on which the others stop too (only the plant's drives' ids count).
 
-Lockstep: a peer silent for longer than `peer_timeout_s` (default 1 s) ends the node with
+Lockstep: the plant keeps to the sequencer's SYNC pace (hil/sequencer.py: it waits when more
+than PACE_SLACK_TICKS past the last SYNC's tick). A peer silent for longer than
+`peer_timeout_s` (default 1 s) ends the node with
 `PeerSilent`, naming the peer; a node that ends on an error sends no STOPPED, so every other
 node ends the same way, naming the first peer that went silent. Real time: silence is met
 by the fault paths (feedback lost, command timeout) and a restarted node rejoins.
@@ -212,6 +214,9 @@ def run_plant(node: PlantNode, n_ticks: int, dt: float, lockstep: bool, stop: St
 
 
 def _lockstep_tick(node: PlantNode, producer: nmt.Producer, peer_timeout_s: float) -> None:
+    limit = node.paced_until()
+    if limit is not None and node.tick > limit:
+        _wait_for_pace(node, producer, peer_timeout_s)
     node.publish()
     start = time.perf_counter()
     next_watch = start + WATCH_EVERY_S
@@ -230,6 +235,28 @@ def _lockstep_tick(node: PlantNode, producer: nmt.Producer, peer_timeout_s: floa
         node.poll(WATCH_EVERY_S)
     producer.tick(time.perf_counter())
     node.advance()
+
+
+def _wait_for_pace(node: PlantNode, producer: nmt.Producer, peer_timeout_s: float) -> None:
+    """The sequencer's SYNC is behind this tick (the scheduler held it): wait for it, the
+    peers watched, up to the peer timeout."""
+    start = time.perf_counter()
+    next_watch = start + WATCH_EVERY_S
+    node.paced_waits += 1
+    while node.tick > (limit := node.paced_until() or 0):
+        now = time.perf_counter()
+        producer.tick(now)
+        if now - start > peer_timeout_s:
+            name = node.watch.name(frames.SEQUENCER_NODE_ID) if node.watch else "sequencer"
+            raise PeerSilent(f"tick {node.tick}: {name} silent for {now - start:.1f} s, no "
+                             f"SYNC past tick {limit} (peer timeout {peer_timeout_s:g} s): "
+                             "lockstep cannot go on")
+        if now >= next_watch:
+            assert node.watch is not None
+            _check_peers(node.watch, now)
+            next_watch = now + WATCH_EVERY_S
+        node.poll(WATCH_EVERY_S)
+    node.paced_wait_s += time.perf_counter() - start
 
 
 def _realtime_tick(node: PlantNode, deadline: float, dt: float, report: RealtimeReport,

@@ -12,7 +12,9 @@ would) until a command with fault_reset arrives.
 
 A command is taken only for the tick it answers: its 16-bit `seq` must equal the plant's tick
 modulo 65536 (the answer to the previous tick is still taken, late, if this tick's has not
-come; anything older is stale). In lockstep a second, different command for a tick, or a
+come; anything older is stale). A lockstep sequencer in its own process paces the plant with
+SYNC (hil/sequencer.py): once one came, `paced_until` is the last tick the plant may
+publish before the next. In lockstep a second, different command for a tick, or a
 frame on an id only this node sends, means another sender on the bus: the run cannot be
 trusted, and it ends with `ConflictError` instead of diverging silently.
 """
@@ -29,6 +31,7 @@ import numpy as np
 from lvvactl.controller import cascade
 from lvvactl.errors import FaultError
 from lvvactl.hil.inprocess import advance_tick
+from lvvactl.hil.sequencer import PACE_SLACK_TICKS, SYNC_EVERY_TICKS
 from lvvactl.hil.setup import ValveSetup
 from lvvactl.hil.trace import CHANNELS, Trace, record_skews
 from lvvactl.plant import model
@@ -149,6 +152,18 @@ class PlantNode:
         self.missed_ticks: list[int] = []  # ticks a command did not come for (the first ones)
         self.late_ticks: list[int] = []  # ticks a late command stood in for (the first ones)
         self.tick = 0
+        self._sync_id = frames.frame_id(FK.SYNC)
+        self._sync = layout(FK.SYNC)
+        self.sync_block: int | None = None  # the sequencer's last SYNC, unwrapped (lockstep)
+        self.paced_waits = 0  # ticks the plant waited for the sequencer's SYNC
+        self.paced_wait_s = 0.0
+
+    def paced_until(self) -> int | None:
+        """The last tick the sequencer's pace lets the plant publish, or None (no SYNC has
+        come: a sequencer that does not pace, or none)."""
+        if self.sync_block is None:
+            return None
+        return self.sync_block * SYNC_EVERY_TICKS + PACE_SLACK_TICKS
 
     def send(self, msg: can.Message) -> None:
         self.own.sent(msg)
@@ -183,6 +198,9 @@ class PlantNode:
         if node is None:
             if nmt.is_heartbeat_id(fid):
                 foreign = nmt.take(msg, c, self.own, self.watch) == "foreign"
+            elif fid == self._sync_id:
+                self._on_sync(msg)
+                foreign = False
             elif self.own.foreign(msg):
                 c.wrong_sender += 1
                 foreign = True
@@ -222,6 +240,28 @@ class PlantNode:
             return 0
         c.stale += 1  # an answer to an older feedback (or none): too late to use
         return 0
+
+    def _on_sync(self, msg: can.Message) -> None:
+        """The sequencer's pace: its counter counts blocks of SYNC_EVERY_TICKS, mod 256 (the
+        plant is never more than one block and the slack ahead, so it unwraps)."""
+        c = self.counters
+        values = self._sync.unpack(msg.data)
+        if values is None:
+            c.reject("wrong_length" if len(msg.data) != self._sync.length else "out_of_range")
+            return
+        block = int(values[0])
+        if self.sync_block is None:
+            self.sync_block = block  # the sequencer's first, sent as the run starts: 0
+            c.accepted += 1
+            return
+        ahead = (block - self.sync_block) % frames.COUNTER_MODULO
+        if ahead == 0:
+            c.repeated += 1
+        elif ahead < frames.COUNTER_MODULO // 2:
+            self.sync_block += ahead
+            c.accepted += 1
+        else:
+            c.stale += 1
 
     def _take(self, d: HostedDrive, msg: can.Message, current: float, enable: float,
               fault_reset: float, tick: int) -> None:

@@ -5,7 +5,13 @@ no SYNC per tick is needed, which saves a frame a tick). Each trigger carries it
 (mod 256) as `seq` and is sent ahead of it: `lead` (96) ticks in lockstep, where it takes
 effect exactly there; two ticks in real time, where a controller acts on arrival but waits
 for a tick named that close (see lvvactl.controller.node), so it lands on its tick unless the
-bus is late. Only a well-formed feedback frame of the
+bus is late. Lockstep in its own process, the sequencer paces the plant with SYNC (the
+master's frame in CANopen): one every `SYNC_EVERY_TICKS` clock ticks, its counter the tick
+over `SYNC_EVERY_TICKS` (mod 256), says every trigger due within the lead of that tick is
+out; a lockstep plant publishes no tick more than `PACE_SLACK_TICKS` past it. So a sequencer
+the scheduler holds holds the plant too, instead of falling behind its lead (its triggers
+late) and behind the clock (its frames dropped), which had ended such runs under load.
+Only a well-formed feedback frame of the
 clock drive moves the clock; in lockstep it must move by one tick at a time (a jump means a
 second sender, and the run ends with `ConflictError` rather than send triggers off their
 ticks).
@@ -46,6 +52,10 @@ FK = frames.FrameKind
 MOD = frames.COUNTER_MODULO
 LEAD_TICKS = 96  # < 128, so a due tick mod 256 is never ambiguous
 RT_LEAD_TICKS = 2  # real time: as far ahead as a controller waits for a trigger's tick
+SYNC_EVERY_TICKS = 16  # lockstep, own process: the pace the plant keeps to (module docstring)
+# how far past the last SYNC's tick a lockstep plant may publish: a trigger then still goes
+# out 32 ticks before its tick, and the plant rarely waits for a sequencer that keeps up
+PACE_SLACK_TICKS = LEAD_TICKS - 2 * SYNC_EVERY_TICKS
 FAULT_LOG_MAX = 1000  # faults kept for the report (all are counted)
 
 
@@ -142,6 +152,11 @@ class SequencerNode:
                                                          frames.SEQUENCER_NODE_ID)])
         self.master: DriveMaster | None = None  # the CANopen master side, once attached
         self._master_ids: frozenset[int] = frozenset()
+        # lockstep with time off the bus (its own process): SYNC paces the plant
+        self.paces = lockstep and clock is None
+        self.syncs_sent = 0
+        if self.paces:
+            self.own = OwnFrames(bus, self.own.ids | {frames.frame_id(FK.SYNC)})
 
     def attach_master(self, setups: list[ValveSetup]) -> DriveMaster:
         """Become the CANopen master of the controllers (hil/canopen_master.py)."""
@@ -166,6 +181,8 @@ class SequencerNode:
         plant may be running already: the first clock tick says where the sequence stands."""
         if self.lockstep:
             self._send_due(self.lead - 1)
+            if self.paces:
+                self._pace(0)
 
     def poll(self) -> int:
         """Handle every waiting frame, then send what is due; returns triggers sent."""
@@ -209,7 +226,8 @@ class SequencerNode:
             foreign = nmt.take(msg, c, self.own, self.watch) == "foreign"
             if self.watch is not None and self._clock_node in self.watch.booted:
                 self.watch.booted.clear()
-                self.clock_restarted()
+                if self.tick >= 0:  # before its first tick, a boot-up is the plant's start
+                    self.clock_restarted()
         elif self.own.foreign(msg):
             c.wrong_sender += 1
             foreign = True
@@ -248,7 +266,15 @@ class SequencerNode:
         self.tick = self.tick + 1 + verdict.missing if self.tick >= 0 else int(values[0])
         if self._rejoin:
             self._align()
-        return self._send_due(self.tick + self.lead)
+        sent = self._send_due(self.tick + self.lead)
+        if self.paces and self.tick > 0 and self.tick % SYNC_EVERY_TICKS == 0:
+            self._pace(self.tick)  # (tick 0's went out with the start)
+        return sent
+
+    def _pace(self, tick: int) -> None:
+        """SYNC: every trigger due by `tick` + lead is out."""
+        self.send(frames.encode_sync(tick // SYNC_EVERY_TICKS))
+        self.syncs_sent += 1
 
     def _align(self) -> None:
         """Joining a running clock (a restarted plant or sequencer): what fell due before now
@@ -306,6 +332,8 @@ class SequencerNode:
                "faults": [f.as_dict() for f in self.fault_events],
                "resets_sent": self.resets_sent, "recoveries": self.recoveries,
                "in_fault": sorted(self.in_fault)}
+        if self.paces:
+            out["syncs_sent"] = self.syncs_sent
         if self.master is not None:
             out["canopen"] = self.master.report()
         return out

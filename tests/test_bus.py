@@ -131,6 +131,32 @@ def test_udp_multicast_in_process_hears_itself_too() -> None:
             assert frames.decode(got).signals["current_command"] == -0.5
 
 
+BACKLOG = 3000  # frames sent to a reader that does not read: the kernel's default keeps 256
+
+
+def _held_while_not_reading(settings: str) -> int:
+    """How many of BACKLOG frames a bus that reads nothing meanwhile gets afterwards (a node
+    the scheduler held): each one, with the receive buffer open_bus gives it."""
+    with open_bus(settings) as reader, open_bus(settings) as sender:
+        for k in range(BACKLOG):
+            sender.send(frames.encode_feedback(2, k, k, 0.0))
+        got = 0
+        while (msg := reader.recv(0.5)) is not None:
+            got += msg.arbitration_id == 0x182
+    return got
+
+
+@needs_multicast
+def test_udp_multicast_holds_a_backlog_for_a_node_that_was_held() -> None:
+    assert _held_while_not_reading("udp_multicast") == BACKLOG
+
+
+@pytest.mark.vcan
+@pytest.mark.skipif(VCAN_PROBLEM is not None, reason=str(VCAN_PROBLEM))
+def test_vcan0_holds_a_backlog_for_a_node_that_was_held() -> None:
+    assert _held_while_not_reading("socketcan:vcan0") == BACKLOG
+
+
 ECHO = textwrap.dedent("""
     import sys
     from lvvactl.hil.bus import open_bus

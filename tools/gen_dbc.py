@@ -118,10 +118,12 @@ Msg = tuple[int, str, int, str, str, list[Sig], str]
 
 def messages() -> list[Msg]:
     """The frame table, in id order."""
-    out: list[Msg] = [(0x080, "SYNC", 1, "HARNESS", "Vector__XXX",
+    out: list[Msg] = [(0x080, "SYNC", 1, "SEQUENCER", "DRIVE_1,DRIVE_2,DRIVE_3,DRIVE_4",
                        [("sync_counter", 0, 8, False, "1", "0", "255", "",
-                         "Counter of SYNC frames, modulo 256.", None)],
-                       "Start of a control period (CANopen SYNC).")]
+                         "The sequencer's clock tick over 16, modulo 256.", None)],
+                       "CANopen SYNC from the sequencer, the master: in lockstep across "
+                       "processes one every 16 control ticks, the pace the plant keeps to "
+                       "(it publishes no tick more than 64 past it).")]
     # the id plan (lvvactl.protocol.enums): drive n's slots for the inner link, its
     # controller's node-id 0x10 + n slots for the rest
     for base, stem, dlc, sigs, tx, rx, what in (

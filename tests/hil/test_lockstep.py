@@ -3,16 +3,19 @@
 from __future__ import annotations
 
 import dataclasses
+import json
 import os
+import signal
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import can
 import numpy as np
 import pytest
 
-from lvvactl.hil.bus import multicast_on_loopback, socketcan_problem
+from lvvactl.hil.bus import multicast_on_loopback, open_bus, socketcan_problem
 from lvvactl.hil.lockstep import run_over_bus
 from lvvactl.hil.run import run_scenario
 from lvvactl.hil.scenario import load_scenario
@@ -103,6 +106,61 @@ def test_lockstep_across_processes_on_udp_multicast(leg, tmp_path):
     for p in procs:
         p.wait(timeout=30)
     assert plant.returncode == 0, err
+    assert _equal(run_scenario(leg), load_traces(tmp_path / "trace.npz"), PLANT)
+
+
+@pytest.mark.skipif(not multicast_on_loopback(GROUP),
+                    reason="multicast does not route via lo: run under tools/netns-run.sh")
+def test_a_plant_started_after_the_sequencer_is_running_gets_every_opening(leg, tmp_path):
+    """The plant's boot-up after the sequencer's first triggers is its start, not a restart:
+    the controller kept them, and the run is the in-process one. Before, the controller
+    dropped them (and the sequencer sent them again on its first tick, which hid it unless
+    the sequencer was held then: 1 run in 4 diverged silently with 0.5-25 ms stalls made on
+    each CPU; 0 of 12 after)."""
+    bus = f"udp_multicast:{GROUP}"
+    with open_bus(bus) as watch:
+        ctrl = _spawn(["controller", "--bus", bus], tmp_path)
+        seq = _spawn(["sequence", "--bus", bus, "--json"], tmp_path)
+        t_end = time.monotonic() + 60
+        while time.monotonic() < t_end:  # the sequencer operational: its first triggers out
+            msg = watch.recv(1.0)
+            if msg is not None and msg.arbitration_id == 0x720 \
+                    and msg.data[0] == frames.NmtState.OPERATIONAL:
+                break
+        else:
+            pytest.fail("the sequencer never became operational")
+    plant = _spawn(["plant", "--bus", bus, "--trace", "trace.npz", "--json"], tmp_path)
+    out, err = plant.communicate(timeout=300)
+    s_out, s_err = seq.communicate(timeout=30)
+    ctrl.wait(timeout=30)
+    assert plant.returncode == 0 == seq.returncode, (err, s_err)
+    assert _equal(run_scenario(leg), load_traces(tmp_path / "trace.npz"), PLANT)
+
+
+@pytest.mark.skipif(not multicast_on_loopback(GROUP),
+                    reason="multicast does not route via lo: run under tools/netns-run.sh")
+def test_a_sequencer_the_scheduler_holds_holds_the_lockstep_plant_and_the_run_stays_exact(
+        leg, tmp_path):
+    """The sequencer stopped (SIGSTOP) for 0.4 s as the run starts, well under the 1 s peer
+    timeout: its SYNC pace holds the plant until it goes on, and the run is the in-process
+    one. Before the pace the plant ran on without it: the sequencer fell behind its 96-tick
+    lead and lost the clock's frames, and the run ended in an error (seen under load)."""
+    bus = f"udp_multicast:{GROUP}"
+    ctrl = _spawn(["controller", "--bus", bus], tmp_path)
+    seq = _spawn(["sequence", "--bus", bus, "--json"], tmp_path)
+    plant = _spawn(["plant", "--bus", bus, "--trace", "trace.npz", "--json"], tmp_path)
+    while "running" not in (line := plant.stderr.readline()):
+        assert line, "the plant ended before it ran"
+    seq.send_signal(signal.SIGSTOP)
+    time.sleep(0.4)
+    seq.send_signal(signal.SIGCONT)
+    out, err = plant.communicate(timeout=300)
+    s_out, s_err = seq.communicate(timeout=30)
+    _, c_err = ctrl.communicate(timeout=30)
+    assert plant.returncode == 0 == seq.returncode == ctrl.returncode, (err, s_err, c_err)
+    paced = json.loads(out)["paced"]
+    assert paced["waits"] >= 1 and paced["wait_s"] > 0.2, paced  # it did wait
+    assert json.loads(s_out)["syncs_sent"] == paced["last_sync_tick"] // 16 + 1
     assert _equal(run_scenario(leg), load_traces(tmp_path / "trace.npz"), PLANT)
 
 

@@ -35,6 +35,7 @@ def run(args: argparse.Namespace) -> int:
     from lvvactl.errors import ConfigError
     from lvvactl.hil import assemble
     from lvvactl.hil.node_loops import rss_mb, run_plant, wait_for_nodes
+    from lvvactl.hil.sequencer import SYNC_EVERY_TICKS
     from lvvactl.hil.trace import CHANNELS, save_traces
     from lvvactl.plant import model
     from lvvactl.protocol import frames, nmt
@@ -96,6 +97,9 @@ def run(args: argparse.Namespace) -> int:
                "seatings": {d.setup.valve.name: int(d.state[2][model.SEATINGS])
                             for d in node.drives.values()},
                "rss_start_MB": node.rss_start, "rss_end_MB": rss_mb()}
+        if node.sync_block is not None:  # a lockstep sequencer paced the run
+            out["paced"] = {"waits": node.paced_waits, "wait_s": node.paced_wait_s,
+                            "last_sync_tick": node.sync_block * SYNC_EVERY_TICKS}
         if args.trace:
             traces = {d.setup.valve.name: d.trace() for d in node.drives.values()}
             out["trace"] = str(save_traces(traces, args.trace))

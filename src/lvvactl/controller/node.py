@@ -401,9 +401,12 @@ class ControllerNode:
 
     def peer_restarted(self, node_id: int) -> None:
         """A drive sent its boot-up heartbeat: its counter starts again, so does our view of
-        it (the valve's state is what the feedback will say; a fault stays latched)."""
+        it (the valve's state is what the feedback will say; a fault stays latched). Before
+        the drive's first feedback its boot-up is its start, not a restart: the triggers
+        queued for the run stay (a plant process that started after the sequencer's first
+        triggers had its first openings dropped, and a lockstep run diverged silently)."""
         for n, v in self.valves.items():
-            if n == node_id:
+            if n == node_id and v.tick >= 0:
                 v.feedback_seq.reset()
                 v.tick = -1
                 v.pending.clear()
