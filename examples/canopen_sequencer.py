@@ -65,12 +65,13 @@ def main(argv: list[str] | None = None) -> int:
         for rpdo in node.rpdo.values():  # udp_multicast echoes our own RPDOs: ignore them
             net.unsubscribe(rpdo.cob_id)
         node.tpdo[1].wait_for_reception(1.0)
-        if node.is_faulted():
+        resets = 0
+        if node.is_faulted():  # one latched before we came (counted: every reset is told)
             node.reset_from_fault()
+            resets += 1
         node.sdo[0x6060].raw = -1  # LEG trigger mode (BaseNode402 has no name for it)
         node.state = "OPERATION ENABLED"
         trigger = node.rpdo[2]  # its fields (offset, width) as the EDS maps them
-        resets = 0
         for k in range(args.cycles):
             t0 = time.monotonic()
             if node.is_faulted():  # a fault (its EMCY came too): reset, walk back, go on
