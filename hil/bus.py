@@ -17,8 +17,9 @@ Notes per interface:
 - socketcan: needs a kernel with CAN; `tools/setup-vcan.sh` makes vcan0, `tools/vcan-qemu.sh`
   runs the tests in a VM when this kernel has no CAN.
 - a hardware adapter gets `bitrate=1000000` (the drive bus) unless the string says otherwise.
-- udp_multicast and socketcan sockets get a receive buffer of `RECEIVE_BUFFER_BYTES` (as far
-  as net.core.rmem_max allows): the kernel's default holds 256 frames on lo, about 100
+- udp_multicast and socketcan sockets get a receive buffer of `RECEIVE_BUFFER_BYTES` (as
+  root past net.core.rmem_max, else as far as it allows): the kernel's default holds 256
+  frames on lo, about 100
   lockstep ticks, which a node the scheduler holds for 25 ms overflows; the frames it drops
   are lost to that node for good (a lockstep clock then jumps).
 """
@@ -28,6 +29,7 @@ from __future__ import annotations
 import difflib
 import socket
 import struct
+import sys
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -52,6 +54,7 @@ DEFAULT_BITRATE = 1_000_000
 NO_CAN_REASON = "kernel has no CAN (AF_CAN socket failed)"
 _VCAN_REMEDY = "run sudo tools/setup-vcan.sh, or tools/vcan-qemu.sh to test in a VM"
 RECEIVE_BUFFER_BYTES = 4 << 20  # ≈ 10 000 frames on lo (measured: 256 with the default)
+SO_RCVBUFFORCE = 33  # Linux's asm-generic/socket.h; Python's socket module does not name it
 
 
 class BusUnavailableError(ConfigError):
@@ -193,8 +196,21 @@ def open_bus(settings: BusSettings | str = "virtual") -> can.BusABC:
         raise BusUnavailableError(where, f"{type(exc).__name__}: {exc}") from exc
     sock = bus_socket(bus)
     if sock is not None:
-        sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, RECEIVE_BUFFER_BYTES)
+        enlarge_receive_buffer(sock)
     return bus
+
+
+def enlarge_receive_buffer(sock: socket.socket, size: int = RECEIVE_BUFFER_BYTES) -> int:
+    """Give the socket a `size` receive buffer: past net.core.rmem_max where the process may
+    (root or CAP_NET_ADMIN: SO_RCVBUFFORCE; a kernel's default rmem_max, 208 KiB, held 555 CAN
+    frames in the VM), else as far as rmem_max allows. Returns the size the kernel granted."""
+    try:
+        if not sys.platform.startswith("linux"):
+            raise PermissionError
+        sock.setsockopt(socket.SOL_SOCKET, SO_RCVBUFFORCE, size)
+    except PermissionError:
+        sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, size)
+    return sock.getsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF)
 
 
 def bus_socket(bus: can.BusABC) -> socket.socket | None:

@@ -6,6 +6,7 @@ pytest tests/test_bus.py`); vcan tests only where the kernel has CAN (`tools/vca
 
 from __future__ import annotations
 
+import socket
 import subprocess
 import sys
 import textwrap
@@ -18,8 +19,10 @@ import pytest
 from lvvactl.errors import ConfigError
 from lvvactl.hil.bus import (
     NO_CAN_REASON,
+    RECEIVE_BUFFER_BYTES,
     BusSettings,
     BusUnavailableError,
+    bus_socket,
     multicast_on_loopback,
     open_bus,
     route_device,
@@ -138,6 +141,10 @@ def _held_while_not_reading(settings: str) -> int:
     """How many of BACKLOG frames a bus that reads nothing meanwhile gets afterwards (a node
     the scheduler held): each one, with the receive buffer open_bus gives it."""
     with open_bus(settings) as reader, open_bus(settings) as sender:
+        granted = bus_socket(reader).getsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF)
+        if granted < RECEIVE_BUFFER_BYTES:  # not root, and net.core.rmem_max below it
+            pytest.skip(f"the kernel granted a {granted} B receive buffer (not root; raise "
+                        f"net.core.rmem_max to {RECEIVE_BUFFER_BYTES} or run as root)")
         for k in range(BACKLOG):
             sender.send(frames.encode_feedback(2, k, k, 0.0))
         got = 0
