@@ -215,48 +215,42 @@ def run_plant(node: PlantNode, n_ticks: int, dt: float, lockstep: bool, stop: St
 
 def _lockstep_tick(node: PlantNode, producer: nmt.Producer, peer_timeout_s: float) -> None:
     limit = node.paced_until()
-    if limit is not None and node.tick > limit:
-        _wait_for_pace(node, producer, peer_timeout_s)
+    if limit is not None and node.tick > limit:  # the sequencer was held: wait for its SYNC
+        start = time.perf_counter()
+        node.paced_waits += 1
+        assert node.watch is not None
+        try:
+            _wait_while(node, producer, peer_timeout_s,
+                        lambda: node.tick > (node.paced_until() or 0),
+                        lambda: node.watch.name(frames.SEQUENCER_NODE_ID),
+                        f"SYNC past tick {limit}")
+        finally:  # also when it gave up: the report says how long it waited
+            node.paced_wait_s += time.perf_counter() - start
     node.publish()
+    _wait_while(node, producer, peer_timeout_s, node.waiting_for,
+                lambda: ", ".join(node.watch.name(frames.controller_node_id(n))
+                                  for n in node.waiting_for()), "command")
+    producer.tick(time.perf_counter())
+    node.advance()
+
+
+def _wait_while(node: PlantNode, producer: nmt.Producer, peer_timeout_s: float,
+                waiting: Callable[[], object], who: Callable[[], str], what: str) -> None:
+    """Handle frames while `waiting()`, heartbeats out and the peers watched; after the peer
+    timeout, `PeerSilent` naming `who()` and the `what` that did not come."""
     start = time.perf_counter()
     next_watch = start + WATCH_EVERY_S
-    while node.waiting_for():
+    while waiting():
         now = time.perf_counter()
         producer.tick(now)
         if now - start > peer_timeout_s:
-            names = ", ".join(node.watch.name(frames.controller_node_id(n))
-                              for n in node.waiting_for())
-            raise PeerSilent(f"tick {node.tick}: {names} silent for {now - start:.1f} s, no "
-                             f"command (peer timeout {peer_timeout_s:g} s): lockstep cannot "
+            raise PeerSilent(f"tick {node.tick}: {who()} silent for {now - start:.1f} s, no "
+                             f"{what} (peer timeout {peer_timeout_s:g} s): lockstep cannot "
                              "go on")
         if now >= next_watch:
             _check_peers(node.watch, now)
             next_watch = now + WATCH_EVERY_S
         node.poll(WATCH_EVERY_S)
-    producer.tick(time.perf_counter())
-    node.advance()
-
-
-def _wait_for_pace(node: PlantNode, producer: nmt.Producer, peer_timeout_s: float) -> None:
-    """The sequencer's SYNC is behind this tick (the scheduler held it): wait for it, the
-    peers watched, up to the peer timeout."""
-    start = time.perf_counter()
-    next_watch = start + WATCH_EVERY_S
-    node.paced_waits += 1
-    while node.tick > (limit := node.paced_until() or 0):
-        now = time.perf_counter()
-        producer.tick(now)
-        if now - start > peer_timeout_s:
-            name = node.watch.name(frames.SEQUENCER_NODE_ID) if node.watch else "sequencer"
-            raise PeerSilent(f"tick {node.tick}: {name} silent for {now - start:.1f} s, no "
-                             f"SYNC past tick {limit} (peer timeout {peer_timeout_s:g} s): "
-                             "lockstep cannot go on")
-        if now >= next_watch:
-            assert node.watch is not None
-            _check_peers(node.watch, now)
-            next_watch = now + WATCH_EVERY_S
-        node.poll(WATCH_EVERY_S)
-    node.paced_wait_s += time.perf_counter() - start
 
 
 def _realtime_tick(node: PlantNode, deadline: float, dt: float, report: RealtimeReport,

@@ -39,6 +39,7 @@ from lvvactl.protocol import frames, nmt
 from lvvactl.protocol.counters import FrameCounters
 from lvvactl.protocol.fastcodec import layout
 from lvvactl.protocol.receive import OwnFrames, Receiver
+from lvvactl.protocol.sequence import SequenceTracker
 
 FK = frames.FrameKind
 MOD = frames.TICK_MODULO
@@ -154,6 +155,7 @@ class PlantNode:
         self.tick = 0
         self._sync_id = frames.frame_id(FK.SYNC)
         self._sync = layout(FK.SYNC)
+        self._sync_seq = SequenceTracker(modulo=frames.COUNTER_MODULO)
         self.sync_block: int | None = None  # the sequencer's last SYNC, unwrapped (lockstep)
         self.paced_waits = 0  # ticks the plant waited for the sequencer's SYNC
         self.paced_wait_s = 0.0
@@ -250,18 +252,14 @@ class PlantNode:
             c.reject("wrong_length" if len(msg.data) != self._sync.length else "out_of_range")
             return
         block = int(values[0])
-        if self.sync_block is None:
-            self.sync_block = block  # the sequencer's first, sent as the run starts: 0
-            c.accepted += 1
+        verdict = self._sync_seq.classify(block)
+        if not verdict.fresh:
+            c.count_stale(verdict.verdict)
             return
-        ahead = (block - self.sync_block) % frames.COUNTER_MODULO
-        if ahead == 0:
-            c.repeated += 1
-        elif ahead < frames.COUNTER_MODULO // 2:
-            self.sync_block += ahead
-            c.accepted += 1
-        else:
-            c.stale += 1
+        c.accepted += 1
+        # the first is sent as the run starts (block 0); each later one moves on by its gap
+        self.sync_block = block if self.sync_block is None else \
+            self.sync_block + 1 + verdict.missing
 
     def _take(self, d: HostedDrive, msg: can.Message, current: float, enable: float,
               fault_reset: float, tick: int) -> None:

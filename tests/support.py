@@ -95,3 +95,18 @@ def with_priority(args: list[str]) -> list[str]:
         return args
     k = args.index("--rt-priority")
     return [*args[:k + 1], str(RT_PRIORITY[args[0]]), *args[k + 2:]]
+
+
+def commands_on_time(plant_report: dict, rises, dt: float = 1e-3, before_s: float = 0.010,
+                     after_s: float = 0.012):
+    """Which openings had every command on time over [rise - before_s, rise + after_s] (the
+    rise and its settling, `rises` the times the valve crossed half its lift): none missed,
+    none late (a late one is replaced by the last, as a drive does, and moves the peak by up
+    to 10 %), as the plant's report lists them (`missed_command_ticks`, `late_command_ticks`,
+    ticks of `dt`)."""
+    import numpy as np
+
+    bad = dt * np.array(plant_report["missed_command_ticks"]
+                        + plant_report["late_command_ticks"], float)
+    return np.array([not np.any((bad >= t - before_s) & (bad <= t + after_s)) for t in rises],
+                    bool)

@@ -13,7 +13,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from support import fifo_args, need_multicast
+from support import commands_on_time, fifo_args, need_multicast
 
 from lvvactl.hil.trace import load_traces
 
@@ -84,12 +84,9 @@ def _rises(tr: dict) -> np.ndarray:
 
 
 def _on_time(report: dict, rises: np.ndarray) -> np.ndarray:
-    """Openings whose rise had every command on time (none missed, none late: a late one is
-    replaced by the last, and a stall of the shared machine moved one peak 14 % at CI, load
-    average 1.1): those are the lockstep run, tick for tick."""
-    bad = 1e-3 * np.array(report["missed_command_ticks"] + report["late_command_ticks"])
-    return np.array([not np.any((bad >= t - RISE_SPAN_S[0]) & (bad <= t + RISE_SPAN_S[1]))
-                     for t in rises], bool)
+    """Openings whose rise had every command on time (a stall of the shared machine moved one
+    peak 14 % at CI, load average 1.1): those are the lockstep run, tick for tick."""
+    return commands_on_time(report, rises, 1e-3, *RISE_SPAN_S)
 
 
 def test_realtime_the_example_keeps_up(tmp_path):

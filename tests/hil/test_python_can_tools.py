@@ -34,7 +34,7 @@ from pathlib import Path
 import can
 import numpy as np
 import pytest
-from support import RT_PRIORITY, StallMonitor, with_priority
+from support import RT_PRIORITY, StallMonitor, commands_on_time, with_priority
 
 from lvvactl.controller.gains import load_gains
 from lvvactl.hil.bus import multicast_on_loopback, open_bus
@@ -169,14 +169,10 @@ def _peaks(tr) -> list[float]:
 
 
 def _on_time(rep: dict, openings: np.ndarray) -> np.ndarray:
-    """Openings whose commands all came on time (none missed, none late) over the span whose
-    peak is compared: from the trigger (10 ms before the valve crosses half its lift, at
-    `openings`) to the end of the peak's window; the plant's report lists the ticks whose
-    command it missed and those a late one stood in for."""
-    plant = rep["plant"]  # a command missed, or late (the previous one stood in): not on time
-    missed = np.array(plant["missed_command_ticks"] + plant["late_command_ticks"], float) * 1e-3
-    return np.array([not np.any((missed >= t - 0.010) & (missed <= t + PEAK_WINDOW_S))
-                     for t in openings], bool)
+    """Openings whose commands all came on time over the span whose peak is compared: from
+    the trigger (10 ms before the valve crosses half its lift, at `openings`) to the end of
+    the peak's window."""
+    return commands_on_time(rep["plant"], openings, DT_S, 0.010, PEAK_WINDOW_S)
 
 
 def _enough_on_time(ok: np.ndarray) -> bool:
