@@ -37,7 +37,8 @@ itself:
   the same firmware.
 - **the way back**: while tripped the drive reports itself faulted and disabled by timeout
   (feedback status bits), so the controller latches DRIVE_FAULT; a command with fault reset
-  hands the valve back only once the safe close has landed on the seat.
+  hands the valve back only once the safe close has landed on the seat, and only to a
+  command that holds it there (seat-ward or none).
 
 The watchdog is in real time only: in lockstep the plant waits for every command.
 """
@@ -87,6 +88,7 @@ class DriveGuard:
     by_reason: dict[str, int] = field(default_factory=lambda: dict.fromkeys(REASONS, 0))
     handbacks: int = 0
     refused_resets: int = 0  # fault resets that came before the safe close had landed
+    refused_opening: int = 0  # fault resets that came with an opening current
     lift_at_trip_m: float = 0.0
     lift_max_since_trip_m: float = 0.0
     state: tuple[np.ndarray, np.ndarray] = field(default_factory=cascade.ctrl_state)
@@ -164,8 +166,13 @@ class DriveGuard:
         # (not after a command conflict: what accelerated the valve was then a stranger's
         # current, not the load; the load is taken as the command before it)
         load = command_A if reason == "conflict" else command_A - c.acc_ff * a
-        s[cascade.INTEG] = min(max(load, -c.i_peak), c.i_peak)
+        # the close, not the hold, for a valve still on its seat but driven open (the first
+        # ticks of an opening, its controller gone): from a fresh state (no current) the
+        # guard held it at once, the opening's +1 A still in the coil cracked it 26 µm and it
+        # fell back at 0.055 m/s (outside attack, 3 kHz, a controller stopped again and again)
+        s[cascade.I_CMD] = command_A
         cascade.latch_fault(s, si, loop, 0)  # FAULT, the close planned from x (no flag: ours)
+        s[cascade.INTEG] = min(max(load, -c.i_peak), c.i_peak)
         self.tripped = True
         self.trip_count += 1
         self.by_reason[reason] += 1
@@ -186,12 +193,18 @@ class DriveGuard:
         return (si[cascade.TICK] * c.dt >= s[cascade.TJ_T0] + s[cascade.TJ_T]
                 and s[cascade.X_EST] <= c.seat_band)
 
-    def reset(self) -> bool:
-        """A command with fault reset: the valve is handed back once seated (True)."""
+    def reset(self, command_A: float) -> bool:
+        """A command with fault reset: the valve is handed back once seated (True), and only
+        to a command that holds it there (seat-ward or none): a loop that asks for an opening
+        current with its reset has not seen that the drive closed the valve (its state is
+        from before), and taking it would lift the seated valve and drop it."""
         if not self.tripped:
             return True
         if not self.landed():
             self.refused_resets += 1
+            return False
+        if command_A > 0.0:
+            self.refused_opening += 1
             return False
         self.tripped = False
         self.handbacks += 1
@@ -201,4 +214,5 @@ class DriveGuard:
         return {"trips": self.trip_count, "by_reason": dict(self.by_reason),
                 "first_trips": [{"tick": t, "reason": r} for t, r in self.trips],
                 "handbacks": self.handbacks, "resets_before_landing": self.refused_resets,
+                "resets_with_opening_current": self.refused_opening,
                 "tripped": self.tripped, "watchdog_ticks": self.watchdog_ticks}

@@ -357,7 +357,8 @@ class PlantNode:
         d.command_data = bytes(msg.data)
         d.last_fresh_tick = self.tick  # the controller is alive
         if fault_reset:
-            d.guard.reset()  # hands the valve back only once the safe close has landed
+            # hands the valve back only once the safe close has landed, to a seat-ward command
+            d.guard.reset(d.command)
 
     def waiting_for(self) -> list[int]:
         """Drives whose command for the current tick has not arrived."""

@@ -156,7 +156,11 @@ def test_a_silent_drive_is_the_named_fault_heartbeat_lost_with_its_emcy(rig):
     assert v.flags == 0
     now = time.perf_counter()
     node.watch.on_heartbeat(2, nmt.NmtState.OPERATIONAL, now - 1.5)  # heard, then 1.5 s quiet
-    time.sleep(0.1)
+    # the serving thread's watchdog sees it on its next round: waited for, not slept for (a
+    # fixed 0.1 s missed it once on a loaded machine)
+    deadline = time.monotonic() + 5.0
+    while not v.flags & faults.HEARTBEAT_LOST and time.monotonic() < deadline:
+        time.sleep(0.01)
     assert v.flags & faults.HEARTBEAT_LOST
     assert "heartbeat_lost" in faults.describe(v.flags)
     v.tick = 1

@@ -164,3 +164,34 @@ def test_what_the_master_downloads_from_a_gains_file_lies_inside_the_eds(scenari
         for index, sub, raw, name in gain_writes(setup):
             o = table[(index, sub)]
             assert o.low <= raw <= o.high, (scenario, setup.valve.name, name, raw)
+
+
+def test_limits_and_gains_written_while_the_valve_is_off_its_seat_wait_for_the_seat(rig):
+    """Outside attacks (issue 18): a peak current of 0.1 A (0x2110, in its range) written
+    while the valve was open dropped it on its seat at 0.07-0.10 m/s; a gain sequence each of
+    whose sets was stable landed one at 0.84 m/s. The loop the valve moves with is kept until
+    it is seated again; the write is answered and reads back as written."""
+    from lvvactl.controller import cascade
+
+    node, m = rig
+    v = node.valves[2]
+    dev = node.co.devices[2]
+    i_peak, vel_gain = v.consts.i_peak, v.consts.vel_gain
+    s, si = v.state
+    si[cascade.MODE] = cascade.OPEN  # the valve 3 mm up
+    v.last_counts = round(3e-3 / v.consts.enc_res)
+    m.sdo[0x2110].raw = 10  # 0.1 A
+    m.sdo[0x2381][1].raw = 5_000_000
+    assert m.sdo[0x2110].raw == 10 and m.sdo[0x2381][1].raw == 5_000_000  # as written
+    assert v.consts.i_peak == i_peak and v.consts.vel_gain == vel_gain  # the loop's own
+    assert dev.staged_writes == 2
+    dev.after_step()  # still open: still its own
+    assert v.consts.i_peak == i_peak
+    si[cascade.MODE] = cascade.SEATED  # closed and on its seat
+    v.last_counts = 0
+    dev.after_step()
+    assert v.consts.i_peak == pytest.approx(0.1) and v.consts.vel_gain == pytest.approx(5.0)
+    assert dev.staged is None
+    # seated, a write takes effect at once
+    m.sdo[0x2110].raw = 500
+    assert v.consts.i_peak == pytest.approx(5.0)

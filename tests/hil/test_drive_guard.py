@@ -15,6 +15,7 @@ test (deterministic); tests/hil/test_processes.py does it with real processes an
 
 from __future__ import annotations
 
+import itertools
 import uuid
 from dataclasses import dataclass
 
@@ -323,8 +324,16 @@ def test_a_reset_hands_the_valve_back_only_once_the_safe_close_has_landed(rig):
         x.append(d.state[0][model.X])
     assert x[-1] <= d.setup.ctrl_consts.seat_band
     assert max(x) <= 3e-3 + 1e-5  # the reference never rises
+    # landed, but the reset comes with an opening current (a loop whose state is from before
+    # the trip): the valve stays with the drive, held on its seat
+    plant.publish()
+    _command(tx, plant.tick, 1.5, reset=1)
+    plant.poll()
+    assert d.disabled and d.guard.refused_opening == 1 and d.guard.handbacks == 0
+    plant.advance()
+    assert d.state[0][model.X] <= d.setup.ctrl_consts.seat_band
     plant.publish()  # a command answers a feedback that went out
-    _command(tx, plant.tick, 0.0, reset=1)
+    _command(tx, plant.tick, -0.2, reset=1)  # seat-ward: taken
     plant.poll()
     assert not d.disabled and d.guard.handbacks == 1
 
@@ -401,7 +410,42 @@ def test_a_valve_arriving_fast_at_its_seat_is_braked_not_held_and_not_handed_bac
     s, _ = arriving.state
     assert s[cascade.TJ_T] == pytest.approx(c.fault_close_time)  # a close, not a hold
     assert s[cascade.TJ_X1] <= s[cascade.TJ_X0]                  # that never rises
-    assert not arriving.landed() and not arriving.reset()
+    assert not arriving.landed() and not arriving.reset(0.0)
     resting = DriveGuard.for_setup(setup)
     resting.trip(0, "watchdog", (x, x, x), -0.2)
-    assert resting.state[0][cascade.TJ_T] == 0.0 and resting.landed() and resting.reset()
+    assert resting.state[0][cascade.TJ_T] == 0.0 and resting.landed() and resting.reset(0.0)
+    # still on its seat and still slow, but driven open (the first ticks of an opening whose
+    # controller has gone): a close from there, not the hold (held at once, the opening's
+    # +1 A still in the coil cracked the valve and it fell back at 0.055 m/s, outside attack)
+    leaving = DriveGuard.for_setup(setup)
+    leaving.trip(0, "watchdog", (x, x, x), 1.0)
+    assert leaving.state[0][cascade.TJ_T] == pytest.approx(c.fault_close_time)
+    assert not leaving.landed()
+
+
+@pytest.mark.slow
+def test_a_controller_that_stalls_as_an_opening_starts_hands_the_valve_back_to_a_hold():
+    """Outside attack (3 kHz, a controller stopped again and again): frozen while its valve is
+    seated, it woke on the backlog as its opening began, sent a tick or two of the opening's
+    first current (+1 A) and stalled again; the drive tripped and closed, and handed the valve
+    back to the loop's own stale close, which lifted it and dropped it at 0.066-0.068 m/s.
+    Every such pattern (woken 1 tick before to 3 after the opening, 1-3 ticks of answers,
+    stalled 2-40 ticks) now lands within the bound: the loop follows the drive's close while
+    the drive has the valve, and the drive hands it back to a seat-ward command only."""
+    lift = _lifts("exhaust-3khz")["exhaust"]
+    tb = assemble.setups_for(load_scenario("exhaust-3khz"))[0].timebase
+    k = tb.tick_of(0.01)  # the opening's trigger
+
+    class Ticks(set):
+        start = k - 10
+
+    worst = 0.0
+    for woke, answered, stalled in itertools.product(range(-1, 4), (1, 2, 3), (2, 6, 12, 40)):
+        absent = Ticks(set(range(k - 10, k + woke))
+                       | set(range(k + woke + answered, k + woke + answered + stalled)))
+        out = run_rig("exhaust-3khz", 0.12, absent=absent)
+        assert out.lift_max_m["exhaust"] <= lift + LIFT_MARGIN_M
+        assert out.seat_v_max["exhaust"] <= SEAT_V_MAX, (woke, answered, stalled, out.seat_v_max)
+        assert out.guards["exhaust"]["resets_with_opening_current"] == 0
+        worst = max(worst, out.seat_v_max["exhaust"])
+    print(f"worst landing {worst:.3f} m/s")

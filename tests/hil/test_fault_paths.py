@@ -558,12 +558,26 @@ def test_missing_commands_reuse_the_last_then_the_drive_takes_over_until_reset(e
     plant.poll()
     assert d.disabled
     _advance(plant)
-    # the valve stayed on its seat (0.5 A is below the cracking force): nothing to close, a
-    # reset hands it back at once (one still closing refuses it: test_drive_guard.py)
-    assert d.state[0][0] <= d.setup.ctrl_consts.seat_band
+    # the valve stayed on its seat (0.5 A is below the cracking force) but was driven open:
+    # the drive closes it from there (held at once, a valve leaving its seat with the
+    # opening's current in the coil cracked open and fell back at 0.055 m/s, outside attack),
+    # and a reset before that close has landed is refused
+    c = d.setup.ctrl_consts
+    assert d.state[0][0] <= c.seat_band
+    b.send(_cmd(plant.tick, -0.1, reset=1))
+    plant.poll()
+    assert d.disabled and d.guard.refused_resets == 1
+    for _ in range(round(c.fault_close_time / c.dt) + 5):
+        _advance(plant)
+    assert d.state[0][0] <= c.seat_band  # the reference never rose
+    # landed: a reset with an opening current is not handed the valve, a seat-ward one is
     b.send(_cmd(plant.tick, 0.2, reset=1))
     plant.poll()
-    assert not d.disabled and d.command == 0.2 and d.guard.refused_resets == 0
+    assert d.disabled and d.guard.refused_opening == 1
+    _advance(plant)
+    b.send(_cmd(plant.tick, -0.1, reset=1))
+    plant.poll()
+    assert not d.disabled and d.command == -0.1 and d.guard.handbacks == 1
 
 
 def test_the_drives_watchdog_arms_with_the_first_command(exhaust, buses):

@@ -200,6 +200,22 @@ def latch_fault(s: np.ndarray, si: np.ndarray, c: CtrlConsts, flag: int) -> None
 
 
 @njit(cache=True)
+def follow_drive(s: np.ndarray, si: np.ndarray, c: CtrlConsts, counts: int) -> None:
+    """The drive has the valve (off, or running its own safe close: hil/drive_guard.py), so
+    the loop's commands are not applied: nothing of them is kept (integrator and command
+    zero) and the fault's close is planned again from where the valve is now, each feedback,
+    so that when the drive hands the valve back the loop's reference is where the valve is
+    (on its seat: the hold). A close planned once, when the loop saw the trip, ran from the
+    position it had last known (a frozen controller's: mid-rise) with the opening's current in
+    its integrator; handed back before it had run out, it lifted the seated valve towards that
+    reference and dropped it at 0.05-0.08 m/s (outside attack, 3 kHz, repeated stops)."""
+    s[X_EST] = counts * c.enc_res
+    s[INTEG] = 0.0
+    s[I_CMD] = 0.0
+    _close_from_here(s, c, si[TICK] * c.dt)
+
+
+@njit(cache=True)
 def _seated(s: np.ndarray, si: np.ndarray, c: CtrlConsts) -> bool:
     """The close has run its course and the valve is on its seat."""
     return si[TICK] * c.dt >= s[TJ_T0] + s[TJ_T] and s[X_EST] <= c.seat_band

@@ -102,6 +102,10 @@ class Device:
         self.consumer_lost: set[int] = set()
         self.emcys = 0
         self.cache: dict[tuple[int, int], int] = {}
+        # the loop's limits and gains a master wrote while the valve was off its seat: they
+        # take effect once it is at rest there (see `_consts`)
+        self.staged: cascade.CtrlConsts | None = None
+        self.staged_writes = 0  # writes that waited for the seat
 
     # --- object dictionary ---
     def initial_values(self) -> None:
@@ -164,7 +168,7 @@ class Device:
             raise SdoAbortedError(TOO_LOW)
         if od.max is not None and value > od.max:
             raise SdoAbortedError(TOO_HIGH)
-        c = self.v.consts
+        c = self.consts
         self.cache.pop((index, subindex), None)  # stored after the callbacks: read it again
         if 0x2000 <= index < 0x6000 and \
                 self.local.data_store.get(index, {}).get(subindex) == bytes(data):
@@ -194,20 +198,43 @@ class Device:
             self._i2t(value / 1000)
         elif (index, subindex) in objects.GAIN_OBJECTS:
             const, _ = objects.GAIN_OBJECTS[(index, subindex)]
-            new = c._replace(**{const: value * objects.SCALE[(index, subindex)]})
+            new = self.consts._replace(**{const: value * objects.SCALE[(index, subindex)]})
             if self.v.motor_gain > 0.0 and stability.unstable_reason(new, self.v.motor_gain):
                 # each value in its range, the loop they make with the others not stable
                 # (issue 18: Pp 1e9 or Vi 3e9 by SDO slammed the valve on its stop and seat)
                 raise SdoAbortedError(PARAM_INVALID)
-            self.v.consts = new
+            self._consts(**{const: getattr(new, const)})
 
-    def _consts(self, **changes: float) -> None:
-        self.v.consts = self.v.consts._replace(**changes)
+    @property
+    def consts(self) -> cascade.CtrlConsts:
+        """The loop's constants as the master has written them (staged or in force)."""
+        return self.staged if self.staged is not None else self.v.consts
+
+    def _consts(self, count: bool = True, **changes: float) -> None:
+        """A write to the loop's limits or gains. A valve off its seat (moving, or being
+        closed after a fault) keeps the set it moves with until it is seated again: a peak
+        current of 0.1 A written to an open valve dropped it on its seat at 0.07-0.10 m/s,
+        and a gain sequence each of whose sets was stable landed one at 0.84 m/s, both
+        outside attacks (issue 18). Read back, the object gives the value written."""
+        new = self.consts._replace(**changes)
+        if self._seated():
+            self.v.consts, self.staged = new, None
+        else:
+            self.staged = new
+            self.staged_writes += count
+
+    def _seated(self) -> bool:
+        v = self.v
+        return v.mode == cascade.SEATED and v.last_counts * v.consts.enc_res <= v.consts.seat_band
+
+    def _take_staged(self) -> None:
+        if self.staged is not None and self._seated():
+            self.v.consts, self.staged = self.staged, None
 
     def _i2t(self, t_peak: float | None = None) -> None:
-        c = self.v.consts
+        c = self.consts
         t = self.get(0x2112) / 1000 if t_peak is None else t_peak
-        self._consts(i2t_budget=max(c.i_peak**2 - c.i_cont**2, 0.0) * t)
+        self._consts(False, i2t_budget=max(c.i_peak**2 - c.i_cont**2, 0.0) * t)
 
     # --- CiA 402 ---
     @property
@@ -269,6 +296,7 @@ class Device:
     def after_step(self) -> None:
         """Each control tick: the fault reaction, a reset that failed, the statusword."""
         v, m = self.v, self.machine
+        self._take_staged()
         if v.in_fault and not v.reset_ticks and \
                 m.state not in (State.FAULT_REACTION_ACTIVE, State.FAULT):
             self.fault(v.flags)
@@ -328,7 +356,8 @@ class Device:
         and held; or, started enabled for lvvactl's sequencer, operation enabled)."""
         self.local.data_store = {i: dict(s) for i, s in self.saved.items()}
         self.cache.clear()
-        self._consts(**self.side.start_consts[self.v.node])
+        self.staged = None
+        self.v.consts = self.v.consts._replace(**self.side.start_consts[self.v.node])
         if self.machine.state not in (State.FAULT, State.FAULT_REACTION_ACTIVE):
             if self.machine.enabled and not self.side.start_enabled:
                 self.side.close(self.v)

@@ -403,6 +403,8 @@ class ControllerNode:
         if status & DRIVE_OFF and (v.mode != cascade.FAULT
                                    or not v.drive_status & DRIVE_OFF and not v.reset_ticks):
             cascade.latch_fault(*v.state, v.consts, faults.DRIVE_FAULT)
+        if status & DRIVE_OFF:
+            cascade.follow_drive(*v.state, v.consts, counts)
         v.drive_status = status
         return self._step(v, counts, True, seq)
 
