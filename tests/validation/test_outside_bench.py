@@ -64,3 +64,20 @@ def test_a_lugre_friction_is_unexplained_not_coulomb(tmp_path, capsys):
 def test_outside_effects_still_written_as_stand_ins(tmp_path, capsys, seed, effect):
     doc = _validate(tmp_path, capsys, seed, effect)
     assert doc["unexplained"] and _written(doc) == [], _written(doc)
+
+
+@pytest.mark.parametrize("seed", [3, 5])
+def test_a_larger_gas_area_is_not_written_as_a_seal(tmp_path, capsys, seed):
+    """The bench's gas area 30 % larger than declared: the forward search took the gas area,
+    with the pressure-loaded seal nearly collinear beside it (R² 0.997); the subsets'
+    criterion then preferred the seal by 17-18 BIC (every held-out segment for it: the
+    bench's gas and friction physics are not the model's, and what the record holds apart of
+    the two columns carries that misfit too), and the seal was written at 65 times its
+    declared coefficient with no UNEXPLAINED line. Now the two are not distinguishable by
+    this record, neither is written, and the residual is unexplained."""
+    doc = _validate(tmp_path, capsys, seed, "gas_scale")
+    assert _written(doc) == []
+    undecided = doc["competition"]["undecided"]
+    assert {"gas_scale", "seal"} <= set(undecided)
+    assert "nearly collinear" in undecided["seal"]
+    assert doc["unexplained"]

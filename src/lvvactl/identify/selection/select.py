@@ -128,6 +128,7 @@ class Selector(TrialSearch):
         ranking: list[dict] = []
         dropped: set[str] = set()
         pool: dict[str, Trial] = {}
+        lookalikes: dict[str, tuple[str, float]] = {}  # alt -> (the pick it looked like, R²)
         stop = "no candidate left"
         held_out = self.judge([], np.zeros(0)) if self.judge else None
         while len(chosen) < self.crit.max_effects:
@@ -167,7 +168,8 @@ class Selector(TrialSearch):
             if pick is None:
                 stop = verdict
                 break
-            alts = [t.cand.key for t in self._lookalikes(pick, trials, chosen)]
+            alike = self._lookalikes(pick, trials, chosen)
+            alts = [t.cand.key for t, _ in alike]
             before = list(chosen)
             chosen.append(pick)
             gone = self._prune(chosen)
@@ -184,9 +186,10 @@ class Selector(TrialSearch):
             held_out = self.judge(chosen, fit.theta) if self.judge else None
             self.say(f"chose {pick.cand.key} (removes {100 * pick.gain:.1f} % of the held-out "
                      "residual)")
-            for k in alts:
-                flags[k] = (f"indistinguishable from {pick.cand.key} on this record (nearly "
-                            "collinear); reported as that")
+            for t, r2 in alike:
+                flags[t.cand.key] = (f"indistinguishable from {pick.cand.key} on this record "
+                                     "(nearly collinear); reported as that")
+                lookalikes.setdefault(t.cand.key, (pick.cand.key, r2))
             gone_keys = []
             for t, why in gone:
                 dropped.add(t.cand.key)
@@ -205,7 +208,7 @@ class Selector(TrialSearch):
         lookalike = {k for k, v in flags.items() if v.startswith("indistinguishable from")}
         comp = Subsets(self).run(chosen, [t for k, t in pool.items() if k not in lookalike
                                           and k not in {c.cand.key for c in chosen}
-                                          and k not in dropped], final)
+                                          and k not in dropped], final, lookalikes)
         if comp.taken is not None and comp.taken.keys != comp.forward:
             gone = sorted(comp.forward - comp.taken.keys)
             chosen, final = list(comp.taken.members), comp.taken.fit
@@ -266,7 +269,9 @@ class Selector(TrialSearch):
         return [(worst[1], f"made redundant by {new.cand.key}: keeping it removes only "
                            f"{100 * max(worst[0], 0):.1f} % of the held-out residual")]
 
-    def _lookalikes(self, best: Trial, rest: list[Trial], chosen: list[Trial]) -> list[Trial]:
+    def _lookalikes(self, best: Trial, rest: list[Trial], chosen: list[Trial]
+                    ) -> list[tuple[Trial, float]]:
+        """The trials nearly collinear with `best` given what is chosen, with their R²."""
         S = self.e.stacked(self._join(chosen))
         B = residualise(self.e.stacked(best.X), S)
         out = []
@@ -274,8 +279,9 @@ class Selector(TrialSearch):
             if t is best:
                 continue
             C = residualise(self.e.stacked(t.X), S)
-            if t.score > 0 and np.max(r_squared(C, B)) > self.crit.collinear_r2:
-                out.append(t)
+            r2 = float(np.max(r_squared(C, B)))
+            if t.score > 0 and r2 > self.crit.collinear_r2:
+                out.append((t, r2))
         return out
 
     def _verdict(self, t: Trial, chosen: list[Trial]) -> str:

@@ -159,9 +159,12 @@ class Subsets:
             out += [[*around, o] for o in others]
         return out
 
-    def run(self, chosen: list[Trial], pool: list[Trial], final: Fit) -> Competition:
+    def run(self, chosen: list[Trial], pool: list[Trial], final: Fit,
+            lookalikes: dict[str, tuple[str, float]] | None = None) -> Competition:
         """A stepwise exchange search from the forward answer: its neighbourhood explained and
-        scored, the best taken as the new centre, until none is better (or MAX_SUBSETS)."""
+        scored, the best taken as the new centre, until none is better (or MAX_SUBSETS).
+        `lookalikes`: effects the forward search found nearly collinear with the one it took
+        (alt -> (taken, R²))."""
         s = self.s
         residual = {b: s.e.y[b] - final.pred[b] for b in s.e.blocks}
         n_eff = effective_samples(residual)
@@ -223,6 +226,20 @@ class Subsets:
                    and e.bic - taken.bic <= DELTA_BIC and not (e.keys <= taken.keys
                                                                or taken.keys <= e.keys)
                    and not self.same_prediction(e, taken)]
+        why = f"explain it alike (BIC within {DELTA_BIC:.1f})"
+        swapped = self._overturned(taken, seen, comp.forward, lookalikes or {})
+        if swapped is not None and swapped[0] not in rivals:
+            e, alt, pick, r2 = swapped
+            rivals.append(e)
+            gain = max(1.0 - taken.fit.sse_cv[b] / max(e.fit.sse_cv[b], 1e-300)
+                       for b in self.s.e.blocks)
+            why = (f"explain it alike: {alt} and {pick} are nearly collinear on this record "
+                   f"(R² = {r2:.4f}); {alt} removes only {100 * gain:.1f} % more of the "
+                   f"held-out residual than {pick} (an effect must remove "
+                   f"{100 * self.s.crit.min_gain:.0f} %), though BIC puts them "
+                   f"{e.bic - taken.bic:.1f} apart: what tells them apart is the small part of "
+                   "their columns the record holds apart, which also carries what the model "
+                   "misses")
         if rivals:
             shared = set(taken.keys).intersection(*(e.keys for e in rivals))
             for e in (taken, *rivals):
@@ -230,11 +247,37 @@ class Subsets:
                     if t.cand.key not in shared and t.cand.key not in comp.undecided:
                         others = " or ".join(r.label() for r in (taken, *rivals))
                         comp.undecided[t.cand.key] = (
-                            f"not distinguishable by this record: {others} explain it alike "
-                            f"(BIC within {DELTA_BIC:.1f}); " + self.tell_apart(taken, rivals[0]))
+                            f"not distinguishable by this record: {others} {why}; "
+                            + self.tell_apart(taken, rivals[0]))
             taken = self.explain([t for t in taken.members if t.cand.key in shared], n_eff)
         comp.taken = taken
         return comp
+
+    def _overturned(self, taken: Explanation, seen: dict[frozenset, Explanation],
+                    forward: frozenset[str], lookalikes: dict[str, tuple[str, float]]
+                    ) -> tuple[Explanation, str, str, float] | None:
+        """The forward search's own answer where the subsets' criterion overturned its choice
+        between two lookalikes (taken holds `alt`, the forward search had its `pick`) by less
+        than an effect must remove to be taken at all (`min_gain` of a balance's held-out
+        residual): the explanation with the pick in the alt's place, if it is one. Between
+        nearly collinear columns the choice rests on the small part of them the record holds
+        apart, and BIC weighs it as if the model were right: a pressure-loaded seal and a
+        larger gas area (R² 0.997 over an outside bench's record, whose gas and friction
+        physics are not the model's) were 18 BIC apart with every held-out segment for the
+        seal, the seal removing 1 % more of the held-out residual, and the truth was the gas
+        area: the seal was written at 65 times its declared coefficient, with no UNEXPLAINED
+        line (issue 19). A mass that the forward search had taken for an encoder scale
+        (R² 0.9995, the project's own record) is overturned by much more, and stands."""
+        for alt, (pick, r2) in lookalikes.items():
+            if alt in taken.keys and pick not in taken.keys and pick in forward:
+                e = seen.get((taken.keys - {alt}) | {pick})
+                if e is None or (e.why_not and not e.small):
+                    continue
+                gain = max(1.0 - taken.fit.sse_cv[b] / max(e.fit.sse_cv[b], 1e-300)
+                           for b in self.s.e.blocks)
+                if gain < self.s.crit.min_gain:
+                    return e, alt, pick, r2
+        return None
 
     def same_prediction(self, a: Explanation, b: Explanation) -> bool:
         """Whether two explanations predict every balance alike, to rounding (a structural
