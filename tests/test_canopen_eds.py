@@ -34,7 +34,7 @@ def test_shipped_eds_is_the_packaged_one() -> None:
 
 def test_canopen_imports_it_with_the_identity_and_pdo_plan() -> None:
     od = canopen.import_od(str(EDS), 0x12)
-    assert od[0x1000].default == 0x00070192  # Copley's EDS
+    assert od[0x1000].default == 0x00060192  # Copley's EDS
     assert od[0x1018][1].default == 0xAB  # Copley's vendor id
     assert od[0x1017].default == 100
     # the controller at 0x12 (valve 2) on its own slots, the inner link on drive 2's

@@ -78,7 +78,7 @@ def check(summary: dict, ctrl: dict) -> None:
     assert 0x12 in summary["scanned"]
     assert summary["heartbeat"] == "OPERATIONAL"
     ident = summary["identity"]
-    assert (ident["device_type"], ident["vendor_id"], ident["serial"]) == (0x00070192, 0xAB,
+    assert (ident["device_type"], ident["vendor_id"], ident["serial"]) == (0x00060192, 0xAB,
                                                                            0x12)
     assert ident["name"] == "ACJ-055-18 (lvvactl)"  # a segmented upload
     assert summary["aborts"] == {"target_too_high": 0x06090031,

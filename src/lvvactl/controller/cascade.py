@@ -222,6 +222,12 @@ def _seated(s: np.ndarray, si: np.ndarray, c: CtrlConsts) -> bool:
 
 
 @njit(cache=True)
+def fault_closed(s: np.ndarray, si: np.ndarray, c: CtrlConsts) -> bool:
+    """In FAULT, its close landed on the seat with fresh feedback: a reset is taken."""
+    return si[MODE] == FAULT and si[FB_AGE] < c.fb_timeout_ticks and _seated(s, si, c)
+
+
+@njit(cache=True)
 def reset(s: np.ndarray, si: np.ndarray, c: CtrlConsts) -> bool:
     """Fault reset (CiA 402 controlword bit 7): clears the flags and returns to SEATED once the
     fault's close has landed, with fresh feedback; True if the controller is out of FAULT.

@@ -60,8 +60,17 @@ TOO_HIGH, TOO_LOW, READ_ONLY, DEVICE_STATE = 0x06090031, 0x06090032, 0x06010002,
 PARAM_INVALID = 0x06090030  # CiA 301: value range of parameter exceeded (the loop, jointly)
 BAD_LENGTH = 0x06070010  # data type does not match, length of service parameter does not
 BAD_COMMAND = 0x05040001  # client/server command specifier not valid or unknown
+NO_SUB = 0x06090011  # sub-index does not exist
+INCOMPATIBLE = 0x06040043  # general parameter incompatibility reason
+SDO_TIMED_OUT = 0x05040000  # SDO protocol timed out
+# a segmented transfer left open this long is aborted (CiA 301 leaves the time to the device;
+# canopen's client waits 0.3 s for each answer, so 1 s is three of its retries), assumed
+SDO_TIMEOUT_S = 1.0
+EMCY_STATES = (NmtState.PRE_OPERATIONAL, NmtState.OPERATIONAL)  # CiA 301: EMCY in both
 SDO_LENGTH = 8  # CiA 301: every SDO frame carries 8 bytes
 SEGMENT_CCS = (0, 3)  # download segment, upload segment: only inside a transfer
+DOWNLOAD_CCS, UPLOAD_CCS, ABORT_CCS, BLOCK_UPLOAD_CCS, BLOCK_DOWNLOAD_CCS = 1, 2, 4, 5, 6
+INITIATE_CCS = (DOWNLOAD_CCS, UPLOAD_CCS, BLOCK_UPLOAD_CCS, BLOCK_DOWNLOAD_CCS)
 BAD_CCS = 7  # CiA 301 defines client command specifiers 0..6
 LOGGED_ERRORS = 10  # the first library errors are logged, all counted
 NMT_COMMANDS = {0x01: "start", 0x02: "stop", 0x80: "pre-operational", 0x81: "reset node",
@@ -106,6 +115,17 @@ class Device:
         # take effect once it is at rest there (see `_consts`)
         self.staged: cascade.CtrlConsts | None = None
         self.staged_writes = 0  # writes that waited for the seat
+        self.sdo_open_at: float | None = None  # a segmented transfer open since (perf_counter)
+        server = self.local.sdo
+        library_abort = server.abort
+
+        def abort(code: int = 0x08000000) -> None:
+            # an aborted transfer is over: canopen kept its buffer, and a segment request
+            # after it continued the aborted transfer
+            server._buffer = None
+            library_abort(code)
+
+        server.abort = abort
 
     # --- object dictionary ---
     def initial_values(self) -> None:
@@ -173,6 +193,8 @@ class Device:
         if 0x2000 <= index < 0x6000 and \
                 self.local.data_store.get(index, {}).get(subindex) == bytes(data):
             return  # a configuration write of the value held: nothing changes (CME2-style)
+        if index == 0x1016 and subindex >= 1:
+            self._consumer_entry(subindex, int(value))
         if index == 0x6040:
             self.controlword(int(value))
         elif index == 0x6060:
@@ -204,6 +226,23 @@ class Device:
                 # (issue 18: Pp 1e9 or Vi 3e9 by SDO slammed the valve on its stop and seat)
                 raise SdoAbortedError(PARAM_INVALID)
             self._consts(**{const: getattr(new, const)})
+
+    def _consumer_entry(self, sub: int, value: int) -> None:
+        """0x1016 sub `sub` = `value` (node-id in bits 16-23, time in ms below): a peer
+        monitored twice, or one whose heartbeat this firmware does not consume, is refused
+        (CiA 301: 0x06040043), rather than taken and never monitored."""
+        peer, ms = value >> 16 & 0xFF, value & 0xFFFF
+        if not peer or not ms:
+            return  # an entry switched off
+        watch = self.side.node.watch
+        if watch is not None and peer not in watch.peers:
+            raise SdoAbortedError(INCOMPATIBLE)
+        count = self.get(0x1016, 0)
+        for other in range(1, count + 1):
+            if other != sub:
+                entry = self.get(0x1016, other)
+                if entry >> 16 & 0xFF == peer and entry & 0xFFFF:
+                    raise SdoAbortedError(INCOMPATIBLE)
 
     @property
     def consts(self) -> cascade.CtrlConsts:
@@ -300,9 +339,12 @@ class Device:
         if v.in_fault and not v.reset_ticks and \
                 m.state not in (State.FAULT_REACTION_ACTIVE, State.FAULT):
             self.fault(v.flags)
-        if m.state is State.FAULT_REACTION_ACTIVE and \
-                v.last_counts * v.consts.enc_res <= v.consts.seat_band:
-            m.reaction_done()  # the safe close is over: the valve is on its seat
+        if m.state is State.FAULT_REACTION_ACTIVE and v.fault_closed:
+            # the safe close is over: the valve is on its seat and a reset can be taken (in
+            # the seat band alone, a master's reset 0-4 ms after the fault was taken by the
+            # state machine, refused by the loop still closing, and the fault came back with
+            # a second EMCY 20 ms later, 3 of 3: conformance tester)
+            m.reaction_done()
             self.side.dirty = True
 
     def fault(self, flags: int) -> None:
@@ -312,7 +354,7 @@ class Device:
         code = next((c for f, c in EMCY_CODE.items() if flags & f), 0x1000)
         reg = 0x01 | ERROR_REGISTER.get(code >> 8, 0)
         self.put(0x1001, 0, reg)
-        if self.side.nmt_state(self) is NmtState.OPERATIONAL:
+        if self.side.nmt_state(self) in EMCY_STATES:
             self.local.emcy.send(code, reg, struct.pack("<I", flags)[:4])
             self.emcys += 1
         self.side.dirty = True
@@ -335,8 +377,9 @@ class Device:
     def reset_done(self) -> None:
         """Clear the error register, EMCY 'no error'."""
         self.put(0x1001, 0, 0)
-        self.consumer_lost.clear()
-        if self.side.nmt_state(self) is NmtState.OPERATIONAL:
+        # a peer still lost stays lost (its event is told once, until it is heard again;
+        # cleared here, every reset latched the fault again at once)
+        if self.side.nmt_state(self) in EMCY_STATES:
             self.local.emcy.reset()
         self.side.dirty = True
 
@@ -349,6 +392,19 @@ class Device:
         """Boot-up (NMT state 0 and its frame), PRE-OPERATIONAL after BOOT_GAP_S."""
         self.local.nmt.state = "INITIALISING"
         self.boot_at = now + BOOT_GAP_S
+
+    def reset_communication(self) -> None:
+        """NMT Reset Communication: the communication objects (0x1000-0x1FFF) back to their
+        start values (a changed heartbeat time included), the heartbeat consumers re-armed;
+        the application's values are kept."""
+        for index in [i for i in self.local.data_store if i < 0x2000]:
+            if index in self.saved:
+                self.local.data_store[index] = dict(self.saved[index])
+            else:
+                del self.local.data_store[index]
+        for key in [k for k in self.cache if k[0] < 0x2000]:
+            del self.cache[key]
+        self.consumer_lost.clear()
 
     def reset_node(self) -> None:
         """NMT Reset Node: the application's values (and the gains they set) back to their
@@ -445,9 +501,53 @@ class CanopenSide:
             self._sdo_abort(dev, index, sub, BAD_COMMAND)
             c.reject("out_of_range")
             return 0
+        if ccs in INITIATE_CCS:
+            index, sub = struct.unpack_from("<HB", data, 1)
+            server._buffer = None  # a new transfer ends any the client left open
+            dev.sdo_open_at = None
+            code, data = self._sdo_initiate(dev, ccs, data, index, sub)
+            if code:
+                self._sdo_abort(dev, index, sub, code)
+                c.reject("out_of_range")
+                return 0
+            msg = can.Message(arbitration_id=msg.arbitration_id, data=data,
+                              timestamp=msg.timestamp, is_extended_id=False)
         self._notify(msg, c)
+        if ccs == ABORT_CCS:
+            server._buffer = None  # the client ended it
+        if server._buffer is None:
+            dev.sdo_open_at = None
+        elif dev.sdo_open_at is None:
+            dev.sdo_open_at = time.perf_counter()
         self.serve_dirty()
         return 0
+
+    @staticmethod
+    def _sdo_initiate(dev: Device, ccs: int, data: bytes, index: int, sub: int
+                      ) -> tuple[int, bytes]:
+        """An initiate request checked where canopen does not (abort code, or 0 and the
+        request to pass on): a sub-index of a plain variable (canopen answered 0x1000 sub 5
+        and took 0x1017 sub 3); an expedited download without its size (CiA 301: the
+        object's own; canopen took four bytes and the length check refused them); a block
+        upload, which canopen may answer as a plain upload only where the client allows the
+        switch (its threshold at least the object's size; CiA 301), a block download."""
+        od = dev.local.object_dictionary
+        obj = od.get(index) if hasattr(od, "get") else None
+        if isinstance(obj, canopen.objectdictionary.ODVariable) and sub != 0:
+            return NO_SUB, data
+        var = obj if isinstance(obj, canopen.objectdictionary.ODVariable) else (
+            obj.get(sub) if obj is not None and hasattr(obj, "get") else None)
+        # expedited, size not indicated
+        if ccs == DOWNLOAD_CCS and data[0] & 0x03 == 0x02 and var is not None \
+                and var.fixed_size and len(var) // 8 < 4:
+            n = len(var) // 8
+            data = bytes([0x23 | (4 - n) << 2]) + data[1:]
+        if ccs == BLOCK_UPLOAD_CCS:
+            pst = data[5]
+            size = len(var) // 8 if var is not None and var.fixed_size else None
+            if data[0] & 0x03 != 0 or not pst or size is None or size > pst:
+                return BAD_COMMAND, data
+        return 0, data
 
     def _sdo_abort(self, dev: Device, index: int, sub: int, code: int) -> None:
         self.sdo_aborted += 1
@@ -516,6 +616,7 @@ class CanopenSide:
                 # canopen leaves the state at 0 and sends nothing (pitfall a): boot again
                 if cmd == 0x81:
                     dev.reset_node()
+                dev.reset_communication()
                 dev.boot(now)
             if before[dev.node_id] is NmtState.OPERATIONAL and \
                     self.nmt_state(dev) is not NmtState.OPERATIONAL:
@@ -540,6 +641,11 @@ class CanopenSide:
             if dev.boot_at is not None and now >= dev.boot_at:
                 dev.boot_at = None
                 dev.local.nmt.state = "PRE-OPERATIONAL"  # starts the heartbeat (0x1017)
+            if dev.sdo_open_at is not None and now - dev.sdo_open_at > SDO_TIMEOUT_S:
+                server = dev.local.sdo
+                self._sdo_abort(dev, server._index or 0, server._subindex or 0, SDO_TIMED_OUT)
+                server._buffer = None
+                dev.sdo_open_at = None
         self.network.serve(now)
         operational = [d for d in self.devices.values()
                        if self.nmt_state(d) is NmtState.OPERATIONAL]

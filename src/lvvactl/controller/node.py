@@ -142,6 +142,13 @@ class ValveController:
     def flags(self) -> int:
         return int(self.state[1][cascade.FLAGS])
 
+    @property
+    def fault_closed(self) -> bool:
+        """The fault's close has run its course, the valve is on its seat and the drive is
+        on: a fault reset can be taken now (cascade.reset's own conditions)."""
+        return not self.drive_status & DRIVE_OFF and cascade.fault_closed(*self.state,
+                                                                          self.consts)
+
 
 class ControllerNode:
     """Controllers of one or more valves on one bus."""

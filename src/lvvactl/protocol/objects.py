@@ -27,7 +27,9 @@ TYPE_BITS = {BOOLEAN: 1, INTEGER8: 8, INTEGER16: 16, INTEGER32: 32, UNSIGNED8: 8
              UNSIGNED16: 16, UNSIGNED32: 32, INTEGER24: 24}
 
 VENDOR_ID = 0x000000AB  # Copley Controls (CopleyAmp.eds, CML)
-DEVICE_TYPE = 0x00070192  # CopleyAmp.eds: CiA 402 profile 0x192, Copley's type bits 0x0007
+# Copley's published CANopen.eds (COPLEYAMP.EDS, [1000] DefaultValue=393618): CiA 402 profile
+# 0x192, type bits 0x0006 (servo and stepper drive, the two its firmware runs)
+DEVICE_TYPE = 0x00060192
 PRODUCT_CODE = 0x00000ACE  # assumed: no public source gives the ACJ-055-18's product code
 REVISION = 0x00010000  # lvvactl's emulated firmware, revision 1.0
 HEARTBEAT_MS = 100  # 0x1017 default: hil's HEARTBEAT_PERIOD_S

@@ -1,0 +1,280 @@
+"""The controller's CANopen device as a conformance tester checks it, by CiA 301 service: raw
+frames from a second connection to a real virtual bus (no canopen client in between, so what
+is on the wire is what is judged), against the device the node serves from its own loop.
+Each case is one an outside conformance tester's master found failing (issue 21), with what
+it measured before in the test's docstring."""
+
+from __future__ import annotations
+
+import struct
+import threading
+import time
+
+import can
+import pytest
+
+from lvvactl.controller import device, faults
+from lvvactl.hil import assemble
+from lvvactl.hil.scenario import load_scenario
+from lvvactl.protocol import objects
+
+NID = 0x12  # the exhaust valve's controller (exhaust-1khz: valve 2)
+NO_SUB, BAD_COMMAND, INCOMPATIBLE, TIMED_OUT = 0x06090011, 0x05040001, 0x06040043, 0x05040000
+
+
+@pytest.fixture
+def rig(request):
+    channel = f"conf-{request.node.name}"
+    setups = assemble.setups_for(load_scenario("exhaust-1khz"))
+    node = assemble.controller_node(can.Bus(interface="virtual", channel=channel), setups,
+                                    lockstep=False, own_process=True)
+    node.watch = assemble.peer_watch(setups, 1.0)
+    co = device.attach(node, enabled=False)
+    producer = co.producer()
+    producer.boot()
+    producer.operational()
+    stop = threading.Event()
+
+    def serve() -> None:
+        while not stop.is_set():
+            msg = node.rx.recv(0.0005)
+            if msg is not None:
+                node.handle(msg)
+            producer.tick(time.perf_counter())
+
+    th = threading.Thread(target=serve, daemon=True)
+    th.start()
+    tester = can.Bus(interface="virtual", channel=channel)
+    yield node, co, tester
+    stop.set()
+    th.join(2)
+    tester.shutdown()
+
+
+def _drain(bus: can.BusABC) -> None:
+    while bus.recv(0) is not None:
+        pass
+
+
+def _await(bus: can.BusABC, can_id: int, seconds: float = 1.0) -> bytes | None:
+    end = time.monotonic() + seconds
+    while time.monotonic() < end:
+        m = bus.recv(0.02)
+        if m is not None and m.arbitration_id == can_id:
+            return bytes(m.data)
+    return None
+
+
+def _sdo(bus: can.BusABC, data: list[int]) -> bytes | None:
+    """One SDO request to the device, its answer (None if there is none within 1 s)."""
+    _drain(bus)
+    bus.send(can.Message(arbitration_id=0x600 + NID, data=bytes(data), is_extended_id=False))
+    return _await(bus, 0x580 + NID)
+
+
+def _upload(bus: can.BusABC, index: int, sub: int) -> bytes | None:
+    return _sdo(bus, [0x40, index & 0xFF, index >> 8, sub, 0, 0, 0, 0])
+
+
+def _value(answer: bytes | None) -> int:
+    assert answer is not None and answer[0] & 0xE0 == 0x40, answer
+    return struct.unpack_from("<L", answer, 4)[0]
+
+
+def _abort(answer: bytes | None) -> int | None:
+    if answer is None or answer[0] != 0x80:
+        return None
+    return struct.unpack_from("<L", answer, 4)[0]
+
+
+# --- SDO (CiA 301 7.2.4) ---
+
+def test_a_sub_index_of_a_plain_variable_does_not_exist(rig):
+    """Before: an upload of 0x1000 sub 5 answered with the device type, a download of 0x1017
+    sub 3 was accepted."""
+    _, _, bus = rig
+    assert _abort(_upload(bus, 0x1000, 5)) == NO_SUB
+    period = _value(_upload(bus, 0x1017, 0))
+    assert _abort(_sdo(bus, [0x2B, 0x17, 0x10, 3, 50, 0, 0, 0])) == NO_SUB
+    assert _value(_upload(bus, 0x1017, 0)) == period
+    assert _value(_upload(bus, 0x1000, 0)) == objects.DEVICE_TYPE == 0x00060192
+
+
+def test_an_expedited_download_without_its_size_takes_the_objects_own(rig):
+    """CiA 301: e=1, s=0, the data's size is the object's. Before: refused, 0x06070010."""
+    _, _, bus = rig
+    answer = _sdo(bus, [0x22, 0x17, 0x10, 0, 80, 0, 0, 0])
+    assert answer is not None and answer[0] == 0x60, answer
+    assert _value(_upload(bus, 0x1017, 0)) == 80
+
+
+def test_a_segment_after_the_transfer_ended_is_refused(rig):
+    """Before: a segment request after the client aborted (or after another expedited
+    transfer) went on with the old segmented upload."""
+    _, _, bus = rig
+    first = _upload(bus, 0x1008, 0)  # the device's name: a segmented upload
+    assert first is not None and first[0] == 0x41, first
+    bus.send(can.Message(arbitration_id=0x600 + NID, is_extended_id=False,
+                         data=struct.pack("<BHBL", 0x80, 0x1008, 0, 0x08000000)))
+    time.sleep(0.05)
+    assert _abort(_sdo(bus, [0x60, 0, 0, 0, 0, 0, 0, 0])) == BAD_COMMAND
+    # begun again, then another (expedited) transfer: the old one is over too
+    assert _upload(bus, 0x1008, 0)[0] == 0x41
+    assert _value(_upload(bus, 0x1000, 0)) == objects.DEVICE_TYPE
+    assert _abort(_sdo(bus, [0x60, 0, 0, 0, 0, 0, 0, 0])) == BAD_COMMAND
+    # and a segmented upload run through gives the whole name
+    assert _upload(bus, 0x1008, 0)[0] == 0x41
+    name, toggle = b"", 0
+    while True:
+        seg = _sdo(bus, [0x60 | toggle, 0, 0, 0, 0, 0, 0, 0])
+        assert seg is not None and seg[0] & 0xE0 == 0x00, seg
+        name += seg[1:8 - (seg[0] >> 1 & 7)]
+        toggle ^= 0x10
+        if seg[0] & 1:
+            break
+    assert name.decode() == "ACJ-055-18 (lvvactl)"
+
+
+def test_a_block_upload_is_refused_unless_the_client_allows_the_switch(rig):
+    """Before: answered with a plain upload whatever the client's protocol switch threshold
+    (0: no switch allowed)."""
+    _, _, bus = rig
+    assert _abort(_sdo(bus, [0xA4, 0x00, 0x10, 0, 0x7F, 0, 0, 0])) == BAD_COMMAND
+    switched = _sdo(bus, [0xA4, 0x00, 0x10, 0, 0x7F, 4, 0, 0])  # up to 4 bytes: plain upload
+    assert _value(switched) == objects.DEVICE_TYPE
+    assert _abort(_sdo(bus, [0xA3, 0, 0, 0, 0, 0, 0, 0])) == BAD_COMMAND  # no block transfer
+
+
+def test_a_transfer_left_open_times_out(rig):
+    """Before: no server timeout; a segmented upload left open stayed open for ever."""
+    _, _, bus = rig
+    assert _upload(bus, 0x1008, 0)[0] == 0x41
+    t0 = time.monotonic()
+    answer = _await(bus, 0x580 + NID, device.SDO_TIMEOUT_S + 1.0)
+    waited = time.monotonic() - t0
+    assert _abort(answer) == TIMED_OUT
+    assert struct.unpack_from("<HB", answer, 1) == (0x1008, 0)
+    assert device.SDO_TIMEOUT_S - 0.1 <= waited <= device.SDO_TIMEOUT_S + 0.5
+    assert _abort(_sdo(bus, [0x60, 0, 0, 0, 0, 0, 0, 0])) == BAD_COMMAND
+
+
+# --- heartbeat consumer (0x1016) ---
+
+def test_a_peer_monitored_twice_or_one_not_consumed_is_refused(rig):
+    """Before: a duplicate entry was taken, and an entry for any node accepted but never
+    monitored."""
+    _, co, bus = rig
+    first = _value(_upload(bus, 0x1016, 1))
+    assert _abort(_sdo(bus, [0x23, 0x16, 0x10, 2, *struct.pack("<L", first)])) == INCOMPATIBLE
+    stranger = 0x7E << 16 | 500
+    assert _abort(_sdo(bus, [0x23, 0x16, 0x10, 2, *struct.pack("<L", stranger)])) == INCOMPATIBLE
+    assert _sdo(bus, [0x23, 0x16, 0x10, 2, 0, 0, 0, 0])[0] == 0x60  # switched off: taken
+    assert _value(_upload(bus, 0x1016, 2)) == 0
+
+
+def test_a_lost_peer_is_told_once_until_it_is_heard_again(rig):
+    """Before: every fault reset latched heartbeat_lost again at once while the peer stayed
+    silent (CiA 301: the consumer's event is once, re-armed by the peer's next heartbeat)."""
+    node, co, _ = rig
+    v = node.valves[2]
+    v.tick = 0
+    node._step(v, 0, True, 0)
+    now = time.perf_counter()
+    node.watch.on_heartbeat(2, objects_nmt().OPERATIONAL, now - 1.5)
+    _until(lambda: v.flags & faults.HEARTBEAT_LOST)
+    assert 2 in co.devices[2].consumer_lost
+    co.devices[2].reset_done()  # what a fault reset ends with
+    v.state[1][:] = v.state[1] * 0  # the cascade's flags cleared by the reset itself
+    time.sleep(0.1)
+    assert not v.flags & faults.HEARTBEAT_LOST  # still silent, not told again
+    node.watch.on_heartbeat(2, objects_nmt().OPERATIONAL, time.perf_counter())  # heard
+    _until(lambda: 2 not in co.devices[2].consumer_lost)
+    node.watch.on_heartbeat(2, objects_nmt().OPERATIONAL, time.perf_counter() - 1.5)
+    _until(lambda: v.flags & faults.HEARTBEAT_LOST)  # lost again: told again
+
+
+# --- NMT (CiA 301 7.2.8) ---
+
+def test_reset_communication_restores_the_communication_objects_only(rig):
+    """Before: a changed heartbeat time (0x1017) survived a reset communication."""
+    node, co, bus = rig
+    period = _value(_upload(bus, 0x1017, 0))
+    assert period != 50
+    assert _sdo(bus, [0x2B, 0x17, 0x10, 0, 50, 0, 0, 0])[0] == 0x60
+    follow = _value(_upload(bus, 0x2120, 0))
+    assert _sdo(bus, [0x23, 0x20, 0x21, 0, *struct.pack("<L", follow - 1)])[0] == 0x60
+    _drain(bus)
+    bus.send(can.Message(arbitration_id=0, data=bytes([0x82, NID]), is_extended_id=False))
+    assert _await(bus, 0x700 + NID) == b"\x00"  # its boot-up
+    time.sleep(0.05)
+    assert _value(_upload(bus, 0x1017, 0)) == period
+    assert _value(_upload(bus, 0x2120, 0)) == follow - 1  # the application's value kept
+
+
+# --- EMCY (CiA 301 7.2.7) ---
+
+def test_an_emergency_is_sent_in_pre_operational_too(rig):
+    """Before: no EMCY outside OPERATIONAL, so an SDO-only master never heard of a fault."""
+    node, co, bus = rig
+    bus.send(can.Message(arbitration_id=0, data=bytes([0x80, NID]), is_extended_id=False))
+    time.sleep(0.05)
+    _drain(bus)
+    v = node.valves[2]
+    node.latch(v, faults.FOLLOWING_ERROR)
+    v.tick = 0
+    node._step(v, 0, True, 0)  # the machine follows on the node's next tick
+    emcy = _await(bus, 0x80 + NID)
+    assert emcy is not None and struct.unpack_from("<H", emcy)[0] == 0x8611, emcy
+
+
+def objects_nmt():  # noqa: ANN201
+    from lvvactl.protocol.enums import NmtState
+    return NmtState
+
+
+def _until(cond, seconds: float = 5.0) -> None:  # noqa: ANN001
+    end = time.monotonic() + seconds
+    while not cond():
+        assert time.monotonic() < end, "not within 5 s"
+        time.sleep(0.01)
+
+
+# --- drive state machine (CiA 402): the fault reset ---
+
+def test_a_fault_reset_during_the_fault_reaction_is_not_taken_and_no_fault_comes_back(rig):
+    """A master's fault reset 0-4 ms after a fault: the state machine had left
+    FAULT_REACTION_ACTIVE as soon as the valve was in its seat band, took the reset, the loop
+    (its close still running) refused it, and 20 ms later the fault came back with a second
+    EMCY (3 of 3, conformance tester). The reaction now lasts until the close has landed: a
+    reset before is not taken, one after is, and one EMCY is sent for one fault."""
+    from lvvactl.controller import cascade
+    from lvvactl.controller.cia402 import State
+
+    node, co, bus = rig
+    v, dev = node.valves[2], co.devices[2]
+    s, si = v.state
+    s[cascade.X_EST] = 3e-3  # open, 3 mm
+    si[cascade.MODE] = cascade.OPEN
+    emcys = []
+    node.latch(v, faults.FOLLOWING_ERROR)  # its close from 3 mm, over the fault's close time
+    close_ticks = round(v.consts.fault_close_time / v.consts.dt)
+
+    def ticks(a: int, b: int) -> None:
+        for k in range(a, b):
+            v.tick = k
+            node._step(v, 0, True, k)  # the valve already on its seat
+            while (m := bus.recv(0)) is not None:
+                if m.arbitration_id == 0x80 + NID and bytes(m.data)[:2] != b"\0\0":
+                    emcys.append(bytes(m.data))
+
+    ticks(0, 3)
+    assert dev.machine.state is State.FAULT_REACTION_ACTIVE
+    assert _sdo(bus, [0x2B, 0x40, 0x60, 0, 0x80, 0, 0, 0])[0] == 0x60  # fault reset, 3 ms in
+    ticks(3, close_ticks + 40)
+    assert dev.machine.state is State.FAULT and v.mode == cascade.FAULT  # not taken
+    assert len(emcys) == 1, emcys
+    assert _sdo(bus, [0x2B, 0x40, 0x60, 0, 0x00, 0, 0, 0])[0] == 0x60
+    assert _sdo(bus, [0x2B, 0x40, 0x60, 0, 0x80, 0, 0, 0])[0] == 0x60  # after the reaction
+    ticks(close_ticks + 40, close_ticks + 100)
+    assert dev.machine.state is State.SWITCH_ON_DISABLED and v.mode == cascade.SEATED
+    assert len(emcys) == 1, emcys
