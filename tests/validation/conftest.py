@@ -10,8 +10,10 @@ import pytest
 from lvvactl.hil.synth import make_record, write_csv
 from lvvactl.identify.pipeline import Options, validate
 
+# the benchmark's two records ship with the tests (tests/data/emps, with its citation);
+# LVVACTL_EMPS_DIR points elsewhere (another copy of the same files)
 EMPS_DIR = Path(os.environ.get("LVVACTL_EMPS_DIR",
-                               Path(__file__).resolve().parents[3] / "shared" / "data" / "emps"))
+                               Path(__file__).resolve().parents[1] / "data" / "emps"))
 SHIPPED = Path(__file__).resolve().parents[2] / "src" / "lvvactl" / "identify"
 
 
@@ -56,6 +58,6 @@ def validated(make_csv, tmp_path_factory: pytest.TempPathFactory):
 def emps_files() -> tuple[Path, Path]:
     files = (EMPS_DIR / "DATA_EMPS.csv", EMPS_DIR / "DATA_EMPS_PULSES.csv")
     if not all(f.exists() for f in files):
-        # under CI this skip is a failure (tests/conftest.py): CI has ../shared beside the clone
+        # under CI this skip is a failure (tests/conftest.py)
         pytest.skip(f"EMPS data not found in {EMPS_DIR} (set LVVACTL_EMPS_DIR)")
     return files
