@@ -148,8 +148,9 @@ class Subsets:
         return ""
 
     def _neighbours(self, around: list[Trial], items: list[Trial]) -> list[list[Trial]]:
-        """Subsets near `around`: its own subsets down to two fewer, each of its effects
-        exchanged for one of the pool's, and one of the pool's added."""
+        """Subsets near `around`: its own subsets down to three fewer, each of its effects (or
+        two of them) exchanged for one of the pool's, one of the pool's added, and each of the
+        pool's alone."""
         keys = {t.cand.key for t in around}
         out = [list(c) for n in range(len(around), max(len(around) - 3, -1), -1)
                for c in itertools.combinations(around, n)]
@@ -157,6 +158,15 @@ class Subsets:
         out += [[*(c for c in around if c is not t), o] for t in around for o in others]
         if len(around) < self.s.crit.max_effects:
             out += [[*around, o] for o in others]
+        # two of the answer exchanged for one of the pool, and each of the pool alone: where
+        # the forward search's first step was an alias (a constant force taken before a gas
+        # area explaining 93 % of the held-out residual against its 71 %, as the simpler, then
+        # a viscous term beside it), the one effect that explains both is two steps away and
+        # an exchange of one never judged it (outside bench: the gas area written as a
+        # constant force and a viscous term, no UNEXPLAINED line)
+        out += [[*(c for c in around if c is not t and c is not u), o]
+                for t, u in itertools.combinations(around, 2) for o in others]
+        out += [[o] for o in others]
         return out
 
     def run(self, chosen: list[Trial], pool: list[Trial], final: Fit,

@@ -1,0 +1,52 @@
+"""`lvvactl validate` on records of a third outside tester's bench (tests/outside_valve_bench:
+its own drive with a tick of voltage delay, its own PID loop at 5 kHz, a logger that averages
+the voltage over each sample; the pressure recorded). It graded 160 records on 874515e: 3
+confident wrong answers, each a larger gas area written as a constant force and a viscous
+term with no UNEXPLAINED line: the forward search took the constant first (the simpler,
+explaining 71 % of the held-out residual against the gas area's 93 %), a viscous term beside
+it, and the gas area was then too small to add; the exchange search, one effect at a time,
+never judged the gas area alone. Now two of an answer are also exchanged for one of the pool,
+and each of the pool is judged alone."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pytest
+import yaml
+from outside_valve_bench import bench, cases
+
+from lvvactl.cli import main
+
+pytestmark = pytest.mark.slow
+
+PATHS = {"gas_scale": ("valve_area_m2",), "mass": ("mechanics", "moving_mass_kg")}
+
+
+def _validate(tmp_path: Path, capsys, case: str, seed: int) -> dict:  # noqa: ANN001
+    rec = tmp_path / "rec.csv"
+    bench.simulate(cases.CASES[case], seed, str(rec))
+    code = main(["validate", str(rec), "--model", "exhaust", "--out", str(tmp_path / "out"),
+                 "--json", "-q", "--no-figure"])
+    out = capsys.readouterr().out
+    assert code == 0
+    return json.loads(out)
+
+
+def _value(model: dict, path: tuple[str, ...]) -> float:
+    for k in path:
+        model = model[k]
+    return model["value"] if isinstance(model, dict) else model
+
+
+@pytest.mark.parametrize(("case", "seed"), [("gas+30", 2), ("gas+20", 1), ("mass+15 gas+25", 3),
+                                            ("gas+30", 7)])
+def test_a_larger_gas_area_is_written_as_the_gas_area(tmp_path, capsys, case, seed):
+    doc = _validate(tmp_path, capsys, case, seed)
+    truth = cases.CASES[case]["expect"]
+    written = {e["key"] for e in doc["effects"] if e.get("written")}
+    assert written == set(truth), (written, doc["competition"]["taken"])
+    model = yaml.safe_load(Path(doc["updated_model"]).read_text())
+    for key, value in truth.items():
+        assert _value(model, PATHS[key]) == pytest.approx(value, rel=0.03), key
