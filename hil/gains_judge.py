@@ -17,6 +17,7 @@ True
 from __future__ import annotations
 
 import dataclasses
+from collections.abc import Callable
 
 import numpy as np
 
@@ -31,6 +32,12 @@ JUDGE_HOLD_S = 0.024
 OVERSHOOT_M = 0.5e-3  # issue 18's bound: never more than 0.5 mm past the commanded lift
 # the tuner's seating-velocity limit (tuning/constraints.py's default; a test holds them equal)
 SEAT_V_MAX = 0.05
+
+
+def judge_consts(setup: ValveSetup) -> Callable[[cascade.CtrlConsts], str | None]:
+    """The judge of new controller constants for this valve (a master's SDO write of its
+    gains): its model's standard opening with them, why not or None."""
+    return lambda consts: judge(dataclasses.replace(setup, ctrl_consts=consts))
 
 
 def judge(setup: ValveSetup, opening: Event | None = None) -> str | None:

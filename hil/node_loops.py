@@ -121,6 +121,18 @@ def _check_peers(watch: nmt.PeerWatch, now: float) -> None:
                          "not counted): lockstep cannot go on")
 
 
+def _check_never_heard(watch: nmt.PeerWatch, now: float, since: float, plants: Iterable[int],
+                       wait_s: float) -> None:
+    """PeerSilent if no plant has been heard `wait_s` after the node started: a controller
+    started on a bus without a plant, or restarted after its plant had ended, waited for ever
+    (outside fault injector: still running after 100 s)."""
+    plants = list(plants)
+    if now - since > wait_s and not any(p in watch.last for p in plants):
+        names = ", ".join(watch.name(p) for p in plants)
+        raise PeerSilent(f"{names} never heard in {now - since:.1f} s (--wait {wait_s:g} s): "
+                         "no plant on this bus (or it ended before this node started)")
+
+
 def _check_plants(watch: nmt.PeerWatch, now: float, plants: Iterable[int],
                   rejoin_wait_s: float) -> None:
     """Real time: PeerSilent if a plant is silent beyond `rejoin_wait_s`, the time a
@@ -339,9 +351,10 @@ def run_controller(node: ControllerNode, stop: Stop, producer: nmt.Producer,
                    plant_ids: Iterable[int], spin: bool = False,
                    peer_timeout_s: float = nmt.PEER_TIMEOUT_S,
                    rt_priority: int | None = None,
-                   rejoin_wait_s: float = nmt.REJOIN_WAIT_S) -> NodeRun:
-    """Answer feedback until the plant stops (its STOPPED heartbeat), a signal, or (real
-    time) the plant silent for `rejoin_wait_s`.
+                   rejoin_wait_s: float = nmt.REJOIN_WAIT_S,
+                   wait_s: float = nmt.PLANT_WAIT_S) -> NodeRun:
+    """Answer feedback until the plant stops (its STOPPED heartbeat), a signal, (real
+    time) the plant silent for `rejoin_wait_s`, or no plant heard within `wait_s`.
 
     `spin` (real time): poll without sleeping, yielding the core between polls; a select()
     that sleeps costs ≈ 150-200 µs of wake-up per frame on this machine's idle cores."""
@@ -366,7 +379,8 @@ def run_controller(node: ControllerNode, stop: Stop, producer: nmt.Producer,
     else:
         timeout = 0.0 if spin else 0.001 if node.lockstep else 0.0002
     return _serve(node, run, stop, producer, plants, timeout, spin,
-                  None if node.lockstep else node.watchdog, rejoin_wait_s=rejoin_wait_s)
+                  None if node.lockstep else node.watchdog, rejoin_wait_s=rejoin_wait_s,
+                  wait_s=wait_s)
 
 
 def run_sequencer(node: SequencerNode, stop: Stop, producer: nmt.Producer,
@@ -404,17 +418,20 @@ def run_sequencer(node: SequencerNode, stop: Stop, producer: nmt.Producer,
 def _serve(node: ControllerNode | SequencerNode, run: NodeRun, stop: Stop,
            producer: nmt.Producer, plants: set[int], timeout: float, spin: bool = False,
            realtime_watchdog: Callable[[float], None] | None = None,
-           linger_s: float = 0.0, rejoin_wait_s: float = nmt.REJOIN_WAIT_S) -> NodeRun:
+           linger_s: float = 0.0, rejoin_wait_s: float = nmt.REJOIN_WAIT_S,
+           wait_s: float | None = None) -> NodeRun:
     """The receive loop a controller and a sequencer share: handle frames until a plant's
     STOPPED has stood (nmt.PeerWatch.ended: nothing from the plant after it), a signal, or a
     fault; heartbeats out; in lockstep the peers watched every WATCH_EVERY_S, in real time
     `realtime_watchdog` (if any) each pass and the plant's silence against `rejoin_wait_s`
     every WATCH_EVERY_S. `linger_s`: after the plant's end, go on handling
     frames this long (real time: the frames others sent before they saw it, such as a last
-    fault's status, are still on their way)."""
+    fault's status, are still on their way). `wait_s`: no plant heard this long after the
+    start ends the node (None: no limit)."""
     watch = node.watch
     assert watch is not None
-    next_watch = time.perf_counter() + WATCH_EVERY_S
+    started = time.perf_counter()
+    next_watch = started + WATCH_EVERY_S
     try:
         while not stop.requested:
             msg = node.rx.recv(timeout)
@@ -424,6 +441,8 @@ def _serve(node: ControllerNode | SequencerNode, run: NodeRun, stop: Stop,
             if msg is not None:
                 node.handle(msg)
             producer.tick(now)
+            if wait_s is not None and now >= next_watch:
+                _check_never_heard(watch, now, started, plants, wait_s)
             if not node.lockstep:
                 if realtime_watchdog is not None:
                     realtime_watchdog(now)

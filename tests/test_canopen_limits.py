@@ -181,17 +181,37 @@ def test_limits_and_gains_written_while_the_valve_is_off_its_seat_wait_for_the_s
     si[cascade.MODE] = cascade.OPEN  # the valve 3 mm up
     v.last_counts = round(3e-3 / v.consts.enc_res)
     m.sdo[0x2110].raw = 10  # 0.1 A
-    m.sdo[0x2381][1].raw = 5_000_000
-    assert m.sdo[0x2110].raw == 10 and m.sdo[0x2381][1].raw == 5_000_000  # as written
+    assert m.sdo[0x2110].raw == 10  # as written
+    # a gain is taken with the valve seated only (where it can be judged): refused for now
+    assert _abort(lambda: setattr(m.sdo[0x2381][1], "raw", 5_000_000)) == 0x08000022
     assert v.consts.i_peak == i_peak and v.consts.vel_gain == vel_gain  # the loop's own
-    assert dev.staged_writes == 2
+    assert dev.staged_writes == 1
     dev.after_step()  # still open: still its own
     assert v.consts.i_peak == i_peak
     si[cascade.MODE] = cascade.SEATED  # closed and on its seat
     v.last_counts = 0
     dev.after_step()
-    assert v.consts.i_peak == pytest.approx(0.1) and v.consts.vel_gain == pytest.approx(5.0)
-    assert dev.staged is None
+    assert v.consts.i_peak == pytest.approx(0.1) and dev.staged is None
     # seated, a write takes effect at once
     m.sdo[0x2110].raw = 500
     assert v.consts.i_peak == pytest.approx(5.0)
+    m.sdo[0x2381][1].raw = 5_000_000
+    assert v.consts.vel_gain == pytest.approx(5.0)
+
+
+def test_gains_whose_opening_lands_hard_on_the_valves_model_are_refused(rig):
+    """An acceleration feed-forward of 0 (its EDS LowLimit; feed-forwards move no pole, so
+    the stability check passed it): every opening went to 7.21 mm against 6.24 and landed at
+    0.68 m/s (1 kHz; 0.29 m/s at 3 kHz), outside attack. The device runs its model's standard
+    opening with the new set before it takes it (hil.gains_judge, as for a gains file); measured
+    on exhaust-1khz: Aff at 0.9x its m/kf lands at 0.063 m/s, 0.95-1.25x within 0.05."""
+    node, m = rig
+    v = node.valves[2]
+    dev = node.co.devices[2]
+    aff = v.consts.acc_ff
+    var = m.sdo[0x2382][3]
+    assert _abort(lambda: setattr(var, "raw", 0)) == 0x06090030
+    assert _abort(lambda: setattr(var, "raw", round(0.85 * aff * 1e9))) == 0x06090030
+    assert v.consts.acc_ff == aff and dev.refused_gains == 2
+    var.raw = round(1.1 * aff * 1e9)  # inside what lands softly: taken
+    assert v.consts.acc_ff == pytest.approx(1.1 * aff, rel=1e-6)

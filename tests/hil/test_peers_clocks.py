@@ -422,3 +422,21 @@ def test_a_spoof_one_tick_ahead_never_wins_at_a_real_time_controller(one_valve, 
     assert taken == 0, (taken, judged)
     v = ctrl.valves[2]
     assert ctrl.counters.conflict >= judged and v.flags & faults.FEEDBACK_LOST
+
+
+@pytest.mark.parametrize("realtime", [True, False])
+def test_a_controller_that_never_hears_its_plant_ends_naming_it(one_valve, channel, realtime):
+    """Outside fault injector: a controller restarted after its plant had ended, or started on
+    a bus with none, was still running 45 s and 100 s later (its --rejoin-wait counts only a
+    plant once heard). Now no plant heard within --wait ends it with one line naming it."""
+    with open_bus(channel) as cbus:
+        ctrl = assemble.controller_node(cbus, one_valve, lockstep=not realtime,
+                                        own_process=True)
+        ctrl.watch = assemble.peer_watch(one_valve, 1.0)
+        producer = nmt.Producer(ctrl.send, [CTRL])
+        t0 = time.perf_counter()
+        run = node_loops.run_controller(ctrl, node_loops.Stop(), producer, [2], wait_s=0.6)
+        waited = time.perf_counter() - t0
+    assert isinstance(run.error, node_loops.PeerSilent), run.as_dict()
+    assert "never heard" in str(run.error) and "0x02" in str(run.error)
+    assert 0.6 <= waited < 0.6 + 2 * node_loops.WATCH_EVERY_S + 1.0

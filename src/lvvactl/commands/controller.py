@@ -4,16 +4,23 @@ from __future__ import annotations
 
 import argparse
 
+from lvvactl.commands import ranges
 from lvvactl.commands.checks import path_arg
-from lvvactl.commands.common import add_bus_args, add_rejoin_arg, run_node, say
+from lvvactl.commands.common import add_bus_args, add_number, add_rejoin_arg, run_node, say
 
 
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("controller", help="run the valve controllers of a scenario on a bus",
                        description="Answer each drive's feedback with a current command, play "
-                       "LEG triggers, send status and heartbeats. Stops when the plant stops.")
+                       "LEG triggers, send status and heartbeats. Stops when the plant stops, "
+                       "when it has been silent for --rejoin-wait, or when none is heard within "
+                       "--wait.")
     add_bus_args(p)
     add_rejoin_arg(p)
+    add_number(p, "--wait", ranges.PLANT_WAIT, "end with an error (exit 1) when no plant has "
+               "been heard this long after the start (default: 120; a plant's first start "
+               "compiles its kernels, about a minute on a fresh clone)", default=None,
+               metavar="S")
     p.add_argument("--eds", type=path_arg, default=None, metavar="FILE",
                    help="the object dictionary to serve (default: the shipped acj055.eds); "
                    "one that does not match the firmware's objects is refused at start")
@@ -30,7 +37,7 @@ def run(args: argparse.Namespace) -> int:
     from lvvactl.controller import device, faults
     from lvvactl.hil import assemble
     from lvvactl.hil.node_loops import run_controller
-    from lvvactl.protocol import frames
+    from lvvactl.protocol import frames, nmt
 
     def check(sc, setups) -> None:  # noqa: ANN001
         from lvvactl.controller import od_check
@@ -51,7 +58,8 @@ def run(args: argparse.Namespace) -> int:
         producer = node.co.producer()  # the devices' NMT slaves (controller/device.py)
         return run_controller(node, stop, producer, nodes, spin=args.spin,
                               peer_timeout_s=args.peer_timeout, rt_priority=args.rt_priority,
-                              rejoin_wait_s=args.rejoin_wait)
+                              rejoin_wait_s=args.rejoin_wait,
+                              wait_s=nmt.PLANT_WAIT_S if args.wait is None else args.wait)
 
     def summary(node, _run) -> dict:  # noqa: ANN001
         return {"counters": node.counters.as_dict(),

@@ -117,6 +117,8 @@ SECOND_HOUR = "at most an hour, as a scenario's duration_s (longer runs are spli
 # bus nodes
 DURATION = Range(0.0, MAX_DURATION_S, "s", SECOND_HOUR, lo_open=True)
 WAIT = Range(0.0, 3600.0, "s", "0 (do not wait) to an hour")
+PLANT_WAIT = Range(2 * HEARTBEAT_PERIOD_S, 3600.0, "s", "two heartbeat periods (a plant "
+                   "announces itself every one) to an hour")
 PEER_TIMEOUT = Range(2 * HEARTBEAT_PERIOD_S, 3600.0, "s", "CiA 301: a consumer heartbeat "
                      "time must exceed the producer's (100 ms, 0x1017); twice it, so one late "
                      "heartbeat does not end the run; at most an hour")

@@ -115,6 +115,7 @@ class Device:
         # take effect once it is at rest there (see `_consts`)
         self.staged: cascade.CtrlConsts | None = None
         self.staged_writes = 0  # writes that waited for the seat
+        self.refused_gains = 0  # gain writes the valve's model refused (hil.gains_judge)
         self.sdo_open_at: float | None = None  # a segmented transfer open since (perf_counter)
         server = self.local.sdo
         library_abort = server.abort
@@ -219,11 +220,24 @@ class Device:
         elif index == 0x2112:
             self._i2t(value / 1000)
         elif (index, subindex) in objects.GAIN_OBJECTS:
+            if not self._seated():
+                # gains are taken with the valve at rest on its seat, where they can be judged
+                # (the judge runs an opening: milliseconds the drive stands in for a valve at
+                # rest, not for one moving); the master writes again once it is seated
+                raise SdoAbortedError(DEVICE_STATE)
             const, _ = objects.GAIN_OBJECTS[(index, subindex)]
             new = self.consts._replace(**{const: value * objects.SCALE[(index, subindex)]})
             if self.v.motor_gain > 0.0 and stability.unstable_reason(new, self.v.motor_gain):
                 # each value in its range, the loop they make with the others not stable
                 # (issue 18: Pp 1e9 or Vi 3e9 by SDO slammed the valve on its stop and seat)
+                raise SdoAbortedError(PARAM_INVALID)
+            why = self.v.judge(new) if self.v.judge is not None else None
+            if why:
+                # stable, yet its opening on the valve's model lands hard or overshoots: an
+                # acceleration feed-forward of 0 (in range, no pole moved) opened 7.2 mm
+                # against 6.24 and landed at 0.68 m/s (outside attack, issue 18)
+                log.warning("valve %d: gains refused: %s", self.v.node, why)
+                self.refused_gains += 1
                 raise SdoAbortedError(PARAM_INVALID)
             self._consts(**{const: getattr(new, const)})
 

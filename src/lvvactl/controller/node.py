@@ -128,6 +128,9 @@ class ValveController:
     # the motor's kf/m [m/s² per A], as a drive is configured with its motor and load: new
     # gains must make a stable loop on it (controller/stability.py); 0: not checked
     motor_gain: float = 0.0
+    # the emulator's look at new gains before they are taken (one opening on the valve's
+    # model: hil.gains_judge), linked by the node's assembler: why not, or None
+    judge: Callable[[CtrlConsts], str | None] | None = None
 
     def keep(self) -> None:
         """Note this tick's reference, mode and faults, if a record was asked for."""

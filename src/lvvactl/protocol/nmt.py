@@ -51,6 +51,9 @@ PEER_TIMEOUT_S = 1.0  # consumer heartbeat time: a peer silent this long is gone
 # sequencer ends: the sequencer's wait for its nodes at start-up (a new process takes 3-6 s to
 # start here, more under load)
 REJOIN_WAIT_S = 30.0
+# how long a controller waits for its plant to be heard at all before it ends: a plant's first
+# start compiles its kernels (63 s on a fresh clone on a busy machine), then waits for its peers
+PLANT_WAIT_S = 120.0
 # a plant's STOPPED counts once nothing has come from it for this long after it (two of its
 # heartbeat periods; its feedback comes every control period)
 STOP_CONFIRM_S = 2 * HEARTBEAT_PERIOD_S
