@@ -90,7 +90,8 @@ class R(NamedTuple):
 SECONDS_RUN = R(0, 3600, "a run: more than 0, at most an hour (longer ones are split)",
                 lo_open=True)
 WAIT = R(0, 3600, "waiting for peers: 0 (not at all) to an hour")
-PEER = R(0.2, 3600, "CiA 301: a consumer's timeout above the 100 ms heartbeat period, twice")
+PEER = R(0.2, 3600, "CiA 301: a consumer's timeout above the 100 ms heartbeat period, twice; "
+         "a plant first heard: as long (it announces itself every period)")
 PRIORITY = R(1, 99, "Linux SCHED_FIFO priorities", whole=True)
 COMMAND_WATCHDOG = R(0, 1, "more than 0; a drive a second without commands has lost its link",
                     lo_open=True)
@@ -164,7 +165,10 @@ def numbers(r: R, context: bool = False) -> st.SearchStrategy[V]:
 
     def judge(v: float) -> V:
         text = str(int(v)) if r.whole and v == int(v) and abs(v) < 1e18 else repr(v)
-        ok = r.holds(float(text))
+        # an integer literal judged as the integer it is: as a float 2^63-1 rounds to 2^63,
+        # past the seed's range, and the fuzz called the command's taking it silent
+        exact = int(text) if r.whole and text.lstrip("-").isdigit() else float(text)
+        ok = r.holds(exact)
         return V(text, None if context and ok else ok)
 
     garbage = st.sampled_from(["nan", "inf", "-inf", "NaN", "1e400", "abc", "", "0x10", "1,5",
@@ -314,7 +318,7 @@ def _flags(command: str, f: dict[str, str]) -> dict[str, st.SearchStrategy[V] | 
                   "--record-every": numbers(RECORD_EVERY, context=True),
                   "--no-sequencer": None, "--wait": numbers(WAIT),
                   "--command-watchdog": numbers(COMMAND_WATCHDOG, context=True)},
-        "controller": {**node, **rejoin, "--spin": None,
+        "controller": {**node, **rejoin, "--spin": None, "--wait": numbers(PEER),
                        "--cia402-start": texts(["enabled", "disabled"], ["on"]),
                        "--eds": texts([], [f["binary.yaml"], "missing.eds", f["folder"]])},
         "sequence": {**node, **rejoin, "--log": _read_logs(f), "--repeat": None,
@@ -322,6 +326,7 @@ def _flags(command: str, f: dict[str, str]) -> dict[str, st.SearchStrategy[V] | 
                      "--gains": texts([], ["exhaust", "=x", "exhaust=missing.yaml",
                                            f"exhaust={f['binary.yaml']}"],
                                       [f"exhaust={f['gains.yaml']}"])},
+        "scenarios": {"--json": None},
         "record": {"@log": _out_files(f, [".blf", ".asc", ".log", ".csv", ".trc", ".asc.gz"]),
                    **BUS_PARTS, "--bus": BUSES, "--duration": numbers(SECONDS_RUN),
                    "--scenario": _scenarios(f), "--json": None,
@@ -457,7 +462,10 @@ def test_a_thousand_argument_sets_a_command_exit_cleanly(command, files, monkeyp
 
     each()
     assert sum(seen.values()) >= 1000, seen
-    assert seen.get("taken", 0) >= 50 and seen.get("refused", 0) >= 200, seen
+    # a command whose flags take no value (`scenarios`) has only stray words to refuse (one
+    # set in 30): its refusals are those, not 200
+    refusable = 200 if any(v is not None for v in flags.values()) else 15
+    assert seen.get("taken", 0) >= 50 and seen.get("refused", 0) >= refusable, seen
 
 
 # flags the fuzz leaves alone, each with why: they take names checked elsewhere, or switch the
