@@ -367,11 +367,13 @@ def run_controller(node: ControllerNode, stop: Stop, producer: nmt.Producer,
     if not node.lockstep and node.rx.stamped:  # the plant's deadlines, seen in the arrivals
         for v in node.valves.values():
             v.feedback_seq.cadence = True
-    producer.boot()
+    # booted once it can serve: its boot-up went out 1.4 s before it answered (the kernels'
+    # warm-up), and a master that reads the identity on boot-up (canopen's default) timed out
     node.warm_up()
     settle_heap()
     if rt_priority is not None:
         run.scheduling = enter_realtime(rt_priority)
+    producer.boot()
     producer.operational()
     if is_realtime():  # a FIFO task that spins starves its core: sleep in select() instead
         spin = False

@@ -342,3 +342,31 @@ def test_a_close_ends_on_the_seat_within_the_seat_band_inclusive(counts, seated)
     for _ in range(round(0.020 / c.dt)):  # its time runs out, the valve held at `counts`
         cascade.step(s, si, c, counts, True)
     assert bool(si[cascade.MODE] == cascade.SEATED) is seated, si[cascade.MODE]
+
+
+def test_the_warm_up_loads_every_compiled_path_of_the_cascade():
+    """In a fresh process (nothing called before): after the controller's warm-up every
+    compiled function of the cascade has its machine code. One left out is compiled at its
+    first call mid-run: in the VM's emulated CPU a fault's first use of a new one held the
+    lockstep controller past a master's SDO timeout (CI)."""
+    import subprocess
+    import sys
+
+    code = """
+import can, numba
+from lvvactl.controller import cascade
+from lvvactl.hil import assemble
+from lvvactl.hil.scenario import load_scenario
+setups = assemble.setups_for(load_scenario("exhaust-1khz"))
+with can.Bus(interface="virtual", channel="warm") as bus:
+    assemble.controller_node(bus, setups, lockstep=True).warm_up()
+own = [n for n, f in vars(cascade).items() if isinstance(f, numba.core.registry.CPUDispatcher)
+       and f.py_func.__module__ == cascade.__name__]
+print(sorted(n for n in own if not getattr(cascade, n).signatures), len(own))
+"""
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         timeout=600, check=True).stdout.split("]")
+    missing, count = out[0] + "]", int(out[1])
+    internal = {"_plan", "_close_from_here", "_latch", "_seated"}  # inlined into their callers
+    assert count >= 8
+    assert set(eval(missing)) <= internal, missing  # noqa: S307 (our own printed list)

@@ -150,3 +150,43 @@ def test_a_canopen_master_drives_the_controller_on_vcan0(tmp_path):
     summary, ctrl = run_master(tmp_path, "socketcan:vcan0", "socketcan", "vcan0",
                                realtime=False)
     check(summary, ctrl)
+
+
+@pytest.mark.slow
+def test_a_master_that_reads_the_identity_on_boot_up_is_answered(tmp_path, multicast):
+    """Conformance tester (issue 21): the boot-up went out ~1.4 s before the node served (its
+    kernels' warm-up came after it), and a master reading the identity on boot-up (canopen's
+    default) timed out. Now the boot-up comes once the node serves: an upload of 0x1018 sub 1
+    sent the moment the boot-up is seen is answered within 100 ms. (With the kernels cached
+    the warm-up takes milliseconds and the old order passed here too: the order itself is
+    held by tests/hil/test_peers_clocks.py's boot test.)"""
+    import can
+
+    group = "239.74.163.5"
+    need_multicast(group)
+    with can.Bus(interface="udp_multicast", channel=group) as bus:
+        ctrl = _lvvactl(["controller", "--bus", f"udp_multicast:{group}", "--scenario", SCENARIO,
+                         "--realtime", "--wait", "5"], tmp_path, "controller")
+        try:
+            t_end = time.monotonic() + 120
+            while True:
+                m = bus.recv(0.5)
+                assert time.monotonic() < t_end and ctrl.poll() is None, "no boot-up"
+                if m is not None and m.arbitration_id == 0x712 and bytes(m.data) == b"\0":
+                    break
+            t0 = time.monotonic()
+            bus.send(can.Message(arbitration_id=0x612, is_extended_id=False,
+                                 data=bytes([0x40, 0x18, 0x10, 1, 0, 0, 0, 0])))
+            answer = None
+            while time.monotonic() - t0 < 2.0:
+                m = bus.recv(0.05)
+                if m is not None and m.arbitration_id == 0x592:
+                    answer = bytes(m.data)
+                    break
+            waited = time.monotonic() - t0
+        finally:
+            ctrl.send_signal(signal.SIGTERM)
+            ctrl.wait(30)
+    assert answer is not None and answer[:4] == bytes([0x43, 0x18, 0x10, 1]), answer
+    assert int.from_bytes(answer[4:], "little") == 0xAB  # Copley's vendor id
+    assert waited < 0.1, waited

@@ -440,3 +440,22 @@ def test_a_controller_that_never_hears_its_plant_ends_naming_it(one_valve, chann
     assert isinstance(run.error, node_loops.PeerSilent), run.as_dict()
     assert "never heard" in str(run.error) and "0x02" in str(run.error)
     assert 0.6 <= waited < 0.6 + 2 * node_loops.WATCH_EVERY_S + 1.0
+
+
+def test_the_controller_boots_once_it_can_serve(one_valve, channel):
+    """The boot-up (and so a master's identity read) comes after the compiled paths' warm-up,
+    not before it: a cold warm-up held the node 1.4 s after its boot-up, unanswering
+    (conformance tester, issue 21)."""
+    from lvvactl.controller import device
+
+    order = []
+    with open_bus(channel) as cbus:
+        ctrl = assemble.controller_node(cbus, one_valve, lockstep=False, own_process=True)
+        ctrl.watch = assemble.peer_watch(one_valve, 1.0)
+        producer = device.attach(ctrl).producer()
+        warm, boot = ctrl.warm_up, producer.boot
+        ctrl.warm_up = lambda: (order.append("warm_up"), warm())[1]
+        producer.boot = lambda: (order.append("boot"), boot())[1]
+        run = node_loops.run_controller(ctrl, node_loops.Stop(), producer, [2], wait_s=0.3)
+    assert isinstance(run.error, node_loops.PeerSilent)
+    assert order == ["warm_up", "boot"], order

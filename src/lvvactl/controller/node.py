@@ -227,6 +227,8 @@ class ControllerNode:
             cascade.trigger(*s, v.consts, CLOSE_ACTION, 0.0, 0.01, 0.0)
             cascade.step(*s, v.consts, 0, False)
             cascade.latch_fault(*s, v.consts, faults.DRIVE_FAULT)
+            cascade.follow_drive(*s, v.consts, 0)
+            cascade.fault_closed(*s, v.consts)
             cascade.reset(*s, v.consts)
             cascade.record(*s, np.zeros(len(cascade.RECORD)))
         layout(FK.FEEDBACK, next(iter(self.valves))).unpack(bytes(8))
