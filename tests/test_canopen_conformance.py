@@ -278,3 +278,64 @@ def test_a_fault_reset_during_the_fault_reaction_is_not_taken_and_no_fault_comes
     ticks(close_ticks + 40, close_ticks + 100)
     assert dev.machine.state is State.SWITCH_ON_DISABLED and v.mode == cascade.SEATED
     assert len(emcys) == 1, emcys
+
+
+def _sw(dev) -> int:  # noqa: ANN001
+    return dev.statusword() & 0x6F
+
+
+def test_a_controlword_pdo_outside_operational_is_not_taken(rig):
+    """CiA 301: PDOs only in OPERATIONAL (an outside mutant honouring them in PRE-OPERATIONAL
+    walked the drive to operation enabled by RPDO and survived)."""
+    node, co, bus = rig
+    dev = co.devices[2]
+    bus.send(can.Message(arbitration_id=0, data=bytes([0x80, NID]), is_extended_id=False))
+    time.sleep(0.05)
+    ignored = co.pdos_ignored
+    bus.send(can.Message(arbitration_id=0x200 + NID, data=bytes([0x06, 0]), is_extended_id=False))
+    time.sleep(0.05)
+    assert _sw(dev) == 0x40 and co.pdos_ignored == ignored + 1  # still switch-on disabled
+    bus.send(can.Message(arbitration_id=0, data=bytes([0x01, NID]), is_extended_id=False))
+    time.sleep(0.05)
+    bus.send(can.Message(arbitration_id=0x200 + NID, data=bytes([0x06, 0]), is_extended_id=False))
+    time.sleep(0.05)
+    assert _sw(dev) == 0x21  # OPERATIONAL: ready to switch on
+
+
+def test_shutdown_in_operation_enabled_leaves_it_and_closes_the_valve(rig):
+    """CiA 402 transition 8 (shutdown from operation enabled): ready to switch on, and the
+    firmware closes the valve (an outside mutant without the transition left it free)."""
+    from lvvactl.controller import cascade
+
+    node, co, bus = rig
+    dev, v = co.devices[2], node.valves[2]
+    for cw in (0x06, 0x07, 0x0F):
+        assert _sdo(bus, [0x2B, 0x40, 0x60, 0, cw, 0, 0, 0])[0] == 0x60
+    assert _sw(dev) == 0x27  # operation enabled
+    v.pending.clear()
+    assert _sdo(bus, [0x2B, 0x40, 0x60, 0, 0x06, 0, 0, 0])[0] == 0x60
+    assert _sw(dev) == 0x21
+    assert any(p[1] == cascade.CLOSE_ACTION for p in v.pending), v.pending
+
+
+def test_target_reached_waits_for_the_position_window_time(rig):
+    """Copley's move done: inside the position window (0x6067) for the window time (0x6068)
+    before statusword bit 10 (an outside mutant without the window time survived; the bug of
+    bed0a07 would come back unnoticed)."""
+    node, co, bus = rig
+    dev, v = co.devices[2], node.valves[2]
+    for cw in (0x06, 0x07, 0x0F):
+        assert _sdo(bus, [0x2B, 0x40, 0x60, 0, cw, 0, 0, 0])[0] == 0x60
+    assert _sdo(bus, [0x2F, 0x60, 0x60, 0, 1, 0, 0, 0])[0] == 0x60  # profile position
+    assert _sdo(bus, [0x2B, 0x68, 0x60, 0, 50, 0, 0, 0])[0] == 0x60  # 50 ms
+    assert _sdo(bus, [0x23, 0x7A, 0x60, 0, 0, 0, 0, 0])[0] == 0x60  # target: where it is
+    assert _sdo(bus, [0x2B, 0x40, 0x60, 0, 0x1F, 0, 0, 0])[0] == 0x60  # new set-point
+    assert _sdo(bus, [0x2B, 0x40, 0x60, 0, 0x0F, 0, 0, 0])[0] == 0x60
+    reached = []
+    for k in range(80):  # 80 ms at 1 kHz, the valve on its seat (counts 0)
+        v.tick = k
+        node._step(v, 0, True, k)
+        reached.append(bool(dev.statusword() & 0x400))
+    first = reached.index(True)
+    assert 49 <= first <= 52, first  # after the window time, not at once
+    assert all(reached[first:])

@@ -111,6 +111,39 @@ def test_lockstep_across_processes_on_udp_multicast(leg, tmp_path):
 
 @pytest.mark.skipif(not multicast_on_loopback(GROUP),
                     reason="multicast does not route via lo: run under tools/netns-run.sh")
+def test_a_cross_process_lockstep_run_past_the_sync_counters_wrap_stays_exact(tmp_path):
+    """The sequencer paces a lockstep plant in its own process with SYNC, its counter the
+    tick over 16 mod 256: it wraps every 4096 ticks, 1.37 s at 3 kHz. An outside mutant that
+    dropped the plant's unwrap survived (no test ran past 0.3 s) and killed such a run. 1.6 s
+    of the LEG at 3 kHz, 16 cycles, across three processes: the plant's trace equals the
+    in-process loop's, sample for sample."""
+    import yaml
+
+    from lvvactl.hil.scenario import scenario_file
+
+    doc = yaml.safe_load(scenario_file("leg-10hz").read_text())
+    doc.update(name="leg-10hz-long", duration_s=1.6)
+    doc["sequence"]["cycles"] = 16
+    path = tmp_path / "long.yaml"
+    path.write_text(yaml.safe_dump(doc))
+    sc = load_scenario(path)
+    assert sc.duration_s * 3000 > 256 * 16  # past the counter's wrap
+    bus = f"udp_multicast:{GROUP}"
+    procs = [_spawn(["controller", "--bus", bus, "--scenario", str(path)], tmp_path),
+             _spawn(["sequence", "--bus", bus, "--scenario", str(path)], tmp_path)]
+    plant = _spawn(["plant", "--bus", bus, "--scenario", str(path), "--trace", "trace.npz",
+                    "--json"], tmp_path)
+    out, err = plant.communicate(timeout=300)
+    for p in procs:
+        p.wait(timeout=30)
+    assert plant.returncode == 0, err
+    traces = load_traces(tmp_path / "trace.npz")
+    assert _equal(run_scenario(sc), traces, PLANT)
+    assert traces["exhaust"]["x"][-3000:].max() > 5e-3  # still opening in the last second
+
+
+@pytest.mark.skipif(not multicast_on_loopback(GROUP),
+                    reason="multicast does not route via lo: run under tools/netns-run.sh")
 def test_a_plant_started_after_the_sequencer_is_running_gets_every_opening(leg, tmp_path):
     """The plant's boot-up after the sequencer's first triggers is its start, not a restart:
     the controller kept them, and the run is the in-process one. Before, the controller
