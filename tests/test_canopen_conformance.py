@@ -98,6 +98,10 @@ def test_a_sub_index_of_a_plain_variable_does_not_exist(rig):
     assert _abort(_sdo(bus, [0x2B, 0x17, 0x10, 3, 50, 0, 0, 0])) == NO_SUB
     assert _value(_upload(bus, 0x1017, 0)) == period
     assert _value(_upload(bus, 0x1000, 0)) == objects.DEVICE_TYPE == 0x00060192
+    # an array's sub-index past its last (canopen made one up from its first: 0x1016 sub 5
+    # was answered and taken)
+    assert _abort(_upload(bus, 0x1016, 5)) == NO_SUB
+    assert _abort(_sdo(bus, [0x23, 0x16, 0x10, 5, 0, 0, 0, 0])) == NO_SUB
 
 
 def test_an_expedited_download_without_its_size_takes_the_objects_own(rig):
@@ -143,6 +147,28 @@ def test_a_block_upload_is_refused_unless_the_client_allows_the_switch(rig):
     switched = _sdo(bus, [0xA4, 0x00, 0x10, 0, 0x7F, 4, 0, 0])  # up to 4 bytes: plain upload
     assert _value(switched) == objects.DEVICE_TYPE
     assert _abort(_sdo(bus, [0xA3, 0, 0, 0, 0, 0, 0, 0])) == BAD_COMMAND  # no block transfer
+    # the device's name (20 bytes) with a threshold of 100: a plain (segmented) upload (it
+    # was refused: only fixed-size objects were sized; conformance tester)
+    assert _sdo(bus, [0xA4, 0x08, 0x10, 0, 0x7F, 100, 0, 0])[0] == 0x41
+    assert _abort(_sdo(bus, [0xA4, 0x08, 0x10, 0, 0x7F, 10, 0, 0])) == BAD_COMMAND  # 20 > 10
+
+
+def test_a_refused_heartbeat_time_changes_nothing(rig):
+    """Before: 0x1017 = 600 (past its EDS HighLimit, 500) was refused with 0x06090031 and
+    still read 100, but the heartbeat went out every 600 ms from then on (canopen's own NMT
+    slave acted on the write before the firmware's check; conformance tester)."""
+    _, _, bus = rig
+    assert _abort(_sdo(bus, [0x2B, 0x17, 0x10, 0, 0x58, 0x02, 0, 0])) == 0x06090031
+    assert _value(_upload(bus, 0x1017, 0)) == 100
+    _drain(bus)
+    stamps = []
+    end = time.monotonic() + 0.75
+    while time.monotonic() < end:
+        m = bus.recv(0.05)
+        if m is not None and m.arbitration_id == 0x700 + NID:
+            stamps.append(time.monotonic())
+    gaps = [b - a for a, b in zip(stamps, stamps[1:], strict=False)]
+    assert len(stamps) >= 5 and max(gaps) < 0.3, gaps
 
 
 def test_a_transfer_left_open_times_out(rig):
@@ -284,6 +310,14 @@ def _sw(dev) -> int:  # noqa: ANN001
     return dev.statusword() & 0x6F
 
 
+def test_a_mode_the_device_does_not_list_is_refused(rig):
+    """0x6502 lists profile position (1) and the LEG trigger (-1): 0x6060 = 0 was taken and
+    0x6061 read 0 (conformance tester, CiA 402 6.3.1)."""
+    _, _, bus = rig
+    assert _abort(_sdo(bus, [0x2F, 0x60, 0x60, 0, 0, 0, 0, 0])) == 0x06090030
+    assert _value(_upload(bus, 0x6061, 0)) & 0xFF == 0xFF  # still -1
+
+
 def test_a_controlword_pdo_outside_operational_is_not_taken(rig):
     """CiA 301: PDOs only in OPERATIONAL (an outside mutant honouring them in PRE-OPERATIONAL
     walked the drive to operation enabled by RPDO and survived)."""
@@ -339,3 +373,27 @@ def test_target_reached_waits_for_the_position_window_time(rig):
     first = reached.index(True)
     assert 49 <= first <= 52, first  # after the window time, not at once
     assert all(reached[first:])
+
+
+def test_the_pre_defined_error_field_keeps_the_faults_newest_first(rig):
+    """CiA 301 0x1003 (expected by masters of servo drives, conformance tester): each fault's
+    EMCY code in sub 1 with the older ones below, the count in sub 0; writing 0 clears it,
+    any other value is refused (0x06090030)."""
+    node, co, bus = rig
+    assert _value(_upload(bus, 0x1003, 0)) & 0xFF == 0
+    dev, v = co.devices[2], node.valves[2]
+    for k, flag in enumerate((faults.FOLLOWING_ERROR, faults.HEARTBEAT_LOST)):
+        dev.fault(flag)
+        assert _value(_upload(bus, 0x1003, 0)) & 0xFF == k + 1
+    assert _value(_upload(bus, 0x1003, 1)) & 0xFFFF == 0x8130  # newest: heartbeat lost
+    assert _value(_upload(bus, 0x1003, 2)) & 0xFFFF == 0x8611  # then the following error
+    assert _value(_upload(bus, 0x1003, 1)) >> 16 == faults.HEARTBEAT_LOST
+    for _ in range(objects.ERROR_HISTORY + 3):
+        dev.fault(faults.FOLLOWING_ERROR)
+    assert _value(_upload(bus, 0x1003, 0)) & 0xFF == objects.ERROR_HISTORY
+    assert _abort(_sdo(bus, [0x2F, 0x03, 0x10, 0, 3, 0, 0, 0])) == 0x06090030
+    assert _sdo(bus, [0x2F, 0x03, 0x10, 0, 0, 0, 0, 0])[0] == 0x60
+    assert _value(_upload(bus, 0x1003, 0)) & 0xFF == 0
+    assert _value(_upload(bus, 0x1003, 1)) == 0
+    assert _abort(_upload(bus, 0x1003, objects.ERROR_HISTORY + 1)) == NO_SUB  # none there
+    del v

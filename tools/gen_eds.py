@@ -42,9 +42,8 @@ def _object_lines(o: O.Obj | O.Rec) -> list[str]:
     top = max(s.sub for s in o.subs)
     out = [f"[{o.index:04X}]", f"ParameterName={o.name}", f"ObjectType=0x{o.kind:X}",
            f"SubNumber={len(o.subs) + 1}", ""]
-    out += _var_lines(f"{o.index:04X}sub0", O.Obj(o.index, 0, "Highest sub-index supported",
-                                                    O.UNSIGNED8, "ro",
-                                                    top))
+    out += _var_lines(f"{o.index:04X}sub0", o.count or O.Obj(
+        o.index, 0, "Highest sub-index supported", O.UNSIGNED8, "ro", top))
     for s in o.subs:
         out += _var_lines(f"{o.index:04X}sub{s.sub:X}", s)
     return out

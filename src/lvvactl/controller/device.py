@@ -189,6 +189,11 @@ class Device:
             raise SdoAbortedError(TOO_LOW)
         if od.max is not None and value > od.max:
             raise SdoAbortedError(TOO_HIGH)
+        if index == 0x1003 and subindex == 0:
+            if value != 0:
+                raise SdoAbortedError(PARAM_INVALID)  # CiA 301: only 0, which clears the field
+            self._clear_errors()
+            return
         c = self.consts
         self.cache.pop((index, subindex), None)  # stored after the callbacks: read it again
         if 0x2000 <= index < 0x6000 and \
@@ -199,6 +204,8 @@ class Device:
         if index == 0x6040:
             self.controlword(int(value))
         elif index == 0x6060:
+            if int(value) not in (objects.MODE_PROFILE_POSITION, objects.MODE_LEG_TRIGGER):
+                raise SdoAbortedError(PARAM_INVALID)  # not a mode 0x6502 lists (CiA 402)
             self.put(0x6061, 0, int(value))  # the mode applies at once: display = mode
             self.side.dirty = True
         elif index == 0x607A and value * c.enc_res > c.pos_limit + 0.5 * c.enc_res:
@@ -368,10 +375,25 @@ class Device:
         code = next((c for f, c in EMCY_CODE.items() if flags & f), 0x1000)
         reg = 0x01 | ERROR_REGISTER.get(code >> 8, 0)
         self.put(0x1001, 0, reg)
+        self._record_error(code, flags)
         if self.side.nmt_state(self) in EMCY_STATES:
             self.local.emcy.send(code, reg, struct.pack("<I", flags)[:4])
             self.emcys += 1
         self.side.dirty = True
+
+    def _record_error(self, code: int, flags: int) -> None:
+        """0x1003, newest first: the error code, the firmware's fault flags above it (CiA 301:
+        bits 16-31 the maker's additional information); at most ERROR_HISTORY kept."""
+        n = self.get(0x1003, 0)
+        for sub in range(min(n + 1, objects.ERROR_HISTORY), 1, -1):
+            self.put(0x1003, sub, self.get(0x1003, sub - 1))
+        self.put(0x1003, 1, (flags & 0xFFFF) << 16 | code)
+        self.put(0x1003, 0, min(n + 1, objects.ERROR_HISTORY))
+
+    def _clear_errors(self) -> None:
+        for sub in range(1, objects.ERROR_HISTORY + 1):
+            self.put(0x1003, sub, 0)
+        self.put(0x1003, 0, 0)
 
     def reset_taken(self) -> None:
         """The cascade took a fault reset. From a master's controlword the machine is in
@@ -448,7 +470,10 @@ class CanopenSide:
             dev = Device(self, v, od, enabled)
             self.network.add_node(dev.local)
             dev.local.add_read_callback(dev.on_read)
-            dev.local.add_write_callback(dev.on_write)
+            # the firmware's check first: canopen's own NMT slave acts on a 0x1017 write in its
+            # callback, and a period the check then refused (600 ms, past the EDS's 500) had
+            # restarted the heartbeat at 600 ms all the same (conformance tester)
+            dev.local._write_callbacks.insert(0, dev.on_write)
             dev.initial_values()
             self.devices[n] = dev
         self.by_id = {d.node_id: d for d in self.devices.values()}
@@ -549,6 +574,8 @@ class CanopenSide:
         obj = od.get(index) if hasattr(od, "get") else None
         if isinstance(obj, canopen.objectdictionary.ODVariable) and sub != 0:
             return NO_SUB, data
+        if isinstance(obj, canopen.objectdictionary.ODArray) and sub not in obj.subindices:
+            return NO_SUB, data  # canopen makes up any sub-index of an array from its first
         var = obj if isinstance(obj, canopen.objectdictionary.ODVariable) else (
             obj.get(sub) if obj is not None and hasattr(obj, "get") else None)
         # expedited, size not indicated
@@ -558,8 +585,11 @@ class CanopenSide:
             data = bytes([0x23 | (4 - n) << 2]) + data[1:]
         if ccs == BLOCK_UPLOAD_CCS:
             pst = data[5]
-            size = len(var) // 8 if var is not None and var.fixed_size else None
-            if data[0] & 0x03 != 0 or not pst or size is None or size > pst:
+            try:  # the object's size now (a string's is its text's)
+                size = len(dev.local.get_data(index, sub, check_readable=True))
+            except Exception:  # noqa: BLE001 (no such object, not readable: canopen answers)
+                size = None
+            if data[0] & 0x03 != 0 or not pst or (size is not None and size > pst):
                 return BAD_COMMAND, data
         return 0, data
 

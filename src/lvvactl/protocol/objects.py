@@ -37,6 +37,7 @@ CONSUMER_MS = 1000  # 0x1016 default: hil's PEER_TIMEOUT_S
 MODE_PROFILE_POSITION = 1
 MODE_LEG_TRIGGER = -1  # manufacturer-specific (CiA 402: negative modes are the maker's)
 SUPPORTED_MODES = 0x00010001  # 0x6502: bit 0 PP; bit 16 the maker's first: LEG trigger
+ERROR_HISTORY = 8  # 0x1003: the errors kept, newest first (CiA 301 allows 1-254; assumed)
 
 
 class Obj(NamedTuple):
@@ -56,12 +57,14 @@ class Obj(NamedTuple):
 
 
 class Rec(NamedTuple):
-    """An ARRAY or RECORD: its name and sub-objects (sub 0, the count, is added)."""
+    """An ARRAY or RECORD: its name and sub-objects (sub 0, the count, is added: read-only,
+    the highest sub-index, unless `count` says otherwise)."""
 
     index: int
     name: str
     subs: tuple[Obj, ...]
     kind: int = 0x9  # 0x8 ARRAY, 0x9 RECORD
+    count: Obj | None = None  # a sub 0 of its own (0x1003: the number of errors, writable)
 
 
 def _var(index: int, name: str, dtype: int, access: str, default, low=None, high=None,  # noqa: ANN001
@@ -199,6 +202,12 @@ def dictionary() -> list[Obj | Rec]:
     od: list[Obj | Rec] = [
         _var(0x1000, "Device type", UNSIGNED32, "ro", DEVICE_TYPE),
         _var(0x1001, "Error register", UNSIGNED8, "ro", 0, pdo=True),
+        _rec(0x1003, "Pre-defined error field",
+             [("Standard error field", UNSIGNED32, "ro", 0)] * ERROR_HISTORY, kind=0x8
+             )._replace(count=Obj(
+                 0x1003, 0, "Number of errors", UNSIGNED8, "rw", 0, 0, ERROR_HISTORY, False,
+                 "errors in the field", "CiA 301: the count of errors kept (at most "
+                 f"ERROR_HISTORY, {ERROR_HISTORY}); only 0 may be written, which clears it")),
         _var(0x1008, "Manufacturer device name", VISIBLE_STRING, "const",
              "ACJ-055-18 (lvvactl)"),
         _rec(0x1016, "Consumer heartbeat time", [
@@ -296,10 +305,13 @@ def dictionary() -> list[Obj | Rec]:
 
 
 def flat() -> dict[tuple[int, int], Obj]:
-    """Every (index, sub) the firmware needs, sub 0 of arrays/records excluded."""
+    """Every (index, sub) the firmware needs, sub 0 of arrays/records excluded (but a sub 0
+    of its own, `Rec.count`)."""
     out: dict[tuple[int, int], Obj] = {}
     for o in dictionary():
-        for s in (o.subs if isinstance(o, Rec) else (o,)):
+        subs = (o.subs if o.count is None else (o.count, *o.subs)) if isinstance(o, Rec) \
+            else (o,)
+        for s in subs:
             out[(s.index, s.sub)] = s
     return out
 
