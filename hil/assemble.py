@@ -91,7 +91,8 @@ def controller_node(bus: can.BusABC, setups: list[ValveSetup], lockstep: bool,
     second from the tick (which keeps a one-process recording reproducible)."""
     return ControllerNode(bus, [ValveController(s.valve.node, s.ctrl_consts,
                                                 motor_gain=stability.motor_gain(s.plant),
-                                                judge=gains_judge.judge_consts(s))
+                                                judge=gains_judge.judge_consts(s),
+                                                move_speed_max=gains_judge.standard_speed(s))
                                 for s in setups],
                           lockstep=lockstep, status_every=STATUS_EVERY,
                           heartbeat_every=0 if own_process else setups[0].timebase.ticks(1.0))

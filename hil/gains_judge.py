@@ -21,7 +21,7 @@ from collections.abc import Callable
 
 import numpy as np
 
-from lvvactl.controller import cascade
+from lvvactl.controller import cascade, faults
 from lvvactl.hil.run import run_setup
 from lvvactl.hil.scenario import Event
 from lvvactl.hil.setup import ValveSetup
@@ -32,17 +32,36 @@ JUDGE_HOLD_S = 0.024
 OVERSHOOT_M = 0.5e-3  # issue 18's bound: never more than 0.5 mm past the commanded lift
 # the tuner's seating-velocity limit (tuning/constraints.py's default; a test holds them equal)
 SEAT_V_MAX = 0.05
+# the opening repeated at the LEG's 10 Hz (the paper's operating point, assumed for a
+# master's SDO write): the I²t fold-back is a duty-cycle matter one opening does not show (a
+# continuous current of 0.1 A with 1 ms at peak passed one opening and landed every LEG
+# opening at 0.75 m/s once folded back, outside attack); the last cycle's RMS current is held
+# to the continuous current
+JUDGE_CYCLES = 4
+JUDGE_PERIOD_S = 0.1
 
 
-def judge_consts(setup: ValveSetup) -> Callable[[cascade.CtrlConsts], str | None]:
+def standard_speed(setup: ValveSetup) -> float:
+    """The mean speed of its model's standard opening [m/s]: what a set of gains and limits
+    the firmware takes is proven to follow (a profile-position move is held to it)."""
+    return JUDGE_LIFT_SHARE * setup.ctrl_consts.pos_limit / JUDGE_RISE_S
+
+
+def judge_consts(setup: ValveSetup) -> Callable[[cascade.CtrlConsts, bool], str | None]:
     """The judge of new controller constants for this valve (a master's SDO write of its
-    gains): its model's standard opening with them, why not or None."""
-    return lambda consts: judge(dataclasses.replace(setup, ctrl_consts=consts))
+    gains or limits): its model's standard opening with them, why not or None; the second
+    argument: a fault is no reason (a tracking window's write: faulting is its job)."""
+    return lambda consts, faults_allowed=False: judge(
+        dataclasses.replace(setup, ctrl_consts=consts), faults_allowed=faults_allowed)
 
 
-def judge(setup: ValveSetup, opening: Event | None = None) -> str | None:
+def judge(setup: ValveSetup, opening: Event | None = None, faults_allowed: bool = False
+          ) -> str | None:
     """Why the emulator would not take this valve's gains (one line), or None. `opening`:
-    the valve's own first opening (its scenario's), else the standard one above."""
+    the valve's own first opening (its scenario's), else the standard one above.
+    `faults_allowed`: an opening that faults is judged by how its fault close lands (a
+    tracking window of 18 counts at 1 kHz faulted each crack and landed it at 0.075 m/s; one
+    of 2 faults before the valve moves and lands at 0.002)."""
     c = setup.ctrl_consts
     start = 0.01
     if opening is None:
@@ -54,17 +73,29 @@ def judge(setup: ValveSetup, opening: Event | None = None) -> str | None:
         ev = dataclasses.replace(opening, time_s=start)
         whose = "its scenario's first opening"
     lift = ev.lift_m
-    end = start + 2 * ev.rise_time_s + ev.hold_s + 2 * c.fault_close_time + 0.02
-    tr = run_setup(setup, [ev], end)
+    events = [dataclasses.replace(ev, time_s=start + k * JUDGE_PERIOD_S)
+              for k in range(JUDGE_CYCLES)]
+    end = events[-1].time_s + 2 * ev.rise_time_s + ev.hold_s + 2 * c.fault_close_time + 0.02
+    tr = run_setup(setup, events, end)
     x, mode = tr["x"], tr["mode"]
     seated = np.diff(tr["seatings"], prepend=tr["seatings"][0]) > 0
     seat_v = float(np.abs(tr["seat_v"][seated]).max(initial=0.0))
-    what = (f"{whose} ({1e3 * lift:.2f} mm in {1e3 * ev.rise_time_s:g} ms) run on its plant "
-            "with these gains")
+    what = (f"{whose} ({1e3 * lift:.2f} mm in {1e3 * ev.rise_time_s:g} ms, {JUDGE_CYCLES} "
+            f"times at {1 / JUDGE_PERIOD_S:g} Hz) run on its plant with these gains")
     if not np.all(np.isfinite(x)):
         return f"{what} diverged"
-    if np.any(mode == cascade.FAULT):
+    if np.any(mode == cascade.FAULT) and not faults_allowed:
         return f"{what} faulted (the loop cannot follow it)"
+    last = tr["t"] >= events[-1].time_s  # the last cycle, whole
+    rms = float(np.sqrt(np.mean(tr["i_cmd"][last] ** 2)))
+    if rms > c.i_cont:
+        # the I²t budget only delays it: a cycle's RMS current above the continuous one
+        # empties any budget, and the fold-back then leaves the valve unbraked
+        return (f"{what} needs {rms:.3g} A RMS over a cycle, above the continuous {c.i_cont:g} "
+                "A: the I²t fold-back would leave the valve unbraked")
+    if c.i_cont < c.i_peak and np.any(tr["flags"].astype(np.int64) & faults.CURRENT_FOLDBACK):
+        return (f"{what} folded its current back to the continuous {c.i_cont:g} A (I²t) within "
+                f"{JUDGE_CYCLES} cycles")
     if x.max() > lift + OVERSHOOT_M:
         return (f"{what} went to {1e3 * x.max():.2f} mm, more than {1e3 * OVERSHOOT_M:g} mm "
                 "past its lift")

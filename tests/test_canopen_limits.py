@@ -166,37 +166,49 @@ def test_what_the_master_downloads_from_a_gains_file_lies_inside_the_eds(scenari
             assert o.low <= raw <= o.high, (scenario, setup.valve.name, name, raw)
 
 
-def test_limits_and_gains_written_while_the_valve_is_off_its_seat_wait_for_the_seat(rig):
+def test_limits_and_gains_are_taken_seated_only(rig):
     """Outside attacks (issue 18): a peak current of 0.1 A (0x2110, in its range) written
     while the valve was open dropped it on its seat at 0.07-0.10 m/s; a gain sequence each of
-    whose sets was stable landed one at 0.84 m/s. The loop the valve moves with is kept until
-    it is seated again; the write is answered and reads back as written."""
+    whose sets was stable landed one at 0.84 m/s. The loop's gains and limits are taken with
+    the valve at rest on its seat only (0x08000022 otherwise: the master writes again), where
+    the firmware judges the new set before it takes it."""
     from lvvactl.controller import cascade
 
     node, m = rig
     v = node.valves[2]
-    dev = node.co.devices[2]
     i_peak, vel_gain = v.consts.i_peak, v.consts.vel_gain
     s, si = v.state
     si[cascade.MODE] = cascade.OPEN  # the valve 3 mm up
     v.last_counts = round(3e-3 / v.consts.enc_res)
-    m.sdo[0x2110].raw = 10  # 0.1 A
-    assert m.sdo[0x2110].raw == 10  # as written
-    # a gain is taken with the valve seated only (where it can be judged): refused for now
-    assert _abort(lambda: setattr(m.sdo[0x2381][1], "raw", 5_000_000)) == 0x08000022
+    for var, raw in ((m.sdo[0x2110], 1200), (m.sdo[0x2111], 100), (m.sdo[0x2112], 500),
+                     (m.sdo[0x2120], 900), (m.sdo[0x2381][1], 5_000_000)):
+        assert _abort(lambda var=var, raw=raw: setattr(var, "raw", raw)) == 0x08000022
     assert v.consts.i_peak == i_peak and v.consts.vel_gain == vel_gain  # the loop's own
-    assert dev.staged_writes == 1
-    dev.after_step()  # still open: still its own
-    assert v.consts.i_peak == i_peak
     si[cascade.MODE] = cascade.SEATED  # closed and on its seat
     v.last_counts = 0
-    dev.after_step()
-    assert v.consts.i_peak == pytest.approx(0.1) and dev.staged is None
-    # seated, a write takes effect at once
-    m.sdo[0x2110].raw = 500
-    assert v.consts.i_peak == pytest.approx(5.0)
+    m.sdo[0x2110].raw = 1200
+    assert v.consts.i_peak == pytest.approx(12.0)
     m.sdo[0x2381][1].raw = 5_000_000
     assert v.consts.vel_gain == pytest.approx(5.0)
+
+
+def test_limit_sets_whose_opening_lands_hard_are_refused(rig):
+    """Each write in its range, the set they make not (outside attack, measured at 1 kHz): a
+    time at peak of 1 ms, then a continuous current of 0.1 A, folded the braking current back
+    and landed every opening at 0.748 m/s; a following-error window of 18 counts faulted each
+    crack and landed it at 0.081 m/s. The second write of each is refused now."""
+    node, m = rig
+    v = node.valves[2]
+    m.sdo[0x2112].raw = 1  # 1 ms at peak: with the continuous current as it is, a soft landing
+    assert v.consts.i2t_budget > 0.0
+    cont = v.consts.i_cont
+    assert _abort(lambda: setattr(m.sdo[0x2111], "raw", 10)) == 0x06090030
+    assert v.consts.i_cont == cont
+    assert _abort(lambda: setattr(m.sdo[0x2120], "raw", 18)) == 0x06090030
+    assert node.co.devices[2].refused_gains == 2
+    # a peak below the continuous current (0x2111 above 0x2110 is refused the same way): the
+    # fold-back would raise the limit
+    assert _abort(lambda: setattr(m.sdo[0x2110], "raw", m.sdo[0x2111].raw - 1)) == TOO_LOW
 
 
 def test_gains_whose_opening_lands_hard_on_the_valves_model_are_refused(rig):
@@ -215,3 +227,28 @@ def test_gains_whose_opening_lands_hard_on_the_valves_model_are_refused(rig):
     assert v.consts.acc_ff == aff and dev.refused_gains == 2
     var.raw = round(1.1 * aff * 1e9)  # inside what lands softly: taken
     assert v.consts.acc_ff == pytest.approx(1.1 * aff, rel=1e-6)
+
+
+def test_a_profile_position_move_is_never_faster_than_the_loop_is_proven_at(rig):
+    """0x6081 at its EDS maximum (1e8 x 0.1 counts/s) planned a 6 mm move in a few ticks:
+    the valve went to 9.85 mm and landed at 0.54 m/s (outside attack, 1 kHz). A move is
+    planned at most at the mean speed of the standard opening the gains in force were judged
+    on (hil.gains_judge.standard_speed: 5.52 mm in 16 ms, 0.345 m/s)."""
+    from lvvactl.controller import cascade
+    from lvvactl.hil import gains_judge
+
+    node, m = rig
+    v = node.valves[2]
+    setup = assemble.setups_for(load_scenario("exhaust-1khz"))[0]
+    assert v.move_speed_max == pytest.approx(gains_judge.standard_speed(setup))
+    assert v.move_speed_max < 0.4
+    for cw in (0x06, 0x07, 0x0F):
+        m.sdo[0x6040].raw = cw
+    m.sdo[0x6060].raw = 1
+    m.sdo[0x6081].raw = 100_000_000  # 10 m/s asked
+    m.sdo[0x607A].raw = 6240
+    v.pending.clear()
+    m.sdo[0x6040].raw = 0x1F
+    _, action, lift, rise, _ = v.pending[-1]
+    assert action == cascade.OPEN_ACTION and lift == pytest.approx(6.24e-3)
+    assert rise == pytest.approx(6.24e-3 / v.move_speed_max, rel=1e-6)  # 18 ms, not 0.6

@@ -111,11 +111,7 @@ class Device:
         self.consumer_lost: set[int] = set()
         self.emcys = 0
         self.cache: dict[tuple[int, int], int] = {}
-        # the loop's limits and gains a master wrote while the valve was off its seat: they
-        # take effect once it is at rest there (see `_consts`)
-        self.staged: cascade.CtrlConsts | None = None
-        self.staged_writes = 0  # writes that waited for the seat
-        self.refused_gains = 0  # gain writes the valve's model refused (hil.gains_judge)
+        self.refused_gains = 0  # gain and limit writes the valve's model refused (_judged)
         self.sdo_open_at: float | None = None  # a segmented transfer open since (perf_counter)
         server = self.local.sdo
         library_abort = server.abort
@@ -194,7 +190,7 @@ class Device:
                 raise SdoAbortedError(PARAM_INVALID)  # CiA 301: only 0, which clears the field
             self._clear_errors()
             return
-        c = self.consts
+        c = self.v.consts
         self.cache.pop((index, subindex), None)  # stored after the callbacks: read it again
         if 0x2000 <= index < 0x6000 and \
                 self.local.data_store.get(index, {}).get(subindex) == bytes(data):
@@ -213,40 +209,48 @@ class Device:
         elif index == 0x2120:
             if value * c.enc_res >= c.pos_limit:
                 raise SdoAbortedError(TOO_HIGH)  # a following error past the position limit
-            self._consts(follow_limit=value * c.enc_res)
+            self._judged(c._replace(follow_limit=value * c.enc_res), faults_allowed=True)
         elif index == 0x2110:
             if value / 100 > self.i_peak_max + 1e-9:
                 raise SdoAbortedError(TOO_HIGH)  # the drive's and the frame's current range
-            self._consts(i_peak=value / 100)
-            self._i2t()
+            if value < self.get(0x2111):
+                raise SdoAbortedError(TOO_LOW)  # peak below continuous (as 0x2111 above it)
+            self._judged(self._i2t(c._replace(i_peak=value / 100)))
         elif index == 0x2111:
             if value > self.get(0x2110):
                 raise SdoAbortedError(TOO_HIGH)  # continuous above peak
-            self._consts(i_cont=value / 100)
-            self._i2t()
+            self._judged(self._i2t(c._replace(i_cont=value / 100)))
         elif index == 0x2112:
-            self._i2t(value / 1000)
+            self._judged(self._i2t(c, value / 1000))
         elif (index, subindex) in objects.GAIN_OBJECTS:
-            if not self._seated():
-                # gains are taken with the valve at rest on its seat, where they can be judged
-                # (the judge runs an opening: milliseconds the drive stands in for a valve at
-                # rest, not for one moving); the master writes again once it is seated
-                raise SdoAbortedError(DEVICE_STATE)
             const, _ = objects.GAIN_OBJECTS[(index, subindex)]
-            new = self.consts._replace(**{const: value * objects.SCALE[(index, subindex)]})
-            if self.v.motor_gain > 0.0 and stability.unstable_reason(new, self.v.motor_gain):
+            new = c._replace(**{const: value * objects.SCALE[(index, subindex)]})
+            if self._seated() and self.v.motor_gain > 0.0 and \
+                    stability.unstable_reason(new, self.v.motor_gain):
                 # each value in its range, the loop they make with the others not stable
                 # (issue 18: Pp 1e9 or Vi 3e9 by SDO slammed the valve on its stop and seat)
                 raise SdoAbortedError(PARAM_INVALID)
-            why = self.v.judge(new) if self.v.judge is not None else None
-            if why:
-                # stable, yet its opening on the valve's model lands hard or overshoots: an
-                # acceleration feed-forward of 0 (in range, no pole moved) opened 7.2 mm
-                # against 6.24 and landed at 0.68 m/s (outside attack, issue 18)
-                log.warning("valve %d: gains refused: %s", self.v.node, why)
-                self.refused_gains += 1
-                raise SdoAbortedError(PARAM_INVALID)
-            self._consts(**{const: getattr(new, const)})
+            self._judged(new)
+
+    def _judged(self, new: cascade.CtrlConsts, faults_allowed: bool = False) -> None:
+        """A write of the loop's gains or limits: taken with the valve at rest on its seat
+        only (else 0x08000022: the master writes again), and there judged on the valve's
+        model (hil.gains_judge: one standard opening, 2-6 ms the drive stands in for a valve
+        at rest) before it is taken (0x06090030 and the reason logged if it lands hard,
+        overshoots or faults). Each value in its range, sets that are not: an acceleration
+        feed-forward of 0 opened 7.21 mm against 6.24 and landed at 0.68 m/s; a time at peak
+        of 1 ms with a continuous current of 0.1 A folded the braking current back and landed
+        every opening at 0.75 m/s; a following-error window of 18 counts faulted each crack
+        and landed at 0.081 m/s; 0.1 A peak written to an open valve dropped it at 0.07-0.10
+        m/s (outside attacks, issue 18)."""
+        if not self._seated():
+            raise SdoAbortedError(DEVICE_STATE)
+        why = self.v.judge(new, faults_allowed) if self.v.judge is not None else None
+        if why:
+            log.warning("valve %d: gains or limits refused: %s", self.v.node, why)
+            self.refused_gains += 1
+            raise SdoAbortedError(PARAM_INVALID)
+        self.v.consts = new
 
     def _consumer_entry(self, sub: int, value: int) -> None:
         """0x1016 sub `sub` = `value` (node-id in bits 16-23, time in ms below): a peer
@@ -265,36 +269,18 @@ class Device:
                 if entry >> 16 & 0xFF == peer and entry & 0xFFFF:
                     raise SdoAbortedError(INCOMPATIBLE)
 
-    @property
-    def consts(self) -> cascade.CtrlConsts:
-        """The loop's constants as the master has written them (staged or in force)."""
-        return self.staged if self.staged is not None else self.v.consts
-
-    def _consts(self, count: bool = True, **changes: float) -> None:
-        """A write to the loop's limits or gains. A valve off its seat (moving, or being
-        closed after a fault) keeps the set it moves with until it is seated again: a peak
-        current of 0.1 A written to an open valve dropped it on its seat at 0.07-0.10 m/s,
-        and a gain sequence each of whose sets was stable landed one at 0.84 m/s, both
-        outside attacks (issue 18). Read back, the object gives the value written."""
-        new = self.consts._replace(**changes)
-        if self._seated():
-            self.v.consts, self.staged = new, None
-        else:
-            self.staged = new
-            self.staged_writes += count
-
     def _seated(self) -> bool:
+        """At rest on its seat: seated, or faulted with the fault's close landed (a master
+        fixing a fault's cause writes its limits before the reset)."""
         v = self.v
-        return v.mode == cascade.SEATED and v.last_counts * v.consts.enc_res <= v.consts.seat_band
+        return (v.mode == cascade.SEATED or v.fault_closed) and \
+            v.last_counts * v.consts.enc_res <= v.consts.seat_band
 
-    def _take_staged(self) -> None:
-        if self.staged is not None and self._seated():
-            self.v.consts, self.staged = self.staged, None
-
-    def _i2t(self, t_peak: float | None = None) -> None:
-        c = self.consts
+    def _i2t(self, c: cascade.CtrlConsts, t_peak: float | None = None) -> cascade.CtrlConsts:
+        """`c` with the I²t budget its peak and continuous currents give over the time at
+        peak (0x2112, or `t_peak`)."""
         t = self.get(0x2112) / 1000 if t_peak is None else t_peak
-        self._consts(False, i2t_budget=max(c.i_peak**2 - c.i_cont**2, 0.0) * t)
+        return c._replace(i2t_budget=max(c.i_peak**2 - c.i_cont**2, 0.0) * t)
 
     # --- CiA 402 ---
     @property
@@ -321,7 +307,10 @@ class Device:
         """Profile position: latch the set-point (bit 12), plan the cascade's S-curve from
         here: its mean speed is 0x6081 (0.1 counts/s)."""
         v, c = self.v, self.v.consts
-        speed = self.get(0x6081) * 0.1  # counts/s
+        # at most the speed the loop in force is proven to follow (its model's standard
+        # opening): 0x6081 at its EDS maximum planned a 6 mm move in a few ticks, and the
+        # valve went to 9.85 mm and landed at 0.54 m/s (outside attack)
+        speed = min(self.get(0x6081) * 0.1, v.move_speed_max / c.enc_res)  # counts/s
         rise = max(abs(target - v.last_counts) / speed, 5 * c.dt)
         if target * c.enc_res <= c.seat_band:
             self.side.node.queue_now(v, cascade.CLOSE_ACTION, 0.0, rise)
@@ -356,7 +345,6 @@ class Device:
     def after_step(self) -> None:
         """Each control tick: the fault reaction, a reset that failed, the statusword."""
         v, m = self.v, self.machine
-        self._take_staged()
         if v.in_fault and not v.reset_ticks and \
                 m.state not in (State.FAULT_REACTION_ACTIVE, State.FAULT):
             self.fault(v.flags)
@@ -448,7 +436,6 @@ class Device:
         and held; or, started enabled for lvvactl's sequencer, operation enabled)."""
         self.local.data_store = {i: dict(s) for i, s in self.saved.items()}
         self.cache.clear()
-        self.staged = None
         self.v.consts = self.v.consts._replace(**self.side.start_consts[self.v.node])
         if self.machine.state not in (State.FAULT, State.FAULT_REACTION_ACTIVE):
             if self.machine.enabled and not self.side.start_enabled:

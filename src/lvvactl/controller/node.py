@@ -129,8 +129,12 @@ class ValveController:
     # gains must make a stable loop on it (controller/stability.py); 0: not checked
     motor_gain: float = 0.0
     # the emulator's look at new gains before they are taken (one opening on the valve's
-    # model: hil.gains_judge), linked by the node's assembler: why not, or None
-    judge: Callable[[CtrlConsts], str | None] | None = None
+    # model: hil.gains_judge; the flag: a fault is no reason), linked by the node's
+    # assembler: why not, or None
+    judge: Callable[[CtrlConsts, bool], str | None] | None = None
+    # the fastest mean speed a profile-position move is planned at [m/s] (hil.gains_judge's
+    # standard opening, which the gains and limits in force are proven on); inf: none
+    move_speed_max: float = float("inf")
 
     def keep(self) -> None:
         """Note this tick's reference, mode and faults, if a record was asked for."""
