@@ -7,15 +7,13 @@ it measured before in the test's docstring."""
 from __future__ import annotations
 
 import struct
-import threading
 import time
 
 import can
 import pytest
+from canopen_rig import served_controller
 
 from lvvactl.controller import device, faults
-from lvvactl.hil import assemble
-from lvvactl.hil.scenario import load_scenario
 from lvvactl.protocol import objects
 
 NID = 0x12  # the exhaust valve's controller (exhaust-1khz: valve 2)
@@ -25,30 +23,10 @@ NO_SUB, BAD_COMMAND, INCOMPATIBLE, TIMED_OUT = 0x06090011, 0x05040001, 0x0604004
 @pytest.fixture
 def rig(request):
     channel = f"conf-{request.node.name}"
-    setups = assemble.setups_for(load_scenario("exhaust-1khz"))
-    node = assemble.controller_node(can.Bus(interface="virtual", channel=channel), setups,
-                                    lockstep=False, own_process=True)
-    node.watch = assemble.peer_watch(setups, 1.0)
-    co = device.attach(node, enabled=False)
-    producer = co.producer()
-    producer.boot()
-    producer.operational()
-    stop = threading.Event()
-
-    def serve() -> None:
-        while not stop.is_set():
-            msg = node.rx.recv(0.0005)
-            if msg is not None:
-                node.handle(msg)
-            producer.tick(time.perf_counter())
-
-    th = threading.Thread(target=serve, daemon=True)
-    th.start()
-    tester = can.Bus(interface="virtual", channel=channel)
-    yield node, co, tester
-    stop.set()
-    th.join(2)
-    tester.shutdown()
+    with served_controller(channel) as (node, co):
+        tester = can.Bus(interface="virtual", channel=channel)
+        yield node, co, tester
+        tester.shutdown()
 
 
 def _drain(bus: can.BusABC) -> None:

@@ -4,16 +4,15 @@ and the CiA 402 machine on its own."""
 
 from __future__ import annotations
 
-import threading
 import time
 
 import can
 import canopen
 import pytest
+from canopen_rig import served_controller
 
-from lvvactl.controller import cia402, device, faults, od_check
+from lvvactl.controller import cia402, faults, od_check
 from lvvactl.controller.cia402 import State
-from lvvactl.hil import assemble
 from lvvactl.hil.scenario import load_scenario
 from lvvactl.protocol import nmt
 
@@ -25,34 +24,14 @@ def rig(request):
     """A controller node with its CANopen side on a virtual bus, served by a thread (its
     receive loop), and a canopen master on a second connection to that bus."""
     channel = f"co-{request.node.name}"
-    setups = assemble.setups_for(load_scenario("exhaust-1khz"))
-    node = assemble.controller_node(can.Bus(interface="virtual", channel=channel), setups,
-                                    lockstep=False, own_process=True)
-    node.watch = assemble.peer_watch(setups, 1.0)
-    co = device.attach(node, enabled=False)
-    producer = co.producer()
-    producer.boot()
-    producer.operational()
-    stop = threading.Event()
-
-    def serve() -> None:
-        while not stop.is_set():
-            msg = node.rx.recv(0.0005)
-            if msg is not None:
-                node.handle(msg)
-            producer.tick(time.perf_counter())
-
-    th = threading.Thread(target=serve, daemon=True)
-    th.start()
-    sniff = can.Bus(interface="virtual", channel=channel)
-    net = canopen.Network(can.Bus(interface="virtual", channel=channel))
-    net.connect()
-    master = net.add_node(NID, str(od_check.shipped_eds()))
-    yield node, co, master, net, sniff
-    stop.set()
-    th.join(2)
-    net.disconnect()
-    sniff.shutdown()
+    with served_controller(channel) as (node, co):
+        sniff = can.Bus(interface="virtual", channel=channel)
+        net = canopen.Network(can.Bus(interface="virtual", channel=channel))
+        net.connect()
+        master = net.add_node(NID, str(od_check.shipped_eds()))
+        yield node, co, master, net, sniff
+        net.disconnect()
+        sniff.shutdown()
 
 
 def _abort(fn) -> int | None:  # noqa: ANN001

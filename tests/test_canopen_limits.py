@@ -5,14 +5,12 @@ which left the valve at its open stop or chattering, among them."""
 
 from __future__ import annotations
 
-import threading
-import time
-
 import can
 import canopen
 import pytest
+from canopen_rig import served_controller
 
-from lvvactl.controller import device, od_check
+from lvvactl.controller import od_check
 from lvvactl.hil import assemble
 from lvvactl.hil.canopen_master import gain_writes
 from lvvactl.hil.scenario import load_scenario
@@ -32,32 +30,12 @@ def rig(request):
     """The controller node's CANopen side on a virtual bus, served by a thread, and canopen's
     master (RemoteNode from the shipped EDS) on a second connection."""
     channel = f"lim-{request.node.name}"
-    setups = assemble.setups_for(load_scenario("exhaust-1khz"))
-    node = assemble.controller_node(can.Bus(interface="virtual", channel=channel), setups,
-                                    lockstep=False, own_process=True)
-    node.watch = assemble.peer_watch(setups, 1.0)
-    co = device.attach(node, enabled=False)
-    producer = co.producer()
-    producer.boot()
-    producer.operational()
-    stop = threading.Event()
-
-    def serve() -> None:
-        while not stop.is_set():
-            msg = node.rx.recv(0.0005)
-            if msg is not None:
-                node.handle(msg)
-            producer.tick(time.perf_counter())
-
-    th = threading.Thread(target=serve, daemon=True)
-    th.start()
-    net = canopen.Network(can.Bus(interface="virtual", channel=channel))
-    net.connect()
-    master = net.add_node(NID, str(od_check.shipped_eds()))
-    yield node, master
-    stop.set()
-    th.join(2)
-    net.disconnect()
+    with served_controller(channel) as (node, _):
+        net = canopen.Network(can.Bus(interface="virtual", channel=channel))
+        net.connect()
+        master = net.add_node(NID, str(od_check.shipped_eds()))
+        yield node, master
+        net.disconnect()
 
 
 def _abort(fn) -> int | None:  # noqa: ANN001

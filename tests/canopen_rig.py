@@ -1,0 +1,49 @@
+"""The controller's CANopen devices on a real virtual bus, served by a thread as the node's
+receive loop serves them: what the CANopen tests (test_canopen_device, test_canopen_limits,
+test_canopen_conformance) talk to, each through its own second connection."""
+
+from __future__ import annotations
+
+import threading
+import time
+from collections.abc import Iterator
+from contextlib import contextmanager
+
+import can
+
+from lvvactl.controller import device
+from lvvactl.controller.device import CanopenSide
+from lvvactl.controller.node import ControllerNode
+from lvvactl.hil import assemble
+from lvvactl.hil.scenario import load_scenario
+
+
+@contextmanager
+def served_controller(channel: str, scenario: str = "exhaust-1khz"
+                      ) -> Iterator[tuple[ControllerNode, CanopenSide]]:
+    """A real-time controller node of `scenario` on virtual `channel`, its devices started in
+    switch-on disabled, booted and OPERATIONAL, served until the block ends."""
+    setups = assemble.setups_for(load_scenario(scenario))
+    node = assemble.controller_node(can.Bus(interface="virtual", channel=channel), setups,
+                                    lockstep=False, own_process=True)
+    node.watch = assemble.peer_watch(setups, 1.0)
+    co = device.attach(node, enabled=False)
+    producer = co.producer()
+    producer.boot()
+    producer.operational()
+    stop = threading.Event()
+
+    def serve() -> None:
+        while not stop.is_set():
+            msg = node.rx.recv(0.0005)
+            if msg is not None:
+                node.handle(msg)
+            producer.tick(time.perf_counter())
+
+    th = threading.Thread(target=serve, daemon=True)
+    th.start()
+    try:
+        yield node, co
+    finally:
+        stop.set()
+        th.join(2)
