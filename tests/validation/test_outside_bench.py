@@ -2,7 +2,7 @@
 (tests/outside_bench_sim.py: its own coil, friction with sticking, drive, loop and logger; the
 gas pressure recorded). Its grading of 152 records on the form veto's first version: 111 ok,
 37 WRONG, 2 MISSED, 2 FALSE; these are the cases the veto's structural form (a candidate's
-`built_of`) decides, and two of the confident wrong answers still left, as strict xfail."""
+`built_of`) decides, and stand-ins that explain little more than they leave unexplained."""
 
 from __future__ import annotations
 
@@ -56,14 +56,23 @@ def test_a_lugre_friction_is_unexplained_not_coulomb(tmp_path, capsys):
     assert all(np.isfinite(row["x_rel"]) for row in before.values())
 
 
-@pytest.mark.xfail(strict=True, raises=AssertionError,
-                   reason="issue 19, open: a stand-in still written beside an "
-                   "UNEXPLAINED line when the residual's largest structure lies along another "
-                   "signal than the stand-in's")
-@pytest.mark.parametrize(("seed", "effect"), [(11, "cubic_spring"), (11, "dahl")])
-def test_outside_effects_still_written_as_stand_ins(tmp_path, capsys, seed, effect):
+@pytest.mark.parametrize(("seed", "effect"), [(11, "cubic_spring")])
+def test_outside_effects_are_not_written_as_stand_ins(tmp_path, capsys, seed, effect):
+    """Was strict xfail: a directional damping and a constant written for a cubic spring
+    beside its UNEXPLAINED line. What such a stand-in removes is about what stays unexplained
+    in its balance (vetoes.DOMINANCE)."""
     doc = _validate(tmp_path, capsys, seed, effect)
     assert doc["unexplained"] and _written(doc) == [], _written(doc)
+
+
+@pytest.mark.xfail(strict=True, raises=AssertionError,
+                   reason="issue 19, open: this bench's Dahl friction (level 1.0 N) is written "
+                   "as a Coulomb friction of 0.66 N beside an UNEXPLAINED line whose energy is "
+                   "2.8 % of what the Coulomb term removed (under vetoes.DOMINANCE): its "
+                   "presliding is too small a part of the record to tell the forms apart")
+def test_a_dahl_friction_is_not_written_as_coulomb(tmp_path, capsys):
+    doc = _validate(tmp_path, capsys, 11, "dahl")
+    assert doc["unexplained"] and "coulomb" not in _written(doc), _written(doc)
 
 
 @pytest.mark.parametrize("seed", [3, 5])

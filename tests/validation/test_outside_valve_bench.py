@@ -50,3 +50,33 @@ def test_a_larger_gas_area_is_written_as_the_gas_area(tmp_path, capsys, case, se
     model = yaml.safe_load(Path(doc["updated_model"]).read_text())
     for key, value in truth.items():
         assert _value(model, PATHS[key]) == pytest.approx(value, rel=0.03), key
+
+
+@pytest.mark.parametrize(("case", "seed"), [("cubic", 1), ("dahl", 1), ("piecewise", 2),
+                                            ("backlash", 3), ("lugre", 5), ("ripple2N", 2)])
+def test_an_effect_outside_the_library_is_unexplained_not_a_stand_in(tmp_path, capsys, case,
+                                                                      seed):
+    """On 6ea1440 (before the dominance veto) each wrote a stand-in beside its UNEXPLAINED line:
+    directional damping and a constant for a cubic spring, viscous and constant for Dahl
+    friction, directional damping for a piecewise spring, a mass for backlash, a tight spot
+    for LuGre friction, directional damping for a force ripple. Each removed about as much of
+    the force residual as it left unexplained along a state (0.19-1650 of it)."""
+    doc = _validate(tmp_path, capsys, case, seed)
+    written = [e["key"] for e in doc["effects"] if e.get("written")]
+    assert doc["unexplained"] and written == [], written
+    assert doc.get("updated_model") is None
+    why = " ".join(doc["vetoes"]["rejected"].values())
+    assert "unexplained" in why, doc["vetoes"]["rejected"]
+
+
+@pytest.mark.parametrize(("case", "seed"), [("mass-6 viscous3", 1), ("L+30 mass-10", 2),
+                                            ("deadtime", 1)])
+def test_right_terms_beside_the_bench_leftovers_are_still_written(tmp_path, capsys, case,
+                                                                  seed):
+    """The other side of the dominance veto: right terms removing 50-1000x what the bench's
+    own leftovers leave unexplained are still written (the leftover is this bench's, not an
+    effect: its null records come out clean)."""
+    doc = _validate(tmp_path, capsys, case, seed)
+    written = {e["key"] for e in doc["effects"] if e.get("written")}
+    truth = set(cases.CASES[case]["expect"])
+    assert doc["unexplained"] and written == truth, (written, truth)

@@ -8,7 +8,8 @@
   5. the search over the candidate library with held-out segments (selection/select.py)
   6. the vetoes (selection/vetoes.py): each effect must lower the held-out errors and the
      simulation error beside the others; beside an unexplained residual, also where it
-     entered, and be one value inside and outside the residual's structure
+     entered, be one value inside and outside the residual's structure, and explain far
+     more than is left unexplained in its balance
   7. errors before and after, per stage, on this record and on a held-out record if given,
      each normalised by the drive as measured
   8. residual analysis of the final model (diagnosis/resid.py): what is left, and where
@@ -139,6 +140,16 @@ def validate(record: str | Path, model_path: str | Path, columns: ColumnMap | No
         states["t"] = a.sig.t_kept
         again = vetoes.stable(vetoes.alone(vetted), resid["regions"], states)
         if again is not vetted:
+            vetted = again
+            resid = analyse_residuals(a, final_residual(a, vetted.kept, vetted.fit.theta),
+                                      opts.criteria.min_effect)
+        for _ in range(3):    # each pass can only remove terms: a fixed point within the kept
+            if not (resid["unexplained"] and vetted.kept):
+                break
+            again = vetoes.dominant(vetted, resid["unexplained"], lambda m, th: {
+                b: e["rms"] for b, e in errors(a, m, th).items()})
+            if again is vetted:
+                break
             vetted = again
             resid = analyse_residuals(a, final_residual(a, vetted.kept, vetted.fit.theta),
                                       opts.criteria.min_effect)

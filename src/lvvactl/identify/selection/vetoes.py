@@ -50,6 +50,16 @@ STATE_NAMES = {"x": "position", "v": "velocity", "i": "current", "t": "time"}
 SIGNAL_OF = {"ai": "i"}   # the structure's binned signal -> the state it is a function of
 FUNCTION_R2 = 0.99   # a column this well reproduced by bins of a signal is made of that signal
 FUNCTION_BINS = 64
+# Beside an unexplained residual, the energy left unexplained in a balance may be at most this
+# share of what the kept terms acting there removed from it. Measured on an outside bench's 160
+# records (issue 19, helper-18's simulator): right terms beside its leftovers 0.001-0.02
+# (mass, R, L, kf, springs, gas area, viscous, a current delay, in pairs), stand-ins for
+# effects outside the library 0.11-1650 (a viscous term for Dahl friction 0.51-0.65, a tight
+# spot for LuGre 0.11 and 11, a directional damping for a cubic or piecewise spring 0.19-8.9,
+# a mass for backlash 2.2-4.6). A Coulomb friction beside that bench's stiction (0.5-0.68) is
+# not written either: the record cannot tell it from a stand-in. Judged only against a residual
+# structured along a state (`dominant`).
+DOMINANCE = 0.05
 
 
 def _stack(w: np.ndarray, blocks: int) -> np.ndarray:
@@ -363,6 +373,51 @@ class Vetoes:
                         f"whole record, {th_out[sl][j]:.4g} ± {sd_out[sl][j]:.2g} without "
                         f"{where} ({z[j]:.1f} σ, > {crit:.2f}; {100 * size:.2g} % of the drive)")
                     self.say(f"{key} {rejected[key]}")
+        gone = [t for t in kept if t.cand.key in rejected]
+        if not gone:
+            return vetted
+        return self.run_from([t for t in kept if t not in gone], rejected)
+
+    def dominant(self, vetted: Vetted, unexplained: list[dict],
+                 rms: Callable[[list, np.ndarray], dict[str, float]]) -> Vetted:
+        """Beside an unexplained residual, the terms acting in its balance are written only if
+        what they explain dwarfs what is left (DOMINANCE): a term that removes about as much as
+        stays unexplained may be part of the missing effect taken up in a form the library
+        has (a viscous term removes half of a Dahl friction and leaves the other half), and
+        the record cannot say which part of its value is its own. `rms(members, θ)` is each
+        balance's residual RMS as the report gives it (normalised.errors)."""
+        kept = list(vetted.kept)
+        if not kept or not unexplained:
+            return vetted
+        rejected = dict(vetted.rejected)
+        before = rms([], self.fit([]).theta)
+        after = rms(kept, vetted.fit.theta)
+        X = self.s._join(kept)
+        for u in unexplained:
+            b = u["balance"]
+            # only a residual that depends on a state is what a stand-in leaves: a colour
+            # above the noise floor alone (no dependence found) is a logger's or a drive's
+            # leftover beside right terms (0.23 and 0.08 of a right gas area's and Coulomb
+            # friction's on a third outside bench)
+            if b not in X or u.get("form") == "above the floor":
+                continue
+            acting = [t for t, sl in self._slices(kept) if np.any(X[b][:, sl])
+                      and t.cand.key not in rejected]
+            removed = before[b] ** 2 - after[b] ** 2
+            left = float(u["rms"]) ** 2
+            if not acting or left <= DOMINANCE * max(removed, 0.0):
+                continue
+            share = left / removed if removed > 0 else math.inf
+            unit = "V" if b == "voltage" else "N"
+            for t in acting:
+                rejected[t.cand.key] = (
+                    f"not written beside an unexplained residual: the {b} residual left "
+                    f"unexplained ({float(u['rms']):.3g} {unit} RMS) is "
+                    f"{100 * share:.3g} % of the energy the {b} terms "
+                    f"({', '.join(c.cand.key for c in acting)}) removed (at most "
+                    f"{100 * DOMINANCE:g} %): they may stand in for the effect the library "
+                    f"lacks")
+                self.say(f"{t.cand.key} {rejected[t.cand.key]}")
         gone = [t for t in kept if t.cand.key in rejected]
         if not gone:
             return vetted
