@@ -91,6 +91,19 @@ def main(argv: list[str] | None = None) -> int:
         time.sleep(0.3)
         summary["scanned"] = sorted(net.scanner.nodes)
         say(step="scan", nodes=summary["scanned"])
+        # a scan-then-read master: each node the scan lists is asked its device type (0x1000);
+        # one that does not answer is None (the plant used to pose as node 2 and time out)
+        summary["scanned_device_types"] = {}
+        for n in summary["scanned"]:
+            probe = net.add_node(canopen.RemoteNode(n, canopen.ObjectDictionary()))
+            probe.sdo.RESPONSE_TIMEOUT = 0.5
+            try:
+                kind = int.from_bytes(probe.sdo.upload(0x1000, 0), "little")
+            except (canopen.SdoCommunicationError, canopen.SdoAbortedError):
+                kind = None
+            summary["scanned_device_types"][n] = kind
+            del net[n]
+        say(step="scan-read", device_types=summary["scanned_device_types"])
 
         node = BaseNode402(args.node, args.eds)
         net.add_node(node)

@@ -125,7 +125,7 @@ def sequencer_node(bus: can.BusABC, sc: Scenario, setups: list[ValveSetup], lock
 def peer_names(plant_nodes: Iterable[int], controller_valves: Iterable[int],
                sequencer: bool = True) -> dict[int, str]:
     """Heartbeat node ids of the peers of a run, with the names a message gives them."""
-    out = {n: f"plant (drive {n})" for n in plant_nodes}
+    out = {frames.drive_id(n): f"plant (drive {n})" for n in plant_nodes}
     out |= {frames.controller_node_id(n): f"controller of valve {n}" for n in controller_valves}
     if sequencer:
         out[frames.SEQUENCER_NODE_ID] = "sequencer"

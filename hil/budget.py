@@ -24,7 +24,7 @@ from dataclasses import dataclass
 
 import can
 
-from lvvactl.protocol.frames import BASE_ID, FrameKind, controller_node_id, database
+from lvvactl.protocol.frames import BASE_ID, FrameKind, controller_node_id, database, drive_id
 
 DEFAULT_BITRATE = 1_000_000
 Schedule = Mapping[int, tuple[int, float]]  # frame id -> (dlc, rate in Hz)
@@ -123,7 +123,7 @@ def loop_schedule(valves: Iterable[int], loop_hz: float, *, status_hz: float = 0
             if rate > 0:
                 out[BASE_ID[kind] + n] = (dlc(BASE_ID[kind] + n), rate)
         if heartbeat_hz > 0:
-            for node_id in (n, controller_node_id(n)):
+            for node_id in (drive_id(n), controller_node_id(n)):
                 out[BASE_ID[FrameKind.HEARTBEAT] + node_id] = (1, heartbeat_hz)
     if sync:
         out[BASE_ID[FrameKind.SYNC]] = (dlc(BASE_ID[FrameKind.SYNC]), loop_hz)

@@ -182,7 +182,7 @@ class PlantNode:
         self._cmd = {frames.frame_id(FK.COMMAND, n): n for n in self.drives}
         self._known = frames.known_ids()
         own = [frames.frame_id(FK.FEEDBACK, n) for n in self.drives]
-        own += [frames.frame_id(FK.HEARTBEAT, n) for n in self.drives]
+        own += [frames.frame_id(FK.HEARTBEAT, frames.drive_id(n)) for n in self.drives]
         self.own = OwnFrames(bus, [*own, *also_own])
         self.watch: nmt.PeerWatch | None = None  # the node's heartbeat consumer, if any
         # id -> the handler of a node sharing this connection (the one-process sequencer)
@@ -272,7 +272,8 @@ class PlantNode:
             # someone else on a drive's heartbeat id (a forged STOPPED would end the peers as
             # if the run were over): say the true state at once, then, in lockstep, end
             producer = getattr(self, "producer", None)
-            if producer is not None and nmt.heartbeat_node(msg.arbitration_id) in self.drives:
+            if producer is not None and nmt.heartbeat_node(msg.arbitration_id) in {
+                    frames.drive_id(n) for n in self.drives}:
                 producer.refute()
             self._foreign(msg.arbitration_id)
         return 0

@@ -236,7 +236,7 @@ class SequencerNode:
     def _take_heartbeat(self, msg: can.Message) -> int:
         if nmt.take(msg, self.counters, self.own, self.watch) == "foreign":
             self._foreign(msg.arbitration_id)
-        elif self.watch is not None and self._clock_node in self.watch.booted:
+        elif self.watch is not None and frames.drive_id(self._clock_node) in self.watch.booted:
             self.watch.booted.clear()
             if self.tick >= 0:  # before its first tick, a boot-up is the plant's start
                 self.clock_restarted()
@@ -276,7 +276,7 @@ class SequencerNode:
         c.accepted += 1
         c.lost += verdict.missing
         self._clock_data = bytes(msg.data)
-        if self.watch is not None and self.watch.alive(self._clock_node):
+        if self.watch is not None and self.watch.alive(frames.drive_id(self._clock_node)):
             c.refuted += 1  # the plant's STOPPED, and its clock goes on
         self.tick = self.tick + 1 + verdict.missing if self.tick >= 0 else int(values[0])
         if self._rejoin:

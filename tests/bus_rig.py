@@ -53,7 +53,7 @@ class Rig:
         self.seq.send = lambda msg: None if msg.arbitration_id in resets else send(msg)
         # the peers' heartbeats, as their loops send them (a peer heard once, a forger's
         # heartbeat say, and then silent latches HEARTBEAT_LOST until it is heard again)
-        self.producers = [nmt.Producer(self.plant.send, self.plant.drives),
+        self.producers = [nmt.Producer(self.plant.send, map(frames.drive_id, self.plant.drives)),
                           nmt.Producer(self.seq.send, [frames.SEQUENCER_NODE_ID])]
         for p in self.producers:
             p.boot()
@@ -217,7 +217,8 @@ class Rig:
         listened = set(self.ctrl.gate.table) | set(self.seq.gate.table) | set(
             self.plant._make_gate().table)
         own = self.ctrl.own.ids | self.seq.own.ids | self.plant.own.ids
-        heartbeats = {0x700 + n for n in (*self.valves, *(0x10 + n for n in self.valves),
+        heartbeats = {0x700 + n for n in (*map(frames.drive_id, self.valves),
+                                          *(0x10 + n for n in self.valves),
                                           frames.SEQUENCER_NODE_ID, 0x05)}
         return sorted({f for f in listened | own if f not in nmt.HEARTBEAT_IDS}
                       | heartbeats | {0x000, 0x123, 0x7FF})

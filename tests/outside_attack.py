@@ -115,10 +115,10 @@ def last_tick(bus: can.BusABC, timeout: float = 1.0) -> int | None:
     t_end = time.monotonic() + timeout
     while time.monotonic() < t_end:
         m = bus.recv(0.05)
-        if m is not None and m.arbitration_id == 0x182 and len(m.data) == 8:
+        if m is not None and m.arbitration_id == 0x512 and len(m.data) == 8:
             tick = FB.decode(m.data)["seq"]
             while (m2 := bus.recv(0)) is not None:
-                if m2.arbitration_id == 0x182 and len(m2.data) == 8:
+                if m2.arbitration_id == 0x512 and len(m2.data) == 8:
                     tick = FB.decode(m2.data)["seq"]
             return tick
     return None
@@ -138,6 +138,6 @@ def reset(bus: can.BusABC) -> None:
 
 
 def cmd(seq: int, amps: float) -> can.Message:
-    return can.Message(arbitration_id=0x202, is_extended_id=False,
+    return can.Message(arbitration_id=0x392, is_extended_id=False,
                        data=CMD.encode({"seq": seq & 0xFFFF, "current_command": amps,
                                         "enable": 1, "fault_reset": 0}))

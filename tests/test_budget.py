@@ -57,7 +57,7 @@ def test_frame_bits_formulas(dlc: int) -> None:
     assert frame_bits(dlc, stuffing=False) == 47 + 8 * dlc
     assert frame_bits(dlc) == 55 + 10 * dlc  # the usual closed form of the worst case
     assert frame_bits(dlc, extended=True, stuffing=False) == 67 + 8 * dlc
-    assert len(_stuffable_bits(0x181, bytes(dlc))) + 13 == frame_bits(dlc, stuffing=False)
+    assert len(_stuffable_bits(0x511, bytes(dlc))) + 13 == frame_bits(dlc, stuffing=False)
 
 
 def test_frame_bits_bounds_real_stuffing_and_tindell_does_not() -> None:
@@ -86,9 +86,9 @@ def test_max_loop_rate() -> None:
 
 
 def test_bus_load_report() -> None:
-    report = bus_load({0x201: (4, 1000.0), 0x181: (8, 1000.0)})
-    assert [r.frame_id for r in report.rows] == [0x181, 0x201]
-    assert [r.name for r in report.rows] == ["DRIVE_FEEDBACK_1", "CURRENT_COMMAND_1"]
+    report = bus_load({0x391: (4, 1000.0), 0x511: (8, 1000.0)})
+    assert [r.frame_id for r in report.rows] == [0x391, 0x511]
+    assert [r.name for r in report.rows] == ["CURRENT_COMMAND_1", "DRIVE_FEEDBACK_1"]
     assert report.load == pytest.approx((135 + 95) * 1000 / 1e6)
     assert report.load_unstuffed == pytest.approx((111 + 79) * 1000 / 1e6)
     assert report.frames_per_s == 2000
@@ -96,15 +96,15 @@ def test_bus_load_report() -> None:
     warning = report.warning(0.2)
     assert warning is not None and "23%" in warning and "\n" not in warning
     text = report.format()
-    assert "0x181" in text and "DRIVE_FEEDBACK_1" in text and "23.00%" in text
-    assert bus_load({0x181: (8, 1000.0)}, bitrate=125_000).load == pytest.approx(1.08)
+    assert "0x511" in text and "DRIVE_FEEDBACK_1" in text and "23.00%" in text
+    assert bus_load({0x511: (8, 1000.0)}, bitrate=125_000).load == pytest.approx(1.08)
 
 
 def test_loop_schedule_takes_dlcs_from_the_dbc() -> None:
     sched = loop_schedule([1, 2], 1000.0, status_hz=50.0, sync=True)
-    assert sched[0x181] == (8, 1000.0) and sched[0x202] == (5, 1000.0)
+    assert sched[0x511] == (8, 1000.0) and sched[0x392] == (5, 1000.0)
     assert sched[0x291] == (6, 50.0) and sched[0x080] == (1, 1000.0)  # status: TPDO2 of 0x11
-    assert sched[0x701] == (1, 1.0) and sched[0x712] == (1, 1.0)
+    assert sched[0x781] == (1, 1.0) and sched[0x712] == (1, 1.0)
     assert len(sched) == 1 + 2 * 5
     one_valve = bus_load(loop_schedule([1], 3000.0, heartbeat_hz=0))
     # feedback 8 bytes, command 5 (16-bit tick): 135 + 105 bits, 72 %: fits at 3 kHz
@@ -114,14 +114,14 @@ def test_loop_schedule_takes_dlcs_from_the_dbc() -> None:
 
 
 def test_schedule_from_frames() -> None:
-    msgs = [can.Message(timestamp=k * 1e-3, arbitration_id=0x181, data=bytes(8),
+    msgs = [can.Message(timestamp=k * 1e-3, arbitration_id=0x511, data=bytes(8),
                         is_extended_id=False) for k in range(11)]
-    msgs += [can.Message(timestamp=k * 2e-3, arbitration_id=0x201, data=bytes(4),
+    msgs += [can.Message(timestamp=k * 2e-3, arbitration_id=0x391, data=bytes(4),
                          is_extended_id=False) for k in range(6)]
     msgs.sort(key=lambda m: m.timestamp)
     sched = schedule_from_frames(msgs)
-    assert sched[0x181] == (8, pytest.approx(1000.0)) and sched[0x201] == (4, pytest.approx(500))
-    assert schedule_from_frames(msgs, duration_s=1.0)[0x181] == (8, 11.0)
+    assert sched[0x511] == (8, pytest.approx(1000.0)) and sched[0x391] == (4, pytest.approx(500))
+    assert schedule_from_frames(msgs, duration_s=1.0)[0x511] == (8, 11.0)
     with pytest.raises(ValueError, match="duration_s"):
         schedule_from_frames(msgs[:1])
     assert bus_load(sched).load == pytest.approx((1000 * 135 + 500 * 95) / 1e6)

@@ -100,7 +100,7 @@ def test_virtual_bus_carries_lvva_frames_to_every_other_bus() -> None:
         a.send(sent)
         for bus in (b, c):
             got = bus.recv(1.0)
-            assert got is not None and got.arbitration_id == 0x181
+            assert got is not None and got.arbitration_id == 0x511
             plain = cantools.database.load_file(DBC).decode_message(got.arbitration_id, got.data)
             assert plain["seq"] == 41 and plain["encoder_counts"] == -1234
             assert plain["current_measured"] == 3.217 and plain["status_enabled"] == 1
@@ -150,7 +150,7 @@ def _held_while_not_reading(settings: str) -> int:
             sender.send(frames.encode_feedback(2, k, k, 0.0))
         got = 0
         while (msg := reader.recv(0.5)) is not None:
-            got += msg.arbitration_id == 0x182
+            got += msg.arbitration_id == 0x512
     return got
 
 

@@ -14,7 +14,7 @@ import pytest
 from canopen_rig import served_controller
 
 from lvvactl.controller import device, faults
-from lvvactl.protocol import objects
+from lvvactl.protocol import frames, objects
 
 NID = 0x12  # the exhaust valve's controller (exhaust-1khz: valve 2)
 NO_SUB, BAD_COMMAND, INCOMPATIBLE, TIMED_OUT = 0x06090011, 0x05040001, 0x06040043, 0x05040000
@@ -184,16 +184,17 @@ def test_a_lost_peer_is_told_once_until_it_is_heard_again(rig):
     v.tick = 0
     node._step(v, 0, True, 0)
     now = time.perf_counter()
-    node.watch.on_heartbeat(2, objects_nmt().OPERATIONAL, now - 1.5)
+    drive = frames.drive_id(2)  # the plant's drive 2 (no CANopen node: 0x782)
+    node.watch.on_heartbeat(drive, objects_nmt().OPERATIONAL, now - 1.5)
     _until(lambda: v.flags & faults.HEARTBEAT_LOST)
-    assert 2 in co.devices[2].consumer_lost
+    assert drive in co.devices[2].consumer_lost
     co.devices[2].reset_done()  # what a fault reset ends with
     v.state[1][:] = v.state[1] * 0  # the cascade's flags cleared by the reset itself
     time.sleep(0.1)
     assert not v.flags & faults.HEARTBEAT_LOST  # still silent, not told again
-    node.watch.on_heartbeat(2, objects_nmt().OPERATIONAL, time.perf_counter())  # heard
-    _until(lambda: 2 not in co.devices[2].consumer_lost)
-    node.watch.on_heartbeat(2, objects_nmt().OPERATIONAL, time.perf_counter() - 1.5)
+    node.watch.on_heartbeat(drive, objects_nmt().OPERATIONAL, time.perf_counter())  # heard
+    _until(lambda: drive not in co.devices[2].consumer_lost)
+    node.watch.on_heartbeat(drive, objects_nmt().OPERATIONAL, time.perf_counter() - 1.5)
     _until(lambda: v.flags & faults.HEARTBEAT_LOST)  # lost again: told again
 
 

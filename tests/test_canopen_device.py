@@ -14,7 +14,7 @@ from canopen_rig import served_controller
 from lvvactl.controller import cia402, faults, od_check
 from lvvactl.controller.cia402 import State
 from lvvactl.hil.scenario import load_scenario
-from lvvactl.protocol import nmt
+from lvvactl.protocol import frames, nmt
 
 NID = 0x12  # the exhaust valve's controller (exhaust-1khz: valve 2)
 
@@ -134,7 +134,8 @@ def test_a_silent_drive_is_the_named_fault_heartbeat_lost_with_its_emcy(rig):
     node._step(v, 0, True, 0)  # one tick on a feedback: the cascade runs (seated, no fault)
     assert v.flags == 0
     now = time.perf_counter()
-    node.watch.on_heartbeat(2, nmt.NmtState.OPERATIONAL, now - 1.5)  # heard, then 1.5 s quiet
+    # heard, then 1.5 s quiet
+    node.watch.on_heartbeat(frames.drive_id(2), nmt.NmtState.OPERATIONAL, now - 1.5)
     # the serving thread's watchdog sees it on its next round: waited for, not slept for (a
     # fixed 0.1 s missed it once on a loaded machine)
     deadline = time.monotonic() + 5.0

@@ -37,11 +37,12 @@ def test_canopen_imports_it_with_the_identity_and_pdo_plan() -> None:
     assert od[0x1000].default == 0x00060192  # Copley's EDS
     assert od[0x1018][1].default == 0xAB  # Copley's vendor id
     assert od[0x1017].default == 100
-    # the controller at 0x12 (valve 2) on its own slots, the inner link on drive 2's
+    # the controller at 0x12 (valve 2) on its own slots, the inner link too: every PDO at
+    # CiA 301's default COB-ID (RPDOn 0x100 + 0x100 n + N, TPDOn 0x80 + 0x100 n + N)
     cobs = {i: od[i][1].default for i in (0x1400, 0x1401, 0x1402, 0x1403, 0x1800, 0x1801,
                                           0x1802)}
-    assert cobs == {0x1400: 0x212, 0x1401: 0x312, 0x1402: 0x412, 0x1403: 0x182,
-                    0x1800: 0x192, 0x1801: 0x292, 0x1802: 0x202}
+    assert cobs == {0x1400: 0x212, 0x1401: 0x312, 0x1402: 0x412, 0x1403: 0x512,
+                    0x1800: 0x192, 0x1801: 0x292, 0x1802: 0x392}
     assert od[0x6502].default & 1  # profile position, which BaseNode402 asks 0x6502 for
 
 

@@ -37,25 +37,32 @@ def test_dbc_has_every_frame_at_its_canopen_id() -> None:
     names = {m.frame_id: m.name for m in db.messages}
     expected = {0x080: "SYNC"}
     for n in (1, 2, 3, 4):
-        c = 0x10 + n  # the controller's own node-id: its slots, never drive n's
-        expected |= {0x180 + n: f"DRIVE_FEEDBACK_{n}", 0x200 + n: f"CURRENT_COMMAND_{n}",
+        c = 0x10 + n  # the controller's own node-id: every PDO at CiA 301's default COB-ID
+        expected |= {0x500 + c: f"DRIVE_FEEDBACK_{n}", 0x380 + c: f"CURRENT_COMMAND_{n}",
                      0x180 + c: f"STATUSWORD_{n}", 0x200 + c: f"CONTROLWORD_{n}",
                      0x280 + c: f"CONTROLLER_STATUS_{n}", 0x300 + c: f"LEG_TRIGGER_{n}",
                      0x400 + c: f"STAMPED_CONTROL_{n}", 0x080 + c: f"EMCY_{n}",
                      0x580 + c: f"SDO_TX_{n}", 0x600 + c: f"SDO_RX_{n}",
-                     0x700 + n: f"HEARTBEAT_DRIVE_{n}", 0x710 + n: f"HEARTBEAT_CTRL_{n}"}
+                     0x780 + n: f"HEARTBEAT_DRIVE_{n}", 0x710 + n: f"HEARTBEAT_CTRL_{n}"}
     expected[0x720] = "HEARTBEAT_SEQUENCER"
     assert names == expected
-    # a real drive at node 1..4 owns its PDO slots 0x180..0x580 + n: only the inner link
-    # (its own TPDO1/RPDO1, which the plant's drive sends and receives) may use them
-    drive_slots = {f + n for f in range(0x180, 0x580, 0x80) for n in (1, 2, 3, 4)}
-    assert {i for i in names if i in drive_slots} == {f + n for f in (0x180, 0x200)
-                                                      for n in (1, 2, 3, 4)}
-    # a real drive at node 1..4 owns its PDO slots 0x180..0x580 + n: only the inner link
-    # (its own TPDO1/RPDO1, which the plant's drive sends and receives) may use them
-    drive_slots = {f + n for f in range(0x180, 0x580, 0x80) for n in (1, 2, 3, 4)}
-    assert {i for i in names if i in drive_slots} == {f + n for f in (0x180, 0x200)
-                                                      for n in (1, 2, 3, 4)}
+
+
+def test_only_canopen_nodes_send_where_a_scanner_looks() -> None:
+    """CiA 301's services a master's scan reads a node-id off (canopen's NodeScanner:
+    heartbeat 0x700, SDO answer 0x580, TPDO1-4 0x180/0x280/0x380/0x480, EMCY 0x080, the low 7
+    bits the node-id): only the controllers and the sequencer, which are CANopen nodes, send
+    there. Before, the plant's drive 2 sent on 0x182 and 0x702, a scanner listed node 2 first,
+    and a master's identity read of it (it has no SDO server) timed out (issue 21, item 5)."""
+    scanned = (0x700, 0x580, 0x180, 0x280, 0x380, 0x480, 0x080)
+    nodes = {m.frame_id & 0x7F for m in frames.database().messages
+             if m.frame_id & 0x780 in scanned and m.frame_id & 0x7F}
+    assert nodes == {0x11, 0x12, 0x13, 0x14, 0x20}
+    # the plant's drives send only outside the CiA 301 heartbeat range 0x701-0x77F
+    drive_tx = {m.frame_id for m in frames.database().messages
+                if any(s.startswith("DRIVE_") for s in m.senders)}
+    assert drive_tx and not {i for i in drive_tx if 0x701 <= i <= 0x77F}
+    assert not {i for i in drive_tx if i & 0x780 in scanned}
 
 
 def test_dbc_frames_are_classic_little_endian_and_bounded() -> None:
@@ -99,7 +106,7 @@ def test_drive_status_bits_are_the_dbc_bits() -> None:
 def test_feedback_round_trip(node: int, seq: int, counts: int, current: float,
                              status: int) -> None:
     msg = frames.encode_feedback(node, seq, counts, current, status)
-    assert msg.arbitration_id == 0x180 + node and msg.dlc == 8 and not msg.is_extended_id
+    assert msg.arbitration_id == 0x500 + 0x10 + node and msg.dlc == 8 and not msg.is_extended_id
     kind, got_node, sig = decode(msg)
     assert (kind, got_node) == (FrameKind.FEEDBACK, node)
     assert sig["seq"] == seq % 65536 and sig["encoder_counts"] == counts  # the tick, 16 bits
@@ -169,23 +176,27 @@ def test_encoding_out_of_range_raises(make) -> None:
     assert issubclass(FrameValueError, LvvaError) and issubclass(FrameValueError, ValueError)
 
 
+FB1, CMD1 = 0x511, 0x391  # valve 1's feedback (its controller's RPDO4) and command (TPDO3)
+
+
 def _raw(fid: int, data: bytes, **kw) -> can.Message:
     return can.Message(arbitration_id=fid, data=data, is_extended_id=kw.pop("ext", False), **kw)
 
 
 @pytest.mark.parametrize(("msg", "reason"), [
-    (_raw(0x181, bytes(7)), "wrong_length"),
-    (_raw(0x201, bytes(8)), "wrong_length"),
+    (_raw(FB1, bytes(7)), "wrong_length"),
+    (_raw(CMD1, bytes(8)), "wrong_length"),
     (_raw(0x123, bytes(8)), "unknown_id"),
-    (_raw(0x185, bytes(8)), "unknown_id"),
-    (_raw(0x181, bytes(8), ext=True), "extended_id"),
-    (_raw(0x181, b"", is_remote_frame=True, dlc=8), "remote_frame"),
-    (_raw(0x181, bytes(8), is_error_frame=True), "error_frame"),
-    (_raw(0x181, bytes(8), is_fd=True), "fd_frame"),
+    (_raw(0x181, bytes(8)), "unknown_id"),  # drive 1's TPDO1: no one's now
+    (_raw(0x515, bytes(8)), "unknown_id"),
+    (_raw(FB1, bytes(8), ext=True), "extended_id"),
+    (_raw(FB1, b"", is_remote_frame=True, dlc=8), "remote_frame"),
+    (_raw(FB1, bytes(8), is_error_frame=True), "error_frame"),
+    (_raw(FB1, bytes(8), is_fd=True), "fd_frame"),
     # current_measured raw 25000 = 25 A, beyond the DBC's 20 A
-    (_raw(0x181, bytes(5) + (25000).to_bytes(2, "little", signed=True) + b"\0"), "out_of_range"),
+    (_raw(FB1, bytes(5) + (25000).to_bytes(2, "little", signed=True) + b"\0"), "out_of_range"),
     (_raw(0x291, bytes([0, 7, 0, 0, 0, 0])), "out_of_range"),  # state 7 is not defined
-    (_raw(0x701, bytes([3])), "out_of_range"),  # NMT state 3 is not defined
+    (_raw(0x711, bytes([3])), "out_of_range"),  # NMT state 3 is not defined
     (_raw(0x311, bytes([0, 0, 2, 0, 0, 0, 0, 0])), "node_mismatch"),  # valve 2 on node 1's id
     (_raw(0x311, bytes(8)), "out_of_range"),  # valve 0
 ])

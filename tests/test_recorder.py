@@ -131,9 +131,9 @@ def test_unknown_suffix_is_a_config_error(buses, tmp_path: Path) -> None:
 def test_decoded_log_counts_what_it_cannot_decode(tmp_path: Path, buses) -> None:
     path = tmp_path / "mixed.asc"
     junk = [can.Message(arbitration_id=0x123, data=bytes(2), is_extended_id=False),
-            can.Message(arbitration_id=0x181, data=bytes(3), is_extended_id=False),
-            can.Message(arbitration_id=0x701, data=bytes([9]), is_extended_id=False),
-            can.Message(arbitration_id=0x181, data=bytes(8), is_extended_id=True)]
+            can.Message(arbitration_id=0x511, data=bytes(3), is_extended_id=False),
+            can.Message(arbitration_id=0x781, data=bytes([9]), is_extended_id=False),
+            can.Message(arbitration_id=0x511, data=bytes(8), is_extended_id=True)]
     with Recorder(buses[1], path) as rec:
         for msg in _traffic(3)[:3] + junk + _traffic(3)[3:]:
             rec.write(msg)

@@ -142,7 +142,7 @@ def test_under_a_flood_every_frame_sent_is_logged_or_counted_lost(tmp_path):
         proc.kill()
     flood = _numbers(log)
     feedback = [DBC.decode_message(m.arbitration_id, m.data)["encoder_counts"]
-                for m in can.LogReader(log) if m.arbitration_id == 0x181]
+                for m in can.LogReader(log) if m.arbitration_id == 0x511]
     assert flood == sorted(set(flood)) and set(flood) <= set(range(flooded))
     assert feedback == sorted(set(feedback)) and set(feedback) <= set(range(3000))
     assert summary["frames"] == len(flood) + len(feedback)
@@ -166,7 +166,7 @@ def _feedback(log: Path, cut_at_end: bool) -> list[int]:
         except EOFError:
             assert cut_at_end
             return out
-        assert msg.arbitration_id == 0x181 and msg.dlc == 8
+        assert msg.arbitration_id == 0x511 and msg.dlc == 8
         out.append(DBC.decode_message(msg.arbitration_id, msg.data)["encoder_counts"])
 
 

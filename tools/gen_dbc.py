@@ -13,6 +13,14 @@ from pathlib import Path
 
 from generated_file import generator_main  # tools/, beside this script
 
+from lvvactl.protocol.enums import (
+    BASE_ID,
+    SEQUENCER_NODE_ID,
+    controller_node_id,
+    drive_id,
+)
+from lvvactl.protocol.enums import FrameKind as FK
+
 DBC_PATH = Path(__file__).resolve().parents[1] / "src" / "lvvactl" / "protocol" / "lvva.dbc"
 VALVES = (1, 2, 3, 4)
 VALVE_NAMES = {1: "intake-A", 2: "exhaust-A", 3: "intake-B", 4: "exhaust-B"}
@@ -124,35 +132,41 @@ def messages() -> list[Msg]:
                        "CANopen SYNC from the sequencer, the master: in lockstep across "
                        "processes one every 16 control ticks, the pace the plant keeps to "
                        "(it publishes no tick more than 64 past it).")]
-    # the id plan (lvvactl.protocol.enums): drive n's slots for the inner link, its
-    # controller's node-id 0x10 + n slots for the rest
-    for base, stem, dlc, sigs, tx, rx, what in (
-        (0x180, "DRIVE_FEEDBACK", 8, FEEDBACK, "DRIVE_{n}", "CTRL_{n}",
-         "Drive feedback (drive TPDO1; controller RPDO4)"),
-        (0x200, "CURRENT_COMMAND", 5, COMMAND, "CTRL_{n}", "DRIVE_{n}",
-         "Current command (drive RPDO1; controller TPDO3)"),
-        (0x190, "STATUSWORD", 3, STATUSWORD, "CTRL_{n}", "SEQUENCER",
+    # the id plan is lvvactl.protocol.enums' (BASE_ID): every per-valve frame on its
+    # controller's node-id 0x10 + n, the inner link too; the plant's drives only on 0x780 + n
+    for kind, stem, dlc, sigs, tx, rx, what in (
+        (FK.FEEDBACK, "DRIVE_FEEDBACK", 8, FEEDBACK, "DRIVE_{n}", "CTRL_{n}",
+         "Drive feedback (controller RPDO4; the plant is no CANopen node)"),
+        (FK.COMMAND, "CURRENT_COMMAND", 5, COMMAND, "CTRL_{n}", "DRIVE_{n}",
+         "Current command (controller TPDO3)"),
+        (FK.STATUSWORD, "STATUSWORD", 3, STATUSWORD, "CTRL_{n}", "SEQUENCER",
          "CiA 402 statusword (controller TPDO1)"),
-        (0x210, "CONTROLWORD", 2, CONTROLWORD402, "SEQUENCER", "CTRL_{n}",
+        (FK.CONTROLWORD, "CONTROLWORD", 2, CONTROLWORD402, "SEQUENCER", "CTRL_{n}",
          "CiA 402 controlword (controller RPDO1)"),
-        (0x290, "CONTROLLER_STATUS", 6, STATUS, "CTRL_{n}", "SEQUENCER",
+        (FK.STATUS, "CONTROLLER_STATUS", 6, STATUS, "CTRL_{n}", "SEQUENCER",
          "Controller status (controller TPDO2)"),
-        (0x310, "LEG_TRIGGER", 8, TRIGGER, "SEQUENCER", "CTRL_{n}",
+        (FK.TRIGGER, "LEG_TRIGGER", 8, TRIGGER, "SEQUENCER", "CTRL_{n}",
          "LEG trigger (controller RPDO2)"),
-        (0x410, "STAMPED_CONTROL", 2, CONTROL, "SEQUENCER", "CTRL_{n}",
+        (FK.CONTROL, "STAMPED_CONTROL", 2, CONTROL, "SEQUENCER", "CTRL_{n}",
          "Stamped control (controller RPDO3; bits other than 7 reserved, 0)"),
-        (0x090, "EMCY", 8, EMCY, "CTRL_{n}", "SEQUENCER", "Emergency of the controller"),
-        (0x590, "SDO_TX", 8, SDO, "CTRL_{n}", "SEQUENCER",
+        (FK.EMCY, "EMCY", 8, EMCY, "CTRL_{n}", "SEQUENCER", "Emergency of the controller"),
+        (FK.SDO_TX, "SDO_TX", 8, SDO, "CTRL_{n}", "SEQUENCER",
          "SDO server -> client, the controller"),
-        (0x610, "SDO_RX", 8, SDO, "SEQUENCER", "CTRL_{n}",
+        (FK.SDO_RX, "SDO_RX", 8, SDO, "SEQUENCER", "CTRL_{n}",
          "SDO client -> server, the controller"),
     ):
         for n in VALVES:
-            out.append((base + n, f"{stem}_{n}", dlc, tx.format(n=n), rx.format(n=n), sigs,
-                        f"{what}, valve {n} ({VALVE_NAMES[n]})."))
-    for node_id, node in [(n, f"DRIVE_{n}") for n in VALVES] + \
-            [(0x10 + n, f"CTRL_{n}") for n in VALVES] + [(0x20, "SEQUENCER")]:
-        out.append((0x700 + node_id, f"HEARTBEAT_{node}", 1, node, "Vector__XXX", HEARTBEAT,
+            out.append((BASE_ID[kind] + n, f"{stem}_{n}", dlc, tx.format(n=n), rx.format(n=n),
+                        sigs, f"{what}, valve {n} ({VALVE_NAMES[n]})."))
+    hb = BASE_ID[FK.HEARTBEAT]
+    for n in VALVES:
+        out.append((hb + drive_id(n), f"HEARTBEAT_DRIVE_{n}", 1, f"DRIVE_{n}", "Vector__XXX",
+                    HEARTBEAT, f"Liveness of the plant's drive {n}, a heartbeat's layout "
+                    "outside the CANopen heartbeats (0x701-0x77F): the plant is no CANopen "
+                    "node."))
+    for node_id, node in [(controller_node_id(n), f"CTRL_{n}") for n in VALVES] + \
+            [(SEQUENCER_NODE_ID, "SEQUENCER")]:
+        out.append((hb + node_id, f"HEARTBEAT_{node}", 1, node, "Vector__XXX", HEARTBEAT,
                     f"Heartbeat of {node} (CANopen node-id 0x{node_id:02X})."))
     return sorted(out)
 

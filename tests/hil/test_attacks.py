@@ -48,7 +48,7 @@ def test_a_forged_stopped_never_ends_a_node_with_exit_0(tmp_path):
     nodes = out["nodes"]
     # the plant sees someone else on its heartbeat id and ends (lockstep), after saying its
     # true state; the others end on its silence: exit 1, naming it, never 0
-    assert nodes["plant"]["exit"] == 1 and "0x702" in nodes["plant"]["last"], nodes
+    assert nodes["plant"]["exit"] == 1 and "0x782" in nodes["plant"]["last"], nodes
     for name in ("controller", "sequence"):
         assert nodes[name]["exit"] == 1 and "plant (drive 2)" in nodes[name]["last"], nodes
 

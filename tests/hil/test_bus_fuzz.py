@@ -160,7 +160,7 @@ def test_any_udp_datagram_is_decoded_or_counted_undecodable(leg, tmp_path, multi
 def test_the_frames_that_killed_every_node_are_counted(leg, tmp_path, multicast):
     """Issue 9's three: an undecodable datagram, an 11-bit id above 0x7FF, 9 data bytes on a
     classic frame; and an FD frame (dropped uncounted with fd off)."""
-    good = {"timestamp": 0.0, "arbitration_id": 0x182, "is_extended_id": False,
+    good = {"timestamp": 0.0, "arbitration_id": 0x512, "is_extended_id": False,
             "is_remote_frame": False, "is_error_frame": False, "channel": None, "dlc": 8,
             "data": bytes(8), "is_fd": False, "bitrate_switch": False,
             "error_state_indicator": False}

@@ -75,7 +75,11 @@ def run_master(tmp_path: Path, bus: str, interface: str, channel: str, realtime:
 
 
 def check(summary: dict, ctrl: dict) -> None:
-    assert 0x12 in summary["scanned"]
+    # canopen's scanner lists only a CANopen node, and each node it lists answers its
+    # identity (CiA 301: 0x1000 is mandatory). Before, the plant's drive (no SDO server) was
+    # listed as node 2 first, and its read timed out (issue 21, item 5)
+    assert summary["scanned"] == [0x12]
+    assert summary["scanned_device_types"] == {"18": 0x00060192}  # json: keys are strings
     assert summary["heartbeat"] == "OPERATIONAL"
     ident = summary["identity"]
     assert (ident["device_type"], ident["vendor_id"], ident["serial"]) == (0x00060192, 0xAB,

@@ -20,7 +20,7 @@ from lvvactl.protocol.counters import FrameCounters
 from lvvactl.protocol.receive import Receiver
 
 GROUP, PORT = "239.74.163.2", 43113
-GOOD = {"timestamp": 0.0, "arbitration_id": 0x182, "is_extended_id": False,
+GOOD = {"timestamp": 0.0, "arbitration_id": 0x512, "is_extended_id": False,
         "is_remote_frame": False, "is_error_frame": False, "channel": None, "dlc": 8,
         "data": bytes(8), "is_fd": False, "bitrate_switch": False,
         "error_state_indicator": False}
@@ -68,6 +68,6 @@ def test_an_integer_data_datagram_is_counted_and_allocates_nothing_of_its_size()
             tracemalloc.stop()
         finally:
             sock.close()
-    assert got is not None and got.arbitration_id == 0x182  # the good frame behind them
+    assert got is not None and got.arbitration_id == 0x512  # the good frame behind them
     assert rx.counters.undecodable == 8 and rx.counters.received == 8
     assert peak < 1 << 20, peak  # python-can alone: 128 MiB for each

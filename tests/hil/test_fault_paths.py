@@ -65,7 +65,7 @@ def _cmd(seq: int, current: float = 0.5, reset: int = 0) -> can.Message:
 def _commands(bus: can.BusABC) -> list[tuple]:
     out = []
     while (m := bus.recv(0)) is not None:
-        if m.arbitration_id == 0x202:
+        if m.arbitration_id == 0x392:
             out.append(layout(FK.COMMAND, 2).unpack(m.data))
     return out
 
@@ -217,7 +217,7 @@ def test_missing_feedback_latches_feedback_lost_and_sends_no_command_for_it(exha
     assert ctrl.watchdog(clock()) == 0
     assert v.flags & faults.FEEDBACK_LOST and v.mode == cascade.FAULT
     sent = list(iter(functools.partial(b.recv, 0), None))
-    assert v.tick == 1 and not [m for m in sent if m.arbitration_id == 0x202]
+    assert v.tick == 1 and not [m for m in sent if m.arbitration_id == 0x392]
     status = [frames.decode(m) for m in sent if m.arbitration_id == frames.frame_id(FK.STATUS, 2)]
     assert status and status[-1].signals["state"] == frames.ControllerState.FAULT
     b.send(_fb(2))  # feedback back: answered, for its own tick
@@ -246,10 +246,11 @@ def test_the_plants_stopped_waiting_ends_the_wait_for_feedback_without_a_fault(e
     a, b, _ = buses
     clock, ctrl, v = _running(a, exhaust, b)
     ctrl.watch = assemble.peer_watch(exhaust, 1.0)
-    b.send(frames.encode_heartbeat(2, frames.NmtState.STOPPED))  # the plant (drive 2) ended
+    # the plant (drive 2) ended
+    b.send(frames.encode_heartbeat(frames.drive_id(2), frames.NmtState.STOPPED))
     clock.t += 3 * v.consts.fb_timeout_ticks * v.consts.dt
     assert ctrl.watchdog(clock()) == 0
-    assert ctrl.watch.stopped_by == 2 and v.faults == 0 and v.mode != cascade.FAULT
+    assert ctrl.watch.stopped_by == frames.drive_id(2) and v.faults == 0 and v.mode != cascade.FAULT
 
 
 def test_real_time_tells_a_fault_at_once_lockstep_on_the_status_ticks(exhaust, buses):
@@ -681,10 +682,10 @@ def test_only_a_well_formed_clock_frame_moves_the_sequencer(leg, buses):
     seq = _sequencer(a, leg, assemble.setups_for(leg))
     b.send(layout(FK.FEEDBACK, 1).pack(0, 0, 0.0, 1, 0, 0, 0, 0))
     seq.poll()
-    for bad in (can.Message(arbitration_id=0x181, data=b"\x05\x00\x00", is_extended_id=False),
-                can.Message(arbitration_id=0x181, data=bytes(8), is_remote_frame=True,
+    for bad in (can.Message(arbitration_id=0x511, data=b"\x05\x00\x00", is_extended_id=False),
+                can.Message(arbitration_id=0x511, data=bytes(8), is_remote_frame=True,
                             is_extended_id=False),
-                can.Message(arbitration_id=0x181, data=b"\x01\x00" + bytes(5) + b"\xe0",
+                can.Message(arbitration_id=0x511, data=b"\x01\x00" + bytes(5) + b"\xe0",
                             is_extended_id=False)):  # reserved status bits set
         b.send(bad)
     seq.poll()

@@ -135,7 +135,7 @@ def _rt(fn, workdir: str, **kw) -> tuple[dict, dict, object]:
     nodes = H.start(workdir, fifo=fifo_args(), **kw)
     bus = H.open_bus()
     try:
-        assert H.wait_for_id(bus, 0x182, 90) is not None, "no feedback"
+        assert H.wait_for_id(bus, 0x512, 90) is not None, "no feedback"
         extra = fn(bus)
     finally:
         res = H.finish(nodes, 40)
@@ -197,7 +197,7 @@ def test_commands_stamped_ahead_never_move_the_valve(tmp_path, _multicast, openi
         while time.monotonic() < t_end:
             seq, m, n = None, bus.recv(0.01), 0
             while m is not None and n < 200:  # the newest feedback (a backlog's is stale)
-                if m.arbitration_id == 0x182 and len(m.data) == 8:
+                if m.arbitration_id == 0x512 and len(m.data) == 8:
                     seq = H.FB.decode(m.data)["seq"]
                 m, n = bus.recv(0), n + 1
             if seq is not None:

@@ -39,7 +39,7 @@ from lvvactl.protocol.receive import Receiver
 
 FK = frames.FrameKind
 ST = frames.NmtState
-PLANT, CTRL, SEQ = 0x02, 0x12, 0x20
+PLANT, CTRL, SEQ = 0x82, 0x12, 0x20  # the plant's drive 2: enums.drive_id
 
 
 @pytest.fixture(scope="module")
@@ -220,7 +220,7 @@ def _forged_then_real_stopped(one_valve, channel):
 
 def test_a_forged_stopped_does_not_end_the_controller_the_plants_real_one_does(one_valve,
                                                                              channel):
-    """Issue 18: a forged STOPPED on the drive's id (0x702) stopped controller and sequencer
+    """Issue 18: a forged STOPPED on the drive's id (0x782) stopped controller and sequencer
     with exit 0 while the plant ran on (the valve to 9.91 mm). Its feedback after it shows
     it forged: counted, the controller runs on; the plant's real end (STOPPED, then
     nothing) ends it. What cannot be told apart: a forged STOPPED while the plant sends
@@ -233,7 +233,7 @@ def test_a_forged_stopped_does_not_end_the_controller_the_plants_real_one_does(o
     else:
         pytest.fail(f"the test's sender was held {gap:.3f} s in each of three runs")
     assert alive, run.as_dict()
-    assert run.error is None and run.stopped_by == "plant (drive 2) 0x02", run.as_dict()
+    assert run.error is None and run.stopped_by == "plant (drive 2) 0x82", run.as_dict()
     assert ctrl.counters.refuted >= 2  # each forged STOPPED its next feedback withdrew
     v = ctrl.valves[2]  # the plant's real end latches no fault: no feedback is due after it
     assert all(t < t_real for t in v.fault_at), (v.fault_at, t_real)
@@ -250,7 +250,7 @@ def test_the_plant_answers_a_forgery_of_its_heartbeat_with_its_true_state(one_va
         sniff, stranger = (stack.enter_context(open_bus(channel)) for _ in range(2))
         plant = assemble.plant_node(pbus, one_valve, 100, lockstep=False)
         plant.watch = assemble.peer_watch(one_valve, 1.0)
-        producer = nmt.Producer(plant.send, plant.drives)
+        producer = nmt.Producer(plant.send, map(frames.drive_id, plant.drives))
         node_loops.hear(plant, producer)
         producer.boot()
         producer.operational()
@@ -259,7 +259,7 @@ def test_the_plant_answers_a_forgery_of_its_heartbeat_with_its_true_state(one_va
         time.sleep(0.01)
         plant.poll()
         got = [bytes(m.data) for m in iter(lambda: sniff.recv(0), None)
-               if m.arbitration_id == 0x702]
+               if m.arbitration_id == 0x782]
     assert got[-2:] == [b"\x04", b"\x05"]  # the forgery, then the plant: OPERATIONAL
     assert plant.counters.wrong_sender == 1
 
@@ -435,10 +435,10 @@ def test_a_controller_that_never_hears_its_plant_ends_naming_it(one_valve, chann
         ctrl.watch = assemble.peer_watch(one_valve, 1.0)
         producer = nmt.Producer(ctrl.send, [CTRL])
         t0 = time.perf_counter()
-        run = node_loops.run_controller(ctrl, node_loops.Stop(), producer, [2], wait_s=0.6)
+        run = node_loops.run_controller(ctrl, node_loops.Stop(), producer, [PLANT], wait_s=0.6)
         waited = time.perf_counter() - t0
     assert isinstance(run.error, node_loops.PeerSilent), run.as_dict()
-    assert "never heard" in str(run.error) and "0x02" in str(run.error)
+    assert "never heard" in str(run.error) and "0x82" in str(run.error)
     assert 0.6 <= waited < 0.6 + 2 * node_loops.WATCH_EVERY_S + 1.0
 
 
@@ -456,6 +456,6 @@ def test_the_controller_boots_once_it_can_serve(one_valve, channel):
         warm, boot = ctrl.warm_up, producer.boot
         ctrl.warm_up = lambda: (order.append("warm_up"), warm())[1]
         producer.boot = lambda: (order.append("boot"), boot())[1]
-        run = node_loops.run_controller(ctrl, node_loops.Stop(), producer, [2], wait_s=0.3)
+        run = node_loops.run_controller(ctrl, node_loops.Stop(), producer, [PLANT], wait_s=0.3)
     assert isinstance(run.error, node_loops.PeerSilent)
     assert order == ["warm_up", "boot"], order

@@ -133,7 +133,7 @@ def test_realtime_a_stopped_forged_for_a_dead_plant_ends_nothing_with_exit_0(tmp
     nodes, t_kill = _rt_nodes_with_a_killed_plant(tmp_path, "3")
     time.sleep(1.0)
     with can.Bus(interface="udp_multicast", channel=GROUP) as bus:
-        bus.send(can.Message(arbitration_id=0x702, data=[0x04], is_extended_id=False))
+        bus.send(can.Message(arbitration_id=0x782, data=[0x04], is_extended_id=False))
     for _, report in _ended_naming_the_plant(nodes):
         assert report["counters"]["conflict"] >= 1, report["counters"]
     assert 3.0 < time.monotonic() - t_kill < 3.0 + 3.0
@@ -164,7 +164,7 @@ def test_realtime_a_restarted_controller_and_sequencer_rejoin(tmp_path):
     time.sleep(1.0)
     ctrl.kill()  # the drive's watchdog takes the valve to its seat
     ctrl = Node("ctrl2", ["controller", *rt], tmp_path)
-    _until_frame(0x202, time.perf_counter())  # the new controller answers the feedback
+    _until_frame(0x392, time.perf_counter())  # the new controller answers the feedback
     time.sleep(0.5)
     seq.kill()
     t_kill = time.perf_counter()

@@ -56,7 +56,8 @@ def run(args: argparse.Namespace) -> int:
     def loop(node, stop, setups):  # noqa: ANN001, ANN202
         nodes = [s.valve.node for s in setups]
         producer = node.co.producer()  # the devices' NMT slaves (controller/device.py)
-        return run_controller(node, stop, producer, nodes, spin=args.spin,
+        return run_controller(node, stop, producer, [frames.drive_id(n) for n in nodes],
+                              spin=args.spin,
                               peer_timeout_s=args.peer_timeout, rt_priority=args.rt_priority,
                               rejoin_wait_s=args.rejoin_wait,
                               wait_s=nmt.PLANT_WAIT_S if args.wait is None else args.wait)

@@ -96,7 +96,7 @@ def run(args: argparse.Namespace) -> int:
             wait.append(frames.SEQUENCER_NODE_ID)
         say(f"lvvactl plant: {len(setups)} drive(s) on {args.bus}; waiting for node(s) "
             + ", ".join(f"0x{n:02X}" for n in wait))
-        producer = nmt.Producer(node.send, list(node.drives))
+        producer = nmt.Producer(node.send, [frames.drive_id(n) for n in node.drives])
         producer.boot()
         wait_for_nodes(node, producer, wait, args.wait, stop=stop)
         mode = "real time" if args.realtime else "lockstep"

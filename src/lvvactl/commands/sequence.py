@@ -60,7 +60,8 @@ def run(args: argparse.Namespace) -> int:
         nodes = [s.valve.node for s in setups]
         producer = nmt.Producer(node.send, [frames.SEQUENCER_NODE_ID])
         return run_sequencer(node, stop, producer,
-                             [frames.controller_node_id(n) for n in nodes], nodes,
+                             [frames.controller_node_id(n) for n in nodes],
+                             [frames.drive_id(n) for n in nodes],
                              wait_s=args.wait, peer_timeout_s=args.peer_timeout,
                              rt_priority=args.rt_priority, rejoin_wait_s=args.rejoin_wait)
 

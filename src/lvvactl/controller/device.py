@@ -129,7 +129,6 @@ class Device:
         """The values the firmware starts with, from the gains record (not the EDS's 0s)."""
         c, put = self.v.consts, self.put
         put(0x1018, 4, self.node_id)
-        put(0x1016, 1, (self.v.node << 16) | objects.CONSUMER_MS)
         put(0x2110, 0, round(c.i_peak * 100))
         put(0x2111, 0, round(c.i_cont * 100))
         put(0x2112, 0, round(1000 * c.i2t_budget / max(c.i_peak**2 - c.i_cont**2, 1e-12)))
@@ -709,14 +708,18 @@ class CanopenSide:
 
     def _consumers(self, now: float) -> None:
         """0x1016: a peer heard and then silent beyond its consumer time latches
-        HEARTBEAT_LOST on the valves it serves (its drive; the sequencer: all)."""
+        HEARTBEAT_LOST on the valves it serves (its drive, which the firmware watches
+        itself; the peers of 0x1016, the sequencer's by default: all)."""
         watch = self.node.watch
         if watch is None or self.node.lockstep:
             return  # lockstep: the loop ends the run on a silent peer (PeerSilent)
         for dev in self.devices.values():
-            for sub in (1, 2):
-                entry = dev.get(0x1016, sub)
-                peer, ms = entry >> 16 & 0x7F, entry & 0xFFFF
+            # the valve's drive is no CANopen node (its liveness frame is off the heartbeat
+            # ids, enums.drive_id): watched as an entry of the firmware's own, not of 0x1016
+            entries = [(frames.drive_id(dev.v.node), objects.CONSUMER_MS)]
+            entries += [(e >> 16 & 0x7F, e & 0xFFFF) for e in
+                        (dev.get(0x1016, sub) for sub in range(1, objects.CONSUMERS + 1))]
+            for peer, ms in entries:
                 if not peer or not ms or peer not in watch.last:
                     continue
                 # silent as far as the node has heard: not over its own stall's backlog

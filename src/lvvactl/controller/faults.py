@@ -22,7 +22,8 @@ restarted controller, or feedback lost so long that no command answered). The co
 re-enables a drive disabled by that timeout with its next commands (their cause is gone), so
 the valve is closed along the fault's profile and held seated. Remedy: a fault reset."""
 HEARTBEAT_LOST = 1 << 6
-"""A peer in the consumer heartbeat list (object 0x1016: the valve's drive, the sequencer) was
+"""A peer in the consumer heartbeat list (object 0x1016: the sequencer; and the valve's drive,
+whose liveness frame the firmware watches itself, the plant being no CANopen node) was
 heard and then went silent for longer than its consumer time (real time; lockstep ends the run
 instead). Remedy: check that node and the bus; a fault reset once it is heard again."""
 

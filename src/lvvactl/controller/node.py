@@ -403,7 +403,7 @@ class ControllerNode:
             return 0
         self.counters.lost += verdict.missing
         self.counters.accepted += 1
-        if self.watch is not None and self.watch.alive(v.node):
+        if self.watch is not None and self.watch.alive(frames.drive_id(v.node)):
             self.counters.refuted += 1  # the plant's STOPPED, and its feedback goes on
         v.tick = v.tick + 1 + verdict.missing if v.tick >= 0 or seq == 0 else seq
         v.feedback_data = bytes(msg.data)
@@ -516,7 +516,7 @@ class ControllerNode:
             if msg is None:
                 break
             sent += self.handle(msg)
-        if self.watch is not None and self.watch.stopping(self.valves):
+        if self.watch is not None and self.watch.stopping(map(frames.drive_id, self.valves)):
             return sent  # the plant hosting our drives said STOPPED: no feedback is due
         now = self.clock()
         for v in self.valves.values():
@@ -542,7 +542,7 @@ class ControllerNode:
         queued for the run stay (a plant process that started after the sequencer's first
         triggers had its first openings dropped, and a lockstep run diverged silently)."""
         for n, v in self.valves.items():
-            if n == node_id and v.tick >= 0:
+            if frames.drive_id(n) == node_id and v.tick >= 0:
                 v.feedback_seq.reset()
                 v.tick = -1
                 v.pending.clear()

@@ -3,8 +3,8 @@
 The one place each is defined. It imports nothing heavy (no cantools), so the compiled
 controller can take its mode and action numbers from here; `frames` re-exports all of it.
 
->>> frame_kind_of(0x182), frame_kind_of(0x192), heartbeat_node(0x711)
-(<FrameKind.FEEDBACK: 'feedback'>, <FrameKind.STATUSWORD: 'statusword'>, 17)
+>>> frame_kind_of(0x512), frame_kind_of(0x192), heartbeat_node(0x711), heartbeat_node(0x782)
+(<FrameKind.FEEDBACK: 'feedback'>, <FrameKind.STATUSWORD: 'statusword'>, 17, 130)
 """
 
 from __future__ import annotations
@@ -22,8 +22,8 @@ TICK_MODULO = 1 << 16
 
 class FrameKind(StrEnum):
     SYNC = "sync"
-    FEEDBACK = "feedback"  # drive n -> controller: drive n's TPDO1, 0x180 + n
-    COMMAND = "command"  # controller -> drive n: drive n's RPDO1, 0x200 + n
+    FEEDBACK = "feedback"  # plant's drive -> controller N: its RPDO4, 0x500 + N
+    COMMAND = "command"  # controller N -> plant's drive: its TPDO3, 0x380 + N
     STATUSWORD = "statusword"  # controller node N: TPDO1 0x180 + N, CiA 402 statusword, mode
     CONTROLWORD = "controlword"  # master -> controller: RPDO1 0x200 + N, CiA 402 controlword
     STATUS = "status"  # controller -> sequencer: TPDO2 0x280 + N
@@ -32,23 +32,31 @@ class FrameKind(StrEnum):
     EMCY = "emcy"  # controller -> any: 0x080 + N, CiA 301 emergency
     SDO_TX = "sdo_tx"  # controller (SDO server) -> client: 0x580 + N
     SDO_RX = "sdo_rx"  # client -> controller: 0x600 + N
-    HEARTBEAT = "heartbeat"  # any node, 0x700 + node-id
+    HEARTBEAT = "heartbeat"  # a CANopen node, 0x700 + node-id; a plant's drive, 0x780 + valve
 
 
-# The id plan. A valve's drive (the plant's power stage) is CANopen node n = 1..4 and uses its
-# own slots for the fast inner link; the valve's controller (the drive firmware lvvactl
-# emulates) is node N = 0x10 + n and uses its own node-id's slots for everything else, so a
-# real drive at node n never collides with it. BASE_ID[kind] + valve is a frame's id.
+# The id plan. The valve's controller (the drive firmware lvvactl emulates) is CANopen node
+# N = 0x10 + n and every frame it sends or takes is on its own node-id's slots, the fast inner
+# link to the plant too: the feedback is its RPDO4, the current command its TPDO3, both at
+# their CiA 301 default COB-IDs. The plant (the drive's power stage and the valve) is no
+# CANopen node (issue 21: posing as node n with a heartbeat and a TPDO1 but no NMT slave and
+# no SDO server, canopen's scanner listed it first and a master's identity read of it timed
+# out), so it sends nothing a scanner reads as a node's (heartbeats 0x701-0x77F, SDO answers,
+# TPDOs, EMCY): its liveness frame, the heartbeat's layout, is on 0x780 + valve, which CiA
+# 301 keeps out of every node's use. BASE_ID[kind] + valve is a frame's id.
 CONTROLLER_OFFSET = 0x10
+# A plant's drive's id in the heartbeat consumers (nmt.PeerWatch) and on the bus (0x700 + it):
+# past the CANopen node-ids 1..127, so no node's heartbeat is ever taken for a drive's
+DRIVE_OFFSET = 0x80
 VALVE_MAX = 0x0F  # valve numbers 1..15 keep the controllers' ids 0x11..0x1F below the sequencer
-_FUNCTION = {FrameKind.SYNC: 0x080, FrameKind.FEEDBACK: 0x180, FrameKind.COMMAND: 0x200,
+_FUNCTION = {FrameKind.SYNC: 0x080, FrameKind.FEEDBACK: 0x500, FrameKind.COMMAND: 0x380,
              FrameKind.STATUSWORD: 0x180, FrameKind.CONTROLWORD: 0x200,
              FrameKind.STATUS: 0x280, FrameKind.TRIGGER: 0x300, FrameKind.CONTROL: 0x400,
              FrameKind.EMCY: 0x080, FrameKind.SDO_TX: 0x580, FrameKind.SDO_RX: 0x600,
              FrameKind.HEARTBEAT: 0x700}
-CONTROLLER_KINDS = frozenset({FrameKind.STATUSWORD, FrameKind.CONTROLWORD, FrameKind.STATUS,
-                              FrameKind.TRIGGER, FrameKind.CONTROL, FrameKind.EMCY,
-                              FrameKind.SDO_TX, FrameKind.SDO_RX})
+# every kind but SYNC (the master's) and the heartbeats (each sender's own) is on a
+# controller's node-id
+CONTROLLER_KINDS = frozenset(FrameKind) - {FrameKind.SYNC, FrameKind.HEARTBEAT}
 BASE_ID = {k: f + (CONTROLLER_OFFSET if k in CONTROLLER_KINDS else 0)
            for k, f in _FUNCTION.items()}
 EMCY_BASE = 0x080  # EMCY 0x080 + node-id (CiA 301)
@@ -61,11 +69,21 @@ def controller_node_id(valve: int) -> int:
     return CONTROLLER_OFFSET + valve
 
 
+def drive_id(valve: int) -> int:
+    """The id of `valve`'s drive in the plant (its liveness frame is 0x700 + this): not a
+    CANopen node-id, which the plant is not."""
+    return DRIVE_OFFSET + valve
+
+
+def _heartbeat_key(n: int) -> bool:
+    return 1 <= n <= NODE_ID_MAX or DRIVE_OFFSET < n <= DRIVE_OFFSET + VALVE_MAX
+
+
 def frame_kind_of(frame_id: int) -> FrameKind | None:
     """The kind an 11-bit id falls in by the id plan, or None."""
     for kind in sorted(BASE_ID, key=BASE_ID.get, reverse=True):
         n = frame_id - BASE_ID[kind]
-        if kind is FrameKind.HEARTBEAT and 0 < n <= NODE_ID_MAX:
+        if kind is FrameKind.HEARTBEAT and _heartbeat_key(n):
             return kind
         if kind not in (FrameKind.HEARTBEAT, FrameKind.SYNC) and 0 < n <= VALVE_MAX:
             return kind
@@ -73,9 +91,10 @@ def frame_kind_of(frame_id: int) -> FrameKind | None:
 
 
 def heartbeat_node(frame_id: int) -> int | None:
-    """The node id a heartbeat id belongs to (0x701..0x77F), or None for any other id."""
+    """The node id a heartbeat id belongs to (0x701..0x77F; a plant's drive's, 0x781..0x78F),
+    or None for any other id."""
     n = frame_id - BASE_ID[FrameKind.HEARTBEAT]
-    return n if 1 <= n <= NODE_ID_MAX else None
+    return n if _heartbeat_key(n) else None
 
 
 class DriveStatus(IntFlag):

@@ -40,6 +40,7 @@ from lvvactl.protocol.enums import (  # noqa: F401  (re-exported: frames is the 
     NmtState,
     TriggerAction,
     controller_node_id,
+    drive_id,
     frame_kind_of,
     heartbeat_node,
 )

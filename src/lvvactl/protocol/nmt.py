@@ -3,7 +3,8 @@
 The controller's devices run canopen's NMT slave (lvvactl.controller.device), whose heartbeat
 and NMT state these peers read like any other; the plant's drives and the sequencer produce
 theirs here. What it does:
-- `parse`: a heartbeat is accepted only as a classic data frame on 0x701..0x77F with one byte
+- `parse`: a heartbeat is accepted only as a classic data frame on 0x701..0x77F (a plant's
+  drive's, not a CANopen node: 0x781..0x78F, enums.drive_id) with one byte
   holding a defined NMT state; anything else on those ids is rejected with a reason.
 - `Producer`: each node's heartbeat every `HEARTBEAT_PERIOD_S` of wall time: boot-up first,
   pre-operational while it gets ready, operational once it is; so a node that (re)starts
@@ -42,7 +43,15 @@ from dataclasses import dataclass, field
 import can
 
 from lvvactl.protocol.counters import FrameCounters
-from lvvactl.protocol.enums import BASE_ID, NODE_ID_MAX, FrameKind, NmtState, heartbeat_node
+from lvvactl.protocol.enums import (
+    BASE_ID,
+    DRIVE_OFFSET,
+    NODE_ID_MAX,
+    VALVE_MAX,
+    FrameKind,
+    NmtState,
+    heartbeat_node,
+)
 from lvvactl.protocol.receive import OwnFrames
 
 HEARTBEAT_PERIOD_S = 0.1  # producer heartbeat time (CANopen object 0x1017), assumed
@@ -65,7 +74,9 @@ STOP_AFTER_SILENCE_S = 5 * HEARTBEAT_PERIOD_S
 REFUTE_EVERY_S = 0.01  # a node answers a forgery of its own heartbeat at most this often
 _STATES = frozenset(int(s) for s in NmtState)
 _HB = BASE_ID[FrameKind.HEARTBEAT]
-HEARTBEAT_IDS = range(_HB + 1, _HB + NODE_ID_MAX + 1)  # 0x701..0x77F
+# the CANopen heartbeats 0x701..0x77F, and the plant's drives' liveness frames 0x781..0x78F
+HEARTBEAT_IDS = (*range(_HB + 1, _HB + NODE_ID_MAX + 1),
+                 *range(_HB + DRIVE_OFFSET + 1, _HB + DRIVE_OFFSET + VALVE_MAX + 1))
 
 
 def is_heartbeat_id(frame_id: int) -> bool:

@@ -7,13 +7,14 @@ DBC's frames bit for bit. Object numbers follow Copley's CANopen Programmer's Ma
 EDS (`CopleyAmp.eds`) where they exist; the departures are marked `departs:` and listed in the
 README's CANopen section.
 
-PDO plan of a controller at node-id N = 0x10 + valve (the drive's power stage is node `valve`
-and keeps its own slots 0x180+valve / 0x200+valve for the fast inner link):
+PDO plan of a controller at node-id N = 0x10 + valve, every COB-ID CiA 301's default (the
+plant, the drive's power stage and valve, is no CANopen node: the fast inner link to it is
+the controller's RPDO4 and TPDO3; lvvactl.protocol.enums):
 
     RPDO1 0x200+N controlword 0x6040               TPDO1 0x180+N statusword 0x6041, 0x6061
     RPDO2 0x300+N LEG trigger 0x2400               TPDO2 0x280+N controller status 0x2402
-    RPDO3 0x400+N stamped control 0x2401           TPDO3 0x200+valve current command 0x2411
-    RPDO4 0x180+valve drive feedback 0x2410        (the inner link: $NODEID+0x170 / +0x1F0)
+    RPDO3 0x400+N stamped control 0x2401           TPDO3 0x380+N current command 0x2411
+    RPDO4 0x500+N drive feedback 0x2410
 """
 
 from __future__ import annotations
@@ -34,6 +35,7 @@ PRODUCT_CODE = 0x00000ACE  # assumed: no public source gives the ACJ-055-18's pr
 REVISION = 0x00010000  # lvvactl's emulated firmware, revision 1.0
 HEARTBEAT_MS = 100  # 0x1017 default: hil's HEARTBEAT_PERIOD_S
 CONSUMER_MS = 1000  # 0x1016 default: hil's PEER_TIMEOUT_S
+CONSUMERS = 2  # 0x1016's entries
 MODE_PROFILE_POSITION = 1
 MODE_LEG_TRIGGER = -1  # manufacturer-specific (CiA 402: negative modes are the maker's)
 SUPPORTED_MODES = 0x00010001  # 0x6502: bit 0 PP; bit 16 the maker's first: LEG trigger
@@ -117,8 +119,8 @@ FRAME_RECORDS = {0x2400: ("LEG trigger", TRIGGER_FIELDS), 0x2401: ("Stamped cont
                  0x2411: ("Current command", COMMAND_FIELDS)}
 # which PDO carries which record (PDO number -> record index) and its COB-ID in the EDS
 RPDO_RECORDS = {2: (0x2400, "$NODEID+0x300"), 3: (0x2401, "$NODEID+0x400"),
-                4: (0x2410, "$NODEID+0x170")}
-TPDO_RECORDS = {2: (0x2402, "$NODEID+0x280"), 3: (0x2411, "$NODEID+0x1F0")}
+                4: (0x2410, "$NODEID+0x500")}
+TPDO_RECORDS = {2: (0x2402, "$NODEID+0x280"), 3: (0x2411, "$NODEID+0x380")}
 
 
 def _field_range(dtype: int, bits: int) -> tuple[int, int]:
@@ -210,11 +212,14 @@ def dictionary() -> list[Obj | Rec]:
                  f"ERROR_HISTORY, {ERROR_HISTORY}); only 0 may be written, which clears it")),
         _var(0x1008, "Manufacturer device name", VISIBLE_STRING, "const",
              "ACJ-055-18 (lvvactl)"),
+        # the sequencer's heartbeat, and a free entry; not the drive's: the plant is no
+        # CANopen node (its liveness frame is off the heartbeat ids), the firmware watches it
+        # itself (controller/device.py)
         _rec(0x1016, "Consumer heartbeat time", [
-            ("Consumer heartbeat time drive", UNSIGNED32, "rw", 0, 0, CONSUMER_MAX, False,
-             "node-id << 16 | ms; set at start to the valve's drive, 1000 ms", CONSUMER_SRC),
             ("Consumer heartbeat time sequencer", UNSIGNED32, "rw", 0x20 << 16 | CONSUMER_MS,
-             0, CONSUMER_MAX, False, "node 0x20, 1000 ms", CONSUMER_SRC)], kind=0x8),
+             0, CONSUMER_MAX, False, "node-id << 16 | ms: node 0x20, 1000 ms", CONSUMER_SRC),
+            ("Consumer heartbeat time 2", UNSIGNED32, "rw", 0, 0, CONSUMER_MAX, False,
+             "node-id << 16 | ms; 0: none", CONSUMER_SRC)], kind=0x8),
         _var(0x1017, "Producer heartbeat time", UNSIGNED16, "rw", HEARTBEAT_MS,
              HEARTBEAT_MIN_MS, HEARTBEAT_MAX_MS, unit="ms",
              limits=f"{HEARTBEAT_MIN_MS} ms (a heartbeat every few control ticks would crowd "
