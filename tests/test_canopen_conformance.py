@@ -376,3 +376,183 @@ def test_the_pre_defined_error_field_keeps_the_faults_newest_first(rig):
     assert _value(_upload(bus, 0x1003, 1)) == 0
     assert _abort(_upload(bus, 0x1003, objects.ERROR_HISTORY + 1)) == NO_SUB  # none there
     del v
+
+
+# --- drive state machine (CiA 402): quick stop option code (0x605A) ---
+
+def _enable(bus: can.BusABC) -> None:
+    for cw in (0x06, 0x07, 0x0F):
+        assert _sdo(bus, [0x2B, 0x40, 0x60, 0, cw, 0, 0, 0])[0] == 0x60
+
+
+def _run(node, v, ticks: range, counts: int = 0) -> None:  # noqa: ANN001
+    for k in ticks:
+        v.tick = k
+        node._step(v, counts, True, k)
+
+
+def test_the_quick_stop_option_code_takes_the_reactions_the_device_has(rig):
+    """CiA 402 0x605A: 2 (slow down on the quick stop ramp, then switch on disabled) and 6 (the
+    same ramp, then stay in quick stop active) are this device's, its ramp the valve's close to
+    its seat; the others (0 and 1/3/4/5/7/8: coast, the slow-down ramp the firmware does not
+    use, the current and voltage limits, each of which would drop a valve that has no spring)
+    are refused with a CiA 301 value abort, 0x06090030 inside the range. Before: no 0x605A."""
+    from lvvactl.controller import cascade
+
+    node, co, bus = rig
+    dev, v = co.devices[2], node.valves[2]
+    assert _value(_upload(bus, 0x605A, 0)) & 0xFFFF == 6
+    for code in (3, 4, 5):
+        assert _abort(_sdo(bus, [0x2B, 0x5A, 0x60, 0, code, 0, 0, 0])) == 0x06090030
+    for code in (0, 1, 7, 8, 0xFFFF):
+        assert _abort(_sdo(bus, [0x2B, 0x5A, 0x60, 0, code & 0xFF, code >> 8, 0, 0])) in (
+            0x06090030, 0x06090031, 0x06090032), code
+    assert _value(_upload(bus, 0x605A, 0)) & 0xFFFF == 6  # unchanged
+    # 6: quick stop active until the master enables operation again (transition 16)
+    _enable(bus)
+    v.pending.clear()
+    assert _sdo(bus, [0x2B, 0x40, 0x60, 0, 0x02, 0, 0, 0])[0] == 0x60
+    assert any(p[1] == cascade.CLOSE_ACTION for p in v.pending)  # the ramp: closed, held
+    _run(node, v, range(0, 100))
+    assert _sw(dev) == 0x07  # quick stop active (bit 5 clear)
+    assert _sdo(bus, [0x2B, 0x40, 0x60, 0, 0x0F, 0, 0, 0])[0] == 0x60
+    assert _sw(dev) == 0x27  # operation enabled again
+    # 2: once the ramp has landed the valve, switch on disabled (transition 12), and enable
+    # operation does not bring it back (no transition 16)
+    assert _sdo(bus, [0x2B, 0x5A, 0x60, 0, 2, 0, 0, 0])[0] == 0x60
+    assert _sdo(bus, [0x2B, 0x40, 0x60, 0, 0x02, 0, 0, 0])[0] == 0x60
+    assert _sw(dev) == 0x07
+    assert _sdo(bus, [0x2B, 0x40, 0x60, 0, 0x0F, 0, 0, 0])[0] == 0x60
+    assert _sw(dev) == 0x07  # still stopping
+    _run(node, v, range(100, 200))
+    assert v.mode == cascade.SEATED
+    assert _sw(dev) == 0x40  # switch on disabled
+
+
+# --- profile position (CiA 402): software position limits (0x607D) ---
+
+def _pp(bus: can.BusABC) -> None:
+    _enable(bus)
+    assert _sdo(bus, [0x2F, 0x60, 0x60, 0, 1, 0, 0, 0])[0] == 0x60  # profile position
+
+
+def _new_setpoint(bus: can.BusABC, target: int) -> None:
+    assert _sdo(bus, [0x23, 0x7A, 0x60, 0, *struct.pack("<l", target)])[0] == 0x60
+    assert _sdo(bus, [0x2B, 0x40, 0x60, 0, 0x1F, 0, 0, 0])[0] == 0x60
+    assert _sdo(bus, [0x2B, 0x40, 0x60, 0, 0x0F, 0, 0, 0])[0] == 0x60
+
+
+def test_a_target_beyond_the_software_limits_is_clipped_to_them(rig):
+    """CiA 402 0x607D: sub 1 the minimum, sub 2 the maximum position (counts); a target outside
+    them is taken and the move goes to the limit. Before: no 0x607D, and a target past the
+    valve's position limit was refused (0x06090031) though it lay inside the EDS's range."""
+    from lvvactl.controller import cascade
+
+    node, co, bus = rig
+    dev, v = co.devices[2], node.valves[2]
+    lo, hi = _value(_upload(bus, 0x607D, 1)), _value(_upload(bus, 0x607D, 2))
+    assert lo == 0 and hi == round(v.consts.pos_limit / v.consts.enc_res)  # the stroke's
+    # the device's own limit is the most a master can set; min above max is refused
+    assert _abort(_sdo(bus, [0x23, 0x7D, 0x60, 2, *struct.pack("<l", hi + 1)])) == 0x06090031
+    assert _abort(_sdo(bus, [0x23, 0x7D, 0x60, 1, *struct.pack("<l", hi + 1)])) is not None
+    assert _sdo(bus, [0x23, 0x7D, 0x60, 2, *struct.pack("<l", 5000)])[0] == 0x60
+    _pp(bus)
+    v.pending.clear()
+    _new_setpoint(bus, 8000)  # past the software maximum: clipped to 5000
+    opens = [p for p in v.pending if p[1] == cascade.OPEN_ACTION]
+    assert opens and abs(opens[-1][2] - 5000 * v.consts.enc_res) < 1e-9, v.pending
+    assert dev.target == 5000
+
+
+# --- profile position (CiA 402): halt (controlword bit 8) ---
+
+def test_halt_stops_the_move_holds_the_valve_and_resumes_when_cleared(rig):
+    """CiA 402, profile position, controlword bit 8: the move stops and the valve is held where
+    it stopped (closed loop: never dropped), statusword bit 10 (target reached) set once it is
+    at rest there; bit 8 cleared, the move goes on to its target. Before: bit 8 was ignored."""
+    from lvvactl.controller import cascade
+
+    node, co, bus = rig
+    dev, v = co.devices[2], node.valves[2]
+    _pp(bus)
+    _new_setpoint(bus, 4000)  # 4 mm
+    s = v.state[0]
+    k = 0
+    while s[cascade.X_REF] < 1e-3:  # the reference rises (the test's valve follows it)
+        v.tick = k
+        node._step(v, round(s[cascade.X_REF] / v.consts.enc_res), True, k)
+        k += 1
+        assert k < 2000
+    assert not dev.statusword() & 0x400
+    assert _sdo(bus, [0x2B, 0x40, 0x60, 0, 0x0F, 0x01, 0, 0])[0] == 0x60  # halt
+    refs = []
+    for j in range(k, k + 60):
+        v.tick = j
+        node._step(v, round(s[cascade.X_REF] / v.consts.enc_res), True, j)
+        refs.append(s[cascade.X_REF])
+    held = refs[-1]
+    assert 1e-3 <= held < 1.6e-3, refs  # stopped near where the halt came, not at 4 mm
+    assert max(refs) - held < 1e-5 and all(abs(r - held) < 1e-9 for r in refs[-20:])
+    assert v.mode == cascade.OPEN  # held open by the loop, not dropped
+    assert dev.statusword() & 0x400  # halted at rest: target reached
+    assert _sdo(bus, [0x2B, 0x40, 0x60, 0, 0x0F, 0x00, 0, 0])[0] == 0x60  # halt cleared
+    for j in range(k + 60, k + 2000):
+        v.tick = j
+        node._step(v, round(s[cascade.X_REF] / v.consts.enc_res), True, j)
+        if dev.statusword() & 0x400:
+            break
+    assert abs(s[cascade.X_REF] - 4e-3) < 1e-6  # resumed to the target
+
+
+# --- profile position (CiA 402): following error window and time out (0x6065, 0x6066) ---
+
+def test_the_following_error_bit_waits_for_the_time_out(rig):
+    """CiA 402: statusword bit 13 (following error) once the following error has stood outside
+    the window 0x6065 for longer than the time out 0x6066 (ms), not at once. Before: no 0x6066,
+    bit 13 on the first tick outside."""
+    from lvvactl.controller import cascade
+
+    node, co, bus = rig
+    dev, v = co.devices[2], node.valves[2]
+    assert _sdo(bus, [0x2B, 0x66, 0x60, 0, 30, 0, 0, 0])[0] == 0x60  # 30 ms
+    assert _sdo(bus, [0x23, 0x65, 0x60, 0, 100, 0, 0, 0])[0] == 0x60  # 100 counts
+    window = 100 * v.consts.enc_res
+    _pp(bus)
+    _new_setpoint(bus, 1000)  # 1 mm, and the valve does not move: the error grows
+    outside, bits = [], []
+    for k in range(80):
+        v.tick = k
+        node._step(v, 0, True, k)
+        outside.append(abs(v.state[0][cascade.FOLLOW]) > window)
+        bits.append(bool(dev.statusword() & 0x2000))
+    assert not v.flags, v.flags  # inside the tracking window (0x2120): no fault
+    lag = bits.index(True) - outside.index(True)
+    assert 29 <= lag <= 31, (outside.index(True), bits.index(True))
+    assert all(bits[bits.index(True):])
+    v.state[0][cascade.FOLLOW] = 0.0  # back inside: cleared at once
+    assert not dev.statusword() & 0x2000
+
+
+# --- the EDS (CiA 306): its limits are the device's ---
+
+@pytest.mark.parametrize(("index", "size"), [(0x2110, 2), (0x2111, 2), (0x607A, 4)])
+def test_the_eds_high_limit_is_what_the_device_takes(rig, index, size):
+    """A master sizes its writes by the EDS's HighLimit (CiA 306): the device takes that value
+    (no range abort; the valve at rest on its seat) and refuses one more with 0x06090031.
+    Before: 0x2110 and 0x2111 up to 2000 (20 A) in the EDS, refused above 1500 (the drive's
+    15 A); 0x607A up to 16383, refused above the valve's position limit."""
+    import canopen
+
+    from lvvactl.controller import od_check
+
+    _, _, bus = rig
+    high = canopen.import_od(str(od_check.shipped_eds()), NID)[index].max
+    cmd = {2: 0x2B, 4: 0x23}[size]
+    fmt = {2: "<h", 4: "<l"}[size]
+    if index == 0x2111:  # at most the peak: the peak at its highest first
+        assert _sdo(bus, [0x2B, 0x10, 0x21, 0, *struct.pack("<h", high), 0, 0])[0] == 0x60
+    got = _sdo(bus, [cmd, index & 0xFF, index >> 8, 0, *struct.pack(fmt, high), *bytes(4 - size)])
+    assert _abort(got) not in (0x06090031, 0x06090032, 0x06090036), hex(_abort(got) or 0)
+    too = _sdo(bus, [cmd, index & 0xFF, index >> 8, 0, *struct.pack(fmt, high + 1),
+                     *bytes(4 - size)])
+    assert _abort(too) == 0x06090031

@@ -56,11 +56,12 @@ def test_sdo_bad_writes_get_the_cia301_abort_and_change_nothing(rig):
     before = m.sdo[0x607A].raw
     assert _abort(lambda: setattr(m.sdo[0x607A], "raw", 20000)) == 0x06090031  # HighLimit
     assert _abort(lambda: setattr(m.sdo[0x607A], "raw", -5)) == 0x06090032  # LowLimit 0
-    # inside the EDS's range but past the exhaust gains' position limit (9.2 mm = 9200 counts)
-    assert _abort(lambda: setattr(m.sdo[0x607A], "raw", 9300)) == 0x06090031
     assert m.sdo[0x607A].raw == before
-    m.sdo[0x607A].raw = 9200
-    assert m.sdo[0x607A].raw == 9200
+    # inside the EDS's range but past the exhaust gains' position limit (9.2 mm = 9200
+    # counts): taken, and a move there goes to the software limit 0x607D (CiA 402 clips:
+    # tests/test_canopen_conformance.py)
+    m.sdo[0x607A].raw = 9300
+    assert m.sdo[0x607A].raw == 9300
     assert _abort(lambda: m.sdo.download(0x6041, 0, b"\x00\x00")) == 0x06010002
     assert _abort(lambda: m.sdo.download(0x1018, 1, b"\x01\x00\x00\x00")) == 0x06010002
     assert _abort(lambda: m.sdo.upload(0x6099, 0)) == 0x06020000

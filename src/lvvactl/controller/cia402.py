@@ -78,8 +78,9 @@ _NEXT = {  # (state, command) -> state: the transitions 2-12 and 16 of CiA 402
     (_S.SWITCHED_ON, "quick_stop"): _S.SWITCH_ON_DISABLED,  # 10
     (_S.OPERATION_ENABLED, "quick_stop"): _S.QUICK_STOP_ACTIVE,  # 11
     (_S.QUICK_STOP_ACTIVE, "disable_voltage"): _S.SWITCH_ON_DISABLED,  # 12
-    (_S.QUICK_STOP_ACTIVE, "enable_operation"): _S.OPERATION_ENABLED,  # 16 (option code 6)
+    (_S.QUICK_STOP_ACTIVE, "enable_operation"): _S.OPERATION_ENABLED,  # 16 (option code 5-8)
 }
+STAY_IN_QUICK_STOP = frozenset({5, 6, 7, 8})  # 0x605A codes that stay in quick stop active
 
 
 class Machine:
@@ -93,6 +94,7 @@ class Machine:
         self.state = _S.OPERATION_ENABLED if enabled else _S.SWITCH_ON_DISABLED
         self.last_cw = 0x0F if enabled else 0
         self.resets = 0  # fault resets taken (bit 7 edges in FAULT)
+        self.quick_stop_option = 6  # 0x605A, as the device last set it
 
     def controlword(self, cw: int) -> State:
         """Apply a written controlword; returns the new state. A fault reset is the rising
@@ -107,8 +109,19 @@ class Machine:
         if self.state is _S.FAULT_REACTION_ACTIVE:
             return self.state
         cmd = command(cw)
+        if self.state is _S.QUICK_STOP_ACTIVE and cmd == "enable_operation" and \
+                self.quick_stop_option not in STAY_IN_QUICK_STOP:
+            return self.state  # transition 16 exists only for the codes that stay there
         if cmd is not None:
             self.state = _NEXT.get((self.state, cmd), self.state)
+        return self.state
+
+    def quick_stop_done(self) -> State:
+        """The quick stop's ramp is over (the valve closed on its seat): with an option code
+        that does not stay in QUICK_STOP_ACTIVE, SWITCH_ON_DISABLED (transition 12)."""
+        if self.state is _S.QUICK_STOP_ACTIVE and \
+                self.quick_stop_option not in STAY_IN_QUICK_STOP:
+            self.state = _S.SWITCH_ON_DISABLED
         return self.state
 
     def fault(self) -> State:

@@ -61,6 +61,7 @@ PARAM_INVALID = 0x06090030  # CiA 301: value range of parameter exceeded (the lo
 BAD_LENGTH = 0x06070010  # data type does not match, length of service parameter does not
 BAD_COMMAND = 0x05040001  # client/server command specifier not valid or unknown
 NO_SUB = 0x06090011  # sub-index does not exist
+MAX_BELOW_MIN = 0x06090036  # maximum value is less than minimum value
 INCOMPATIBLE = 0x06040043  # general parameter incompatibility reason
 SDO_TIMED_OUT = 0x05040000  # SDO protocol timed out
 # a segmented transfer left open this long is aborted (CiA 301 leaves the time to the device;
@@ -104,7 +105,9 @@ class Device:
         self.target = 0  # 0x607A latched by the last new set-point (counts)
         self.setpoint_ack = False
         self.moving_pp = False
+        self.halted = False  # profile position: controlword bit 8 stopped the move
         self.settled_from: int | None = None  # tick since which it is inside 0x6067
+        self.follow_out_from: int | None = None  # tick since which it is outside 0x6065
         self.sw_sent: int | None = None
         self.tpdo_due = 0.0
         self.boot_at: float | None = None  # a boot-up was sent: PRE-OPERATIONAL at this time
@@ -133,6 +136,7 @@ class Device:
         put(0x2111, 0, round(c.i_cont * 100))
         put(0x2112, 0, round(1000 * c.i2t_budget / max(c.i_peak**2 - c.i_cont**2, 1e-12)))
         put(0x2120, 0, round(c.follow_limit / c.enc_res))
+        put(0x607D, 2, self.stroke_max)
         for (index, sub), (const, _) in objects.GAIN_OBJECTS.items():
             put(index, sub, round(getattr(c, const) / objects.SCALE[(index, sub)]))
         self.saved = {i: dict(subs) for i, subs in self.local.data_store.items()}
@@ -203,8 +207,15 @@ class Device:
                 raise SdoAbortedError(PARAM_INVALID)  # not a mode 0x6502 lists (CiA 402)
             self.put(0x6061, 0, int(value))  # the mode applies at once: display = mode
             self.side.dirty = True
-        elif index == 0x607A and value * c.enc_res > c.pos_limit + 0.5 * c.enc_res:
-            raise SdoAbortedError(TOO_HIGH)  # the gains' position limit
+        elif index == 0x607D and subindex == 2:
+            if value > self.stroke_max:
+                raise SdoAbortedError(TOO_HIGH)  # past the valve's own position limit
+            if value < self.get(0x607D, 1):
+                raise SdoAbortedError(MAX_BELOW_MIN)
+        elif index == 0x607D and subindex == 1 and value > self.get(0x607D, 2):
+            raise SdoAbortedError(MAX_BELOW_MIN)
+        elif index == 0x605A and int(value) not in objects.QUICK_STOP_OPTIONS:
+            raise SdoAbortedError(PARAM_INVALID)  # a reaction the firmware does not have
         elif index == 0x2120:
             if value * c.enc_res >= c.pos_limit:
                 raise SdoAbortedError(TOO_HIGH)  # a following error past the position limit
@@ -286,25 +297,69 @@ class Device:
     def mode(self) -> int:
         return self.get(0x6061)
 
+    @property
+    def stroke_max(self) -> int:
+        """The valve's position limit (its gains), counts: the most 0x607D sub 2 may be."""
+        c = self.v.consts
+        return round(c.pos_limit / c.enc_res)
+
     def controlword(self, cw: int) -> None:
         m, v = self.machine, self.v
         before = m.state
         new_setpoint = cw & cia402.CW_NEW_SETPOINT and not m.last_cw & cia402.CW_NEW_SETPOINT
         rising_reset = cw & cia402.CW_FAULT_RESET and not m.last_cw & cia402.CW_FAULT_RESET
+        halt_on = cw & cia402.CW_HALT and not m.last_cw & cia402.CW_HALT
+        halt_off = m.last_cw & cia402.CW_HALT and not cw & cia402.CW_HALT
         if rising_reset and before is State.FAULT:
             self.side.node.request_reset(v)  # the cascade's reset: the valve is seated by now
+        m.quick_stop_option = self.get(0x605A)
         m.controlword(cw)
         if before is State.OPERATION_ENABLED and m.state is not before:
             self.side.close(v)  # out of operation enabled: the valve is closed and held
         if not cw & cia402.CW_NEW_SETPOINT:
             self.setpoint_ack = False
-        if new_setpoint and m.enabled and self.mode == objects.MODE_PROFILE_POSITION:
-            self.start_move(self.get(0x607A))
+        pp = m.enabled and self.mode == objects.MODE_PROFILE_POSITION
+        if new_setpoint and pp:
+            self.start_move(self.get(0x607A), go=not cw & cia402.CW_HALT)
+        elif halt_on and pp:
+            self.halt()
+        elif halt_off and pp and self.halted:
+            self.halted = False
+            self.plan_move(self.target)  # CiA 402: halt cleared, the move goes on
         self.side.dirty = True
 
-    def start_move(self, target: int) -> None:
-        """Profile position: latch the set-point (bit 12), plan the cascade's S-curve from
-        here: its mean speed is 0x6081 (0.1 counts/s)."""
+    def start_move(self, target: int, go: bool = True) -> None:
+        """Profile position: latch the set-point (bit 12), clipped to the software position
+        limits (0x607D: CiA 402 clips a target beyond them), and move there unless halted
+        (`go`: controlword bit 8 clear; a halted move starts when the halt is cleared)."""
+        lo, hi = self.get(0x607D, 1), self.get(0x607D, 2)
+        self.target = min(max(int(target), lo), hi)
+        self.setpoint_ack = True
+        self.halted = not go
+        if go:
+            self.plan_move(self.target)
+        else:
+            self.moving_pp = False
+
+    def halt(self) -> None:
+        """Controlword bit 8 in profile position: the move stops and the valve is held where
+        the reference is when the stop takes effect (the next tick's), by the position loop:
+        never dropped, never left to the gas. The reference stops at once, not along 0x6084
+        (the firmware does not use it): the loop brakes the valve to it within its current
+        limit. A reference on the seat already closes as before (the seat is the safe
+        state)."""
+        v, c = self.v, self.v.consts
+        s = v.state[0]
+        v.pending.clear()  # a move the set-point queued for the next tick is not made
+        self.halted = True
+        self.moving_pp = False
+        x = s[cascade.X_REF] + s[cascade.V_REF] * c.dt  # where the reference is next tick
+        if v.mode in (cascade.OPENING, cascade.OPEN, cascade.CLOSING) and x > c.seat_band:
+            self.side.node.queue_now(v, cascade.OPEN_ACTION, min(x, c.pos_limit), 5 * c.dt)
+
+    def plan_move(self, target: int) -> None:
+        """Plan the cascade's S-curve from here to `target` (counts): its mean speed is
+        0x6081 (0.1 counts/s)."""
         v, c = self.v, self.v.consts
         # at most the speed the loop in force is proven to follow (its model's standard
         # opening): 0x6081 at its EDS maximum planned a 6 mm move in a few ticks, and the
@@ -315,8 +370,6 @@ class Device:
             self.side.node.queue_now(v, cascade.CLOSE_ACTION, 0.0, rise)
         else:
             self.side.node.queue_now(v, cascade.OPEN_ACTION, target * c.enc_res, rise)
-        self.target = target
-        self.setpoint_ack = True
         self.moving_pp = True
 
     def statusword(self) -> int:
@@ -327,6 +380,8 @@ class Device:
         if self.mode == objects.MODE_PROFILE_POSITION:
             if self.setpoint_ack:
                 extra |= cia402.SW_SETPOINT_ACK
+            if self.halted and not moving:
+                extra |= cia402.SW_TARGET_REACHED  # CiA 402: halted, the axis at rest
             inside = not moving and abs(v.last_counts - max(self.target, 0)) <= window
             if not inside:
                 self.settled_from = None
@@ -337,8 +392,14 @@ class Device:
                 extra |= cia402.SW_TARGET_REACHED
         elif not moving:
             extra |= cia402.SW_TARGET_REACHED
+        # CiA 402: bit 13 once outside the window 0x6065 for longer than the time out 0x6066
         if abs(v.state[0][cascade.FOLLOW]) > self.get(0x6065) * v.consts.enc_res:
-            extra |= cia402.SW_FOLLOWING_ERROR
+            if self.follow_out_from is None:
+                self.follow_out_from = v.tick
+            if (v.tick - self.follow_out_from) * v.consts.dt * 1000 >= self.get(0x6066):
+                extra |= cia402.SW_FOLLOWING_ERROR
+        else:
+            self.follow_out_from = None
         return self.machine.statusword(extra)
 
     def after_step(self) -> None:
@@ -354,6 +415,11 @@ class Device:
             # a second EMCY 20 ms later, 3 of 3: conformance tester)
             m.reaction_done()
             self.side.dirty = True
+        if m.state is State.QUICK_STOP_ACTIVE and v.mode == cascade.SEATED:
+            # the quick stop's ramp (the valve's close) has landed it: 0x605A says where to
+            m.quick_stop_option = self.get(0x605A)
+            if m.quick_stop_done() is not State.QUICK_STOP_ACTIVE:
+                self.side.dirty = True
 
     def fault(self, flags: int) -> None:
         """A fault latched: FAULT_REACTION_ACTIVE, and an EMCY with its code."""

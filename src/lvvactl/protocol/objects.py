@@ -167,11 +167,14 @@ class SiRange(NamedTuple):
 # between 2 pi 10 Hz (slower cannot follow a 10 ms opening) and 2 pi 500 Hz (a 3 kHz loop's
 # delay and filter leave no phase beyond).
 GAIN_RULE = "Vp = wv*m/kf with wv 2 pi (10-500) Hz, m/kf 1.5e-4-0.3 A s^2/m (objects.py)"
+DRIVE_PEAK_A = 15.0  # the drive's clamp: the paper's 15 A supply (plant/drive.py, hil/setup.py)
 LIMITS: dict[tuple[int, int], SiRange] = {
-    (0x2110, 0): SiRange(0.1, 20.0, "0.1 A (the paper's holding currents are 0.04-0.1 A) to "
-                         "the command frame's 20 A (lvva.dbc); the drive's own clamp (15 A) "
-                         "refuses more (controller/device.py)"),
-    (0x2111, 0): SiRange(0.1, 20.0, "as 0x2110, and at most the peak (controller/device.py)"),
+    (0x2110, 0): SiRange(0.1, DRIVE_PEAK_A, "0.1 A (the paper's holding currents are "
+                         "0.04-0.1 A) to the drive's own clamp, 15 A (the paper's supply, to "
+                         "which every valve setup clamps its peak: hil/setup.py), which the "
+                         "firmware refuses more than (controller/device.py)"),
+    (0x2111, 0): SiRange(0.1, DRIVE_PEAK_A, "as 0x2110, and at most the peak "
+                         "(controller/device.py)"),
     (0x2112, 0): SiRange(1e-3, 60.0, "1 ms to a minute at the peak before the I2t fold-back "
                          "(Copley's I2t time; the shipped 1 s)"),
     (0x2381, 1): SiRange(5e-3, 1000.0, "Vp: " + GAIN_RULE + " gives 0.0094-940 A s/m; 0 is "
@@ -191,6 +194,18 @@ CONSUMER_MAX = (0x7F << 16) | 0xFFFF
 CONSUMER_SRC = "node-id 0-127 in bits 16-23 and 0-65535 ms (CiA 301; 0 ms: not consumed)"
 HEARTBEAT_MIN_MS, HEARTBEAT_MAX_MS = 10, 500
 WINDOW_SRC = "0-16383 counts: the trigger frame's largest lift (14 bits, 16.383 mm at 1 um)"
+STROKE_SRC = ("the seat to the trigger frame's largest lift (14 bits, 16.383 mm); the maximum "
+              "at most the valve's own position limit (its gains), which the firmware sets "
+              "at start: more is refused (0x06090031), a minimum above the maximum too "
+              "(0x06090036)")
+# CiA 402 0x605A: 2 slow down on the quick stop ramp, then switch on disabled; 6 the same and
+# stay in quick stop active. The ramp is the valve's close to its seat (the fault's slow
+# profile), the safe state of a valve without a spring. Not: 0 (coast: the valve falls or is
+# blown open), 1/5 (the slow-down ramp, 0x6084, which the firmware does not use), 3/7 and 4/8
+# (at the current or voltage limit: lands the valve at full current)
+QUICK_STOP_OPTIONS = (2, 6)
+QUICK_STOP_DEFAULT = 6  # the firmware's reaction before 0x605A: held in quick stop active
+SHIPPED_STROKE = 9200  # 0x607D sub 2 default: the shipped exhaust's position limit, counts
 
 
 def _raw(key: tuple[int, int]) -> tuple[int, int]:
@@ -275,6 +290,11 @@ def dictionary() -> list[Obj | Rec]:
              limits="any bit pattern: CiA 402's machine takes the commands it knows and "
              "ignores the rest"),
         _var(0x6041, "Statusword", UNSIGNED16, "ro", 0, pdo=True),
+        _var(0x605A, "Quick stop option code", INTEGER16, "rw", QUICK_STOP_DEFAULT,
+             min(QUICK_STOP_OPTIONS), max(QUICK_STOP_OPTIONS),
+             unit="2: to switch on disabled once the valve is closed; 6: stay in quick stop "
+             "active (the ramp: the valve's close to its seat)",
+             limits="the codes the firmware has; 3-5 refused (0x06090030)"),
         _var(0x6060, "Modes of operation", INTEGER8, "rw", MODE_LEG_TRIGGER, -1, 1, pdo=True,
              unit="1 profile position, -1 LEG trigger (manufacturer-specific)",
              limits="the modes 0x6502 names (0 is no mode; the firmware has no others)"),
@@ -286,12 +306,21 @@ def dictionary() -> list[Obj | Rec]:
              limits=WINDOW_SRC),
         _var(0x6067, "Position window", UNSIGNED32, "rw", 20, 0, 16383,
              unit="counts; target reached inside it", limits=WINDOW_SRC),
+        _var(0x6066, "Following error time out", UNSIGNED16, "rw", 0, 0, 60000,
+             unit="ms; statusword bit 13 once outside 0x6065 longer than this",
+             limits="0 (at once) to a minute, as 0x6068"),
         _var(0x6068, "Position window time", UNSIGNED16, "rw", 10, 0, 60000,
              unit="ms; target reached once inside 0x6067 this long (Copley's move done); "
              "10 ms assumed", limits="0 (at once) to a minute, as 0x2112"),
         _var(0x607A, "Target position", INTEGER32, "rw", 0, 0, 16383, pdo=True,
-             unit="encoder counts from the seat; the gains' position limit caps it further",
+             unit="encoder counts from the seat; a move goes at most to the software limits "
+             "(0x607D), a target beyond them is clipped (CiA 402)",
              limits="the seat to the trigger frame's largest lift (14 bits, 16.383 mm)"),
+        _rec(0x607D, "Software position limit", [
+            ("Min position limit", INTEGER32, "rw", 0, 0, 16383, False, "encoder counts",
+             STROKE_SRC),
+            ("Max position limit", INTEGER32, "rw", SHIPPED_STROKE, 0, 16383, False,
+             "encoder counts; at start the valve's position limit", STROKE_SRC)], kind=0x8),
         _var(0x6081, "Profile velocity", UNSIGNED32, "rw", 1000000, 1000, 100000000,
              unit="0.1 counts/s (Copley); the move's mean speed (departs: see README)",
              limits="0.1 mm/s (a 6 mm move in a minute) to 10 m/s (past any valve's speed; "
