@@ -117,6 +117,15 @@ def load_scenario(name_or_path: str | Path) -> Scenario:
     nodes = [v.node for v in sc.valves]
     if len(set(nodes)) != len(nodes):
         raise ConfigError(f"{path}: valves", "valve nodes must be unique (one drive each)")
+    check_sequence(sc, str(path))
+    return sc
+
+
+def check_sequence(sc: Scenario, where: str) -> None:
+    """Each event of one cycle: its valve the scenario's, an opening's lift, its time within
+    the period and its move (rise, hold, close) done before the next cycle; `where` names the
+    file the events came from (a scenario, or a tune bundle whose trigger replaced theirs)."""
+    path, names = where, [v.name for v in sc.valves]
     for n, ev in enumerate(sc.sequence.events):
         if ev.valve not in names:
             raise ConfigError(f"{path}: sequence.events[{n}].valve",
@@ -136,7 +145,6 @@ def load_scenario(name_or_path: str | Path) -> Scenario:
                               f"the move takes {move:g} s (rise, hold, close), longer than the "
                               f"{sc.sequence.period_s:g} s period: the next cycle's trigger would "
                               "find the valve still moving")
-    return sc
 
 
 def _resolved(v: Valve, scenario: Path) -> Valve:

@@ -43,8 +43,11 @@ outputs (in --out, default lvvactl-out/tune/<valve>): <valve>-gains.yaml (a Cont
 record: use it as a scenario's gains:), <valve>-drive.yaml (the drive's current-loop gains:
 a scenario's plant_overrides), <valve>-trigger.yaml (rise time and hold), <valve>-copley.txt
 (the gains in the drive's own units, what Copley documents of them), report.txt,
-report.json, bode.png, nyquist.png, sensitivity.png, step.png, lift.png. The shipped gains
-files are never changed; gains that do not hold are never written.
+report.json, bode.png, nyquist.png, sensitivity.png, step.png, lift.png, and bundle.yaml:
+the folder as one bundle that `run`, `sequence`, `sweep`, `plant` and `controller` take
+whole with --gains DIR (gains, drive overrides and trigger; `sweep spread --gains DIR`
+checks what the report proved). The shipped gains files are never changed; gains that do
+not hold are never written.
 
 exit status: 0 the emulator and the spread confirm the gains; 1 they do not (--no-search:
 the report says what broke); 2 bad input or no gains hold (one line naming the option and
@@ -218,6 +221,7 @@ def _write(args: argparse.Namespace, result, t0: float) -> int:  # noqa: ANN001
 
 
 def _write_in(args: argparse.Namespace, result, t0: float, out: Path) -> int:  # noqa: ANN001
+    from lvvactl.hil.bundle import BUNDLE_FILE, write_bundle
     from lvvactl.tuning import plots
     from lvvactl.tuning.copley import copley_rows, copley_text
     from lvvactl.tuning.records import write_records
@@ -227,10 +231,11 @@ def _write_in(args: argparse.Namespace, result, t0: float, out: Path) -> int:  #
     out.mkdir(parents=True, exist_ok=True)
     files: list[Path] = []
     confirmed = verdict(result)["confirmed"]
+    how = ""
     if result.after is not None and confirmed:  # gains that do not hold are never written
         a = result.after
         how = a.gains.sources.get("tune", "lvvactl tune")
-        src = args.plant or next(v.plant for v in _scenario(args).valves if v.name == args.valve)
+        src = _plant_source(args)
         files += write_records(out, args.valve, src, a.plant, a.gains, a.rise_time_s, a.hold_s,
                                how, f"{how}; report in report.txt")
         si = {**{k: getattr(a.gains, k) for k in ("pos_gain_1_per_s", "vel_gain_A_s_per_m",
@@ -245,8 +250,20 @@ def _write_in(args: argparse.Namespace, result, t0: float, out: Path) -> int:  #
         _say("  drawing figures")
         files += plots.all_figures(result, out, args.valve)
     result.wall_s["total_s"] = time.perf_counter() - t0
-    paths = [str(f) for f in files] + [str(out / "report.txt"), str(out / "report.json")]
+    bundle = out / BUNDLE_FILE
+    written = result.after is not None and confirmed
+    paths = [str(f) for f in files] + [str(out / "report.txt"), str(out / "report.json")] + (
+        [str(bundle)] if written else [])
     doc = document(result, paths)
+    if written:  # after the report: the bundle carries what the report proved
+        sc = args.scenario  # a shipped name as it is, a path made absolute (as the plant's)
+        sc = str(Path(sc).resolve()) if Path(sc).exists() else sc
+        write_bundle(out, sc, args.valve, _bundle_entry(args, result, doc),
+                     f"{how}; what report.json proved")
+    elif bundle.exists():
+        # a bundle left from an earlier run would point at this report, which proves nothing
+        bundle.unlink()
+        _say(f"  removed {bundle}: this run's gains are not confirmed")
     text = format_text(doc)
     (out / "report.txt").write_text(text + "\n")
     js = json.dumps(doc, indent=1, allow_nan=False)
@@ -254,6 +271,43 @@ def _write_in(args: argparse.Namespace, result, t0: float, out: Path) -> int:  #
     print(js if args.json else text)
     _say(f"wrote: {', '.join(paths)} ({doc['wall_s']['total_s']:.1f} s)")
     return 0 if doc["verdict"]["confirmed"] else 1
+
+
+def _plant_source(args: argparse.Namespace) -> str:
+    """The plant file the drive overrides apply to: a shipped name as it is, a path made
+    absolute (a bundle is read from other folders than the one tune ran in)."""
+    src = args.plant or next(v.plant for v in _scenario(args).valves if v.name == args.valve)
+    return str(Path(src).resolve()) if Path(src).exists() else src
+
+
+def _bundle_entry(args: argparse.Namespace, result, doc: dict) -> dict:  # noqa: ANN001
+    """bundle.yaml's entry of the tuned valve: its files and what the report proved (the
+    nominal run, the search's draw as judged, the limits), each value's unit in its key."""
+    from lvvactl.hil.bundle import PERCENTILES, QUANTILE_FIGURES
+
+    after, rob = doc["after"], doc["robustness"]
+    sp = after["spread"]
+    s = result.options.robustness.spread
+    options = {"mass_sd": s.mass_sd, "kf_sd": s.kf_sd,
+               "temp_C": list(s.temp_c) if s.temp_c else None, "gas_spread": s.gas_spread,
+               "supply_spread": s.supply_spread,
+               "delay_ticks": list(s.delay_ticks) if s.delay_ticks else None}
+    spread = {"mode": rob["mode"], "samples": rob["samples"], "seed": rob["seed"],
+              "options": options, "limit_margin": rob["limit_margin"],
+              "pass_rate": rob["pass_rate"], "draws": sp["samples"], "passed": sp["passed"],
+              "margins_met": sp["margins_met"], "limits_met": sp["limits_met"]}
+    for stem, unit in QUANTILE_FIGURES:
+        q = sp["quantiles"].get(f"{stem}_{unit}") or {}
+        spread |= {f"{stem}_p{p}_{unit}": q.get(f"p{p}") for p in PERCENTILES}
+    emu = after["emulated"]
+    nominal = {k: emu[k] for k in ("lift_time_s", "energy_cycle_J", "peak_current_A",
+                                   "peak_voltage_V", "seating_velocity_m_per_s", "overshoot_m",
+                                   "position_error_m")}
+    v = args.valve
+    return {"gains": f"{v}-gains.yaml", "drive": f"{v}-drive.yaml",
+            "trigger": f"{v}-trigger.yaml", "plant": _plant_source(args),
+            "lift_m": result.base.lift_m, "nominal": nominal, "spread": spread,
+            "limits": dict(doc["constraints"])}
 
 
 def _scenario(args: argparse.Namespace):  # noqa: ANN202
