@@ -242,9 +242,11 @@ def files(tmp_path_factory, leg) -> dict[str, str]:
     from lvvactl.controller.gains import gains_file
 
     (d / "gains.yaml").write_text(gains_file("exhaust").read_text())
+    _bundle(d / "bundle", "exhaust")  # a tune bundle of the exhaust at 1 kHz (--gains DIR)
+    _bundle(d / "bundle-nope", "nope")  # one naming a valve no scenario has
     names = ("node5.yaml", "rise.yaml", "heavy.yaml", "twice.yaml", "notyaml.yaml",
              "binary.yaml", "garbage.blf", "text.asc", "empty.csv", "folder", "folder.blf",
-             "a-file", "record.csv", "run.blf", "gains.yaml")
+             "a-file", "record.csv", "run.blf", "gains.yaml", "bundle", "bundle-nope")
     return {k: str(d / k) for k in names} | {"dir": str(d)}
 
 
@@ -266,6 +268,28 @@ BUS_PARTS = {"--interface": texts(["udp_multicast", "virtual"], ["virtua", "nope
              "--bitrate": numbers(BITRATE)}
 SHORT_BUS = {"-i": "the short form of --interface", "-c": "the short form of --channel",
              "-b": "the short form of --bitrate"}
+
+
+def _bundle(d: Path, valve: str) -> None:
+    """What `lvvactl tune --out DIR` writes, made without the minute's tune: the shipped 1 kHz
+    exhaust gains, the plant file's own drive gains, the scenario's trigger (the figures it
+    'proved' are placeholders: the fuzz checks what is taken, not what was proved)."""
+    from lvvactl.controller.gains import gains_file
+    from lvvactl.hil.bundle import write_bundle
+
+    d.mkdir()
+    (d / "g.yaml").write_text(gains_file("exhaust-1khz").read_text())
+    (d / "d.yaml").write_text(yaml.safe_dump({"drive": {"current_kp_V_per_A": 10.0}}))
+    (d / "t.yaml").write_text(yaml.safe_dump({"rise_time_s": 0.016, "hold_s": 0.02408}))
+    nominal = {"lift_time_s": 0.014, "energy_cycle_J": 0.2, "peak_current_A": 1.5,
+               "peak_voltage_V": 25.0, "seating_velocity_m_per_s": 0.02, "overshoot_m": 0.0,
+               "position_error_m": 1e-5}
+    limits = {"max_current_A": 15.0, "max_voltage_V": 60.0, "max_overshoot_m": 5e-5,
+              "max_seating_velocity_m_per_s": 0.05, "max_position_error_m": 5e-5,
+              "pm_deg": 45.0, "gm_db": 6.0}
+    write_bundle(d, "exhaust-1khz", valve, {
+        "gains": "g.yaml", "drive": "d.yaml", "trigger": "t.yaml", "plant": "exhaust",
+        "lift_m": 0.00624, "nominal": nominal, "spread": {}, "limits": limits}, "fuzz")
 
 
 def _scenarios(f: dict[str, str], weight_light: bool = True) -> st.SearchStrategy[V]:
@@ -300,7 +324,11 @@ def _flags(command: str, f: dict[str, str]) -> dict[str, st.SearchStrategy[V] | 
             "--json": None}
     rejoin = {"--rejoin-wait": numbers(PEER)}  # the nodes a plant's end ends
     plants = texts(["intake", "exhaust"], ["missing.yaml", f["binary.yaml"], f["twice.yaml"]])
-    gains = texts(["intake", "exhaust"], ["missing.yaml", f["binary.yaml"]])
+    gains = texts(["intake", "exhaust"], ["missing.yaml", f["binary.yaml"], f["folder"],
+                                          f["bundle-nope"]], [f["bundle"]])
+    # a tune bundle: its valve's control rate must be the scenario's (the rest decides)
+    bundles = texts([], [f["folder"], "missing-dir", f["bundle-nope"], f["a-file"]],
+                    [f["bundle"]])
     vary_good = ["gains.vel_gain_A_s_per_m=10:30:3", "gains.pos_gain_1_per_s=100,200"]
     vary_bad = ["gains.vel_gain_A_s_per_m=nan:1:3", "x=1:2:3", "gains.vel_gain_A_s_per_m=1:2:-1",
                 "gains.vel_gain_A_s_per_m=1:2:1e12", "gains.vel_gain_A_s_per_m=-1,2",
@@ -312,20 +340,23 @@ def _flags(command: str, f: dict[str, str]) -> dict[str, st.SearchStrategy[V] | 
                 "--trace-format": texts(["npz", "csv"], ["txt"]),
                 "--step": numbers(STEP, context=True), "--no-figure": None,
                 "--loop": texts(["bus", "inprocess"], ["x"]), "--bus": BUSES,
-                "--record": _out_files(f, [".blf", ".asc", ".log"]), "--log": _read_logs(f)},
-        "plant": {**node, "--duration": numbers(SECONDS_RUN),
+                "--record": _out_files(f, [".blf", ".asc", ".log"]), "--log": _read_logs(f),
+                "--gains": bundles},
+        "plant": {**node, "--gains": bundles, "--duration": numbers(SECONDS_RUN),
                   "--trace": _out_files(f, [".npz", ".csv"]),
                   "--record-every": numbers(RECORD_EVERY, context=True),
                   "--no-sequencer": None, "--wait": numbers(WAIT),
                   "--command-watchdog": numbers(COMMAND_WATCHDOG, context=True)},
-        "controller": {**node, **rejoin, "--spin": None, "--wait": numbers(PEER),
+        "controller": {**node, **rejoin, "--gains": bundles, "--spin": None,
+                       "--wait": numbers(PEER),
                        "--cia402-start": texts(["enabled", "disabled"], ["on"]),
                        "--eds": texts([], [f["binary.yaml"], "missing.eds", f["folder"]])},
         "sequence": {**node, **rejoin, "--log": _read_logs(f), "--repeat": None,
                      "--wait": numbers(WAIT),
                      "--gains": texts([], ["exhaust", "=x", "exhaust=missing.yaml",
-                                           f"exhaust={f['binary.yaml']}"],
-                                      [f"exhaust={f['gains.yaml']}"])},
+                                           f"exhaust={f['binary.yaml']}", f["folder"],
+                                           f["bundle-nope"]],
+                                      [f"exhaust={f['gains.yaml']}", f["bundle"]])},
         "scenarios": {"--json": None},
         "record": {"@log": _out_files(f, [".blf", ".asc", ".log", ".csv", ".trc", ".asc.gz"]),
                    **BUS_PARTS, "--bus": BUSES, "--duration": numbers(SECONDS_RUN),

@@ -6,6 +6,7 @@ import argparse
 import json
 import sys
 from collections.abc import Callable
+from pathlib import Path
 from typing import Any
 
 from lvvactl.commands import ranges
@@ -108,6 +109,59 @@ def add_bus_args(p: argparse.ArgumentParser, scenario: bool = True) -> None:
     add_check_arg(p)
 
 
+BUNDLE_HELP = ("a tune bundle: the folder `lvvactl tune --out DIR` wrote (its bundle.yaml): "
+               "its valves' gains, drive overrides (current-loop Cp, Ci) and trigger (rise "
+               "time and hold of every opening), as tune proved them; repeatable, one bundle a "
+               "valve")
+
+
+def gains_bundle(text: str) -> Path:
+    """argparse type of --gains DIR: a folder holding a tune bundle (its contents are
+    checked once the scenario is loaded, naming the file and key that is wrong)."""
+    from lvvactl.hil.bundle import BUNDLE_FILE
+
+    p = Path(text)
+    if not p.is_dir():
+        raise argparse.ArgumentTypeError(f"{text}: no such folder (a tune bundle: the folder "
+                                         "`lvvactl tune --out DIR` wrote)")
+    if not (p / BUNDLE_FILE).is_file():
+        raise argparse.ArgumentTypeError(f"{text}: no {BUNDLE_FILE} in it (tune writes one "
+                                         "once its gains are confirmed)")
+    return p
+
+
+def add_bundle_arg(p: argparse.ArgumentParser, what: str) -> None:
+    """--gains DIR (repeatable) for a command that takes tune bundles whole."""
+    p.add_argument("--gains", type=gains_bundle, action="append", default=[], metavar="DIR",
+                   help=f"{BUNDLE_HELP}; {what}")
+
+
+def bundle_dirs(args: argparse.Namespace) -> list[Path]:
+    """The bundle folders among --gains (sequence's also takes VALVE=FILE pairs)."""
+    return [g for g in getattr(args, "gains", None) or [] if isinstance(g, Path)]
+
+
+def with_bundles(sc: Any, dirs: list[Path]) -> tuple[Any, list[Any], list[str]]:
+    """The scenario with the bundles of `dirs` applied (hil/bundle.py), the bundles, and what
+    to say of them (`say_lines`, once every check has passed: a refusal stays one line);
+    ConfigError naming file and key for a bundle that does not fit."""
+    if not dirs:
+        return sc, [], []
+    from lvvactl.hil.bundle import apply_bundles, load_bundle
+
+    bundles = [load_bundle(d) for d in dirs]
+    sc, notes = apply_bundles(sc, bundles)
+    lines = [f"{name}: the gains, drive Cp/Ci and trigger (rise {vb.trigger.rise_time_s * 1e3:.2f}"
+             f" ms, hold {vb.trigger.hold_s * 1e3:.2f} ms) of {b.path}"
+             for b in bundles for name, vb in b.valves.items()]
+    return sc, bundles, lines + [f"note: {n}" for n in notes]
+
+
+def say_lines(lines: list[str], command: str) -> None:
+    for line in lines:
+        say(f"lvvactl {command}: {line}")
+
+
 def add_rejoin_arg(p: argparse.ArgumentParser) -> None:
     """--rejoin-wait, for the nodes a plant's end ends (controller, sequencer)."""
     add_number(p, "--rejoin-wait", ranges.REJOIN_WAIT, "real time: end with an error when the "
@@ -168,10 +222,13 @@ def run_node(args: argparse.Namespace, command: str,
     from lvvactl.hil.scenario import load_scenario
 
     resolve_bus(args, command)
-    sc = load_scenario(args.scenario)
+    # every node given the same bundles runs the valve tune proved: the plant its drive's
+    # Cp/Ci, the controller its gains, the sequencer its trigger (and the gains by SDO)
+    sc, _, said = with_bundles(load_scenario(args.scenario), bundle_dirs(args))
     setups = assemble.setups_for(sc)
     if check is not None:
         check(sc, setups)
+    say_lines(said, command)
     say_if_virtual(args, command)
     if args.check:
         say(f"lvvactl {command}: {sc.name} on {args.bus}: every flag checked; not run "

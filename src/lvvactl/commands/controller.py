@@ -6,7 +6,14 @@ import argparse
 
 from lvvactl.commands import ranges
 from lvvactl.commands.checks import path_arg
-from lvvactl.commands.common import add_bus_args, add_number, add_rejoin_arg, run_node, say
+from lvvactl.commands.common import (
+    add_bundle_arg,
+    add_bus_args,
+    add_number,
+    add_rejoin_arg,
+    run_node,
+    say,
+)
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -17,6 +24,8 @@ def register(sub: argparse._SubParsersAction) -> None:
                        "--wait.")
     add_bus_args(p)
     add_rejoin_arg(p)
+    add_bundle_arg(p, "the controller takes the gains (give the plant and the sequencer the "
+                   "same bundles)")
     add_number(p, "--wait", ranges.PLANT_WAIT, "end with an error (exit 1) when no plant has "
                "been heard this long after the start (default: 120; a plant's first start "
                "compiles its kernels, about a minute on a fresh clone)", default=None,

@@ -6,7 +6,7 @@ import argparse
 
 from lvvactl.commands import ranges
 from lvvactl.commands.checks import TRACE_SUFFIXES, writable_file
-from lvvactl.commands.common import add_bus_args, add_number, run_node, say
+from lvvactl.commands.common import add_bundle_arg, add_bus_args, add_number, run_node, say
 
 # hil/drive_guard.py's COMMAND_WATCHDOG_S, written out so that building the parser loads no
 # compiled code (tests/hil/test_drive_guard.py holds them equal)
@@ -19,6 +19,8 @@ def register(sub: argparse._SubParsersAction) -> None:
                        "feedback, take current commands, advance the emulator. Lockstep by "
                        "default (waits for every command); --realtime keeps the wall clock.")
     add_bus_args(p)
+    add_bundle_arg(p, "the plant takes each drive's Cp, Ci (give the controller and the "
+                   "sequencer the same bundles)")
     add_number(p, "--duration", ranges.DURATION, "simulated seconds (default: the "
                "scenario's)", default=None, metavar="S")
     p.add_argument("--trace", type=writable_file(TRACE_SUFFIXES), default=None,

@@ -9,7 +9,15 @@ from pathlib import Path
 
 from lvvactl.commands import ranges
 from lvvactl.commands.checks import path_arg
-from lvvactl.commands.common import add_check_arg, add_number, bus_settings
+from lvvactl.commands.common import (
+    add_bundle_arg,
+    add_check_arg,
+    add_number,
+    bundle_dirs,
+    bus_settings,
+    say_lines,
+    with_bundles,
+)
 from lvvactl.errors import ConfigError
 
 
@@ -44,6 +52,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--log", type=path_arg, default=None,
                    help="replay the LEG triggers of a recorded python-can log (at the ticks "
                    "they took effect) instead of the scenario's sequence")
+    add_bundle_arg(p, "the run is the valve tune proved (its nominal run: lift time and the "
+                   "like, in its report)")
     add_check_arg(p)
     p.set_defaults(func=run)
 
@@ -69,7 +79,7 @@ def run(args: argparse.Namespace) -> int:
     from lvvactl.hil.scenario import load_scenario
     from lvvactl.hil.trace import save_traces
 
-    sc = load_scenario(args.scenario)
+    sc, _, said = with_bundles(load_scenario(args.scenario), bundle_dirs(args))
     out = args.out or Path("lvvactl-out") / sc.name
     over_bus = args.loop == "bus"
     if args.record is not None:
@@ -96,6 +106,7 @@ def run(args: argparse.Namespace) -> int:
         setups = assemble.setups_for(sc)
     # the output folder now, not after the run: writable, with room for the trace
     check_output_dir(out, "--out", _output_bytes(sc, setups, args.trace_format))
+    say_lines(said, "run")
     if replaying:
         _say(f"lvvactl run: replaying {replaying} trigger(s) from {args.log}")
     if args.check:

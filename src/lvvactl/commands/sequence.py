@@ -3,10 +3,19 @@
 from __future__ import annotations
 
 import argparse
+from pathlib import Path
 
 from lvvactl.commands import ranges
 from lvvactl.commands.checks import path_arg, valve_file
-from lvvactl.commands.common import add_bus_args, add_number, add_rejoin_arg, run_node, say
+from lvvactl.commands.common import (
+    BUNDLE_HELP,
+    add_bus_args,
+    add_number,
+    add_rejoin_arg,
+    gains_bundle,
+    run_node,
+    say,
+)
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -22,13 +31,21 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="repeat the scenario's cycle until the plant stops")
     add_number(p, "--wait", ranges.WAIT, "seconds to wait for the controllers (default: 30)",
                default=30.0, metavar="S")
-    p.add_argument("--gains", type=valve_file, action="append", default=[],
-                   metavar="VALVE=FILE",
-                   help="load this gains file (e.g. what `lvvactl tune` wrote) into the "
-                   "valve's drive by SDO before the run, as CME2 does, instead of the "
-                   "scenario's; repeatable, one per valve. Its control rate must be the "
-                   "scenario's")
+    p.add_argument("--gains", type=gains_source, action="append", default=[],
+                   metavar="DIR|VALVE=FILE",
+                   help=f"DIR: {BUNDLE_HELP}; the sequencer plays its trigger and loads its "
+                   "gains into the drive by SDO (give the plant the same bundles, for the "
+                   "drive's Cp, Ci). VALVE=FILE: load this gains file into the valve's drive "
+                   "by SDO before the run, as CME2 does, instead of the scenario's; "
+                   "repeatable, one per valve. Its control rate must be the scenario's")
     p.set_defaults(func=run)
+
+
+def gains_source(text: str) -> Path | tuple[str, Path]:
+    """argparse type of --gains: a tune bundle's folder, or VALVE=FILE."""
+    if "=" not in text or Path(text).is_dir():
+        return gains_bundle(text)
+    return valve_file(text)
 
 
 def run(args: argparse.Namespace) -> int:
@@ -40,18 +57,26 @@ def run(args: argparse.Namespace) -> int:
     if args.log is not None and args.repeat:
         raise ConfigError("--repeat", "goes with a scenario's sequence, not with --log")
 
+    # VALVE=FILE pairs; the bundles (Paths) are applied to the scenario by run_node
+    files = dict(g for g in args.gains if isinstance(g, tuple))
+
     def check(sc, setups) -> None:  # noqa: ANN001
         if args.log is not None:  # the log readable, its triggers the scenario's valves'
             assemble.scenario_triggers(sc, setups, args.log)
-        assemble.with_gains(sc, setups, dict(args.gains), "--gains")
+        for name, path in files.items():  # one source of a valve's gains, not two
+            bundle = sc.sources.get(f"gains bundle {name}")
+            if bundle:
+                raise ConfigError(f"--gains {name}={path}", f"{name}'s gains come from the "
+                                  f"bundle {bundle} too: give one")
+        assemble.with_gains(sc, setups, files, "--gains")
 
     def build(bus, sc, setups):  # noqa: ANN001, ANN202
         node = assemble.sequencer_node(bus, sc, setups, not args.realtime, args.log,
                                        repeat=args.repeat)
         node.watch = assemble.peer_watch(setups, args.peer_timeout)
         # the controllers' CANopen master (hil/canopen_master.py) writes each drive's gains
-        node.attach_master(assemble.with_gains(sc, setups, dict(args.gains), "--gains"))
-        for name, path in args.gains:
+        node.attach_master(assemble.with_gains(sc, setups, files, "--gains"))
+        for name, path in files.items():
             say(f"lvvactl sequence: {name}'s drive gets the gains of {path} by SDO")
         say(f"lvvactl sequence: {'repeating ' if args.repeat else ''}triggers on {args.bus}")
         return node
