@@ -32,8 +32,15 @@ examples:
   lvvactl sweep gains intake --vary gains.vel_gain_A_s_per_m=10:30:9 \\
       --vary gains.pos_gain_1_per_s=100:300:9
   lvvactl sweep spread exhaust --samples 1000 --temp 20:150 --gains tuned/exhaust-gains.yaml
+  lvvactl sweep spread exhaust --gains lvvactl-out/tune/exhaust   # what its report proved
   lvvactl sweep tradeoff --executor dask --scheduler local
 outputs (--out, default lvvactl-out/sweep/<kind>): <kind>.csv, <kind>.png, summary.json
+
+a tune bundle (--gains DIR): the valve runs with the gains, drive Cp/Ci and trigger tune
+proved. `sweep spread VALVE --gains DIR` with no --samples, --seed or spread option of its
+own runs the report's check again: the same draws, each run as tune ran it, judged on every
+loop break's margins and every limit less the report's margin; it prints "checking what
+<report> proved" and its figures beside the report's, and exits 1 if they differ.
 """
 
 
@@ -46,12 +53,18 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("valve", nargs="?", help="valve name (tradeoff: default both)")
     p.add_argument("--scenario", default="leg-10hz")
     p.add_argument("--plant", help="plant parameter file instead of the scenario's")
-    p.add_argument("--gains", help="gains file instead of the scenario's (e.g. a tuned one)")
+    p.add_argument("--gains", type=path_arg, action="append", default=[], metavar="FILE|DIR",
+                   help="FILE: a gains file for every valve instead of the scenario's. DIR: a "
+                   "tune bundle (the folder `lvvactl tune --out DIR` wrote): its valves' "
+                   "gains, drive overrides and trigger, as tune proved them; spread: by "
+                   "default the draw its report judged (samples, seed, spread options), "
+                   "checked against the report's figures. Repeatable for bundles, one a valve")
     p.add_argument("--vary", action="append", default=[], metavar="NAME=LO:HI:N",
                    type=_vary, help="gains: a name and its values (lo:hi:n or a,b,c); repeat "
                    f"to cross (each value inside its field's range; at most {MAX_CASES} cases)")
-    add_number(p, "--samples", R.SWEEP_SAMPLES, "spread: samples (500)", default=500)
-    add_number(p, "--seed", R.SEED, "spread: random seed (0)", default=0)
+    add_number(p, "--samples", R.SWEEP_SAMPLES, "spread: samples (500; with a bundle, its "
+               "report's)")
+    add_number(p, "--seed", R.SEED, "spread: random seed (0; with a bundle, its report's)")
     add_number(p, "--mass-sd", R.SHARE, "spread: relative sd (default: the plant file's "
                "spread: section)")
     add_number(p, "--kf-sd", R.SHARE, "spread: relative sd (default: the plant file's)")
@@ -129,16 +142,29 @@ def _vary(text: str) -> tuple[str, list[float]]:
 
 def run(args: argparse.Namespace) -> int:
     from lvvactl.commands.checks import check_output_dir, writing
+    from lvvactl.commands.common import say_lines, with_bundles
     from lvvactl.controller.gains import load_gains
     from lvvactl.errors import ConfigError
-    from lvvactl.hil.scenario import load_scenario
+    from lvvactl.hil.bundle import SpreadOptions
+    from lvvactl.hil.scenario import load_scenario, scenario_file
     from lvvactl.plant.params import load_plant
-    from lvvactl.tuning import executors, spread, tradeoff
+    from lvvactl.tuning import executors, proved, spread, tradeoff
     from lvvactl.tuning.batch import base_from_scenario, check_cases
     from lvvactl.tuning.report import clean
     from lvvactl.tuning.search import Constraints
 
     sc = load_scenario(args.scenario)
+    dirs = [g for g in args.gains if g.is_dir()]
+    files = [g for g in args.gains if not g.is_dir()]
+    if len(files) > 1:
+        raise ConfigError("--gains", "one gains file (it replaces every valve's); for one "
+                          "valve each, give tune bundles (folders)")
+    if files and dirs:
+        raise ConfigError("--gains", f"a gains file ({files[0]}) or tune bundles, not both")
+    if args.plant and dirs:
+        raise ConfigError("--plant", "a tune bundle carries its plant and drive overrides: "
+                          "give --plant or a bundle, not both")
+    sc, bundles, said = with_bundles(sc, dirs)
     if args.kind != "tradeoff" and not args.valve:
         raise ConfigError("valve", f"'{args.kind}' needs a valve name")
     if args.kind == "gains" and not args.vary:
@@ -149,14 +175,36 @@ def run(args: argparse.Namespace) -> int:
         raise ConfigError("--scheduler", f"goes with --executor dask, not {args.executor}")
     valves = [args.valve] if args.valve else [v.name for v in sc.valves]
     plant = load_plant(args.plant) if args.plant else None
-    gains = load_gains(args.gains) if args.gains else None
+    gains = load_gains(files[0]) if files else None
     bases = {v: base_from_scenario(sc, v, plant, gains) for v in valves}
     out = args.out or Path("lvvactl-out") / "sweep" / args.kind
     c = Constraints()
-    spread_opts = spread.Spread(args.mass_sd, tuple(args.temp) if args.temp else None,
-                                args.kf_sd, args.gas_spread, args.supply_spread,
-                                tuple(int(d) for d in args.delay) if args.delay else None)
+    # a bundle's valve: its report's draw unless this sweep asks for another
+    mine = next((b for b in bundles if args.valve in b.valves), None)
+    tuned = mine.valves[args.valve] if mine is not None else None
+    o = SpreadOptions() if tuned is None else tuned.entry.spread.options
+    spread_opts = spread.Spread(
+        args.mass_sd if args.mass_sd is not None else o.mass_sd,
+        tuple(args.temp) if args.temp else (tuple(o.temp_C) if o.temp_C else None),
+        args.kf_sd if args.kf_sd is not None else o.kf_sd,
+        args.gas_spread if args.gas_spread is not None else o.gas_spread,
+        args.supply_spread if args.supply_spread is not None else o.supply_spread,
+        tuple(int(d) for d in args.delay) if args.delay else (
+            tuple(o.delay_ticks) if o.delay_ticks else None))
     spread_opts.check()
+    samples = int(args.samples if args.samples is not None else
+                  tuned.entry.spread.samples if tuned is not None else 500)
+    seed = int(args.seed if args.seed is not None else
+               tuned.entry.spread.seed if tuned is not None else 0)
+    check, heading = None, None
+    if args.kind == "spread" and tuned is not None:
+        ran = (str(Path(sc.path).resolve()), str(scenario_file(mine.scenario).resolve()))
+        heading = proved.not_proved(tuned, mine.report, args.samples, args.seed, spread_opts,
+                                    ran)
+        if heading is None:
+            check = proved.ProvedCheck(tuned, bases[args.valve], mine.report)
+            c = check.limits  # the report's limits: the figure's lines and the csv's
+            heading = check.heading()
     # the cases now, each one's names, bounds and timing checked, before any executor starts
     varies, cases, columns = [], [], []
     if args.kind == "gains":
@@ -165,13 +213,16 @@ def run(args: argparse.Namespace) -> int:
         if size > MAX_CASES:
             raise ConfigError("--vary", f"the grid has {size} cases; at most {MAX_CASES}")
         cases = columns = spread.grid(varies)
+    elif check is not None:  # the report's own draws, each case as tune ran it
+        cases, columns = check.cases, check.columns
     elif args.kind == "spread":
-        cases, columns = spread.spread_cases(int(args.samples), spread_opts, int(args.seed),
+        cases, columns = spread.spread_cases(samples, spread_opts, seed,
                                              plant=bases[valves[0]].plant)
     if cases:
         _check_cases(check_cases, bases[valves[0]], cases)
     rows = len(cases) or 200 * len(valves)  # a trade-off front: a few hundred runs
     check_output_dir(out, "--out", rows * ROW_BYTES)
+    say_lines(said, f"sweep {args.kind}")
     if args.check:
         _say(f"lvvactl sweep {args.kind}: {len(cases) or 'the trade-off'} case(s) checked; not "
              "run (--check)")
@@ -199,12 +250,22 @@ def run(args: argparse.Namespace) -> int:
                                       for d, (t, e) in tradeoff.DIRECTIONS.items()}
                                   for v in valves}}
         else:
-            table = spread.rows(columns, runner(bases[valves[0]], cases), c)
+            figures = runner(bases[valves[0]], cases)
+            table = spread.rows(columns, figures, c)
             summary = spread.summary(table)
             text = json.dumps(clean(summary), indent=1)
         wall = time.perf_counter() - t0  # the work alone: start and shutdown apart
+    code = 0
+    if check is not None:  # read as the report read its draws: margins, limits, points
+        outcome = check.read(figures)
+        summary["check"] = {"heading": heading, **outcome.as_dict()}
+        text = check.text(outcome) + "\n" + text
+        code = 1 if outcome.differs else 0
+    elif heading is not None:
+        summary["check"] = {"heading": heading}
+        text = heading + "\n" + text
     with writing(out):
-        return _write(args, out, table, text, summary, varies, c, wall, start, bases)
+        return _write(args, out, table, text, summary, varies, c, wall, start, bases) or code
 
 
 def _write(args, out, table, text, summary, varies, c, wall, start, bases) -> int:  # noqa: ANN001, PLR0913

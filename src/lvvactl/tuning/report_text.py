@@ -27,6 +27,12 @@ def _scale(fig: str) -> float:
     return UNITS.get(fig, ("", 1.0))[1]
 
 
+def quantile_cell(q: dict | None, fig: str) -> str:
+    """A figure's p5/p50/p95 over the spread as the report prints it (3 digits, the text's
+    unit): `sweep spread --gains DIR` prints its own beside the report's the same way."""
+    return "-" if q is None else "/".join(_f(q[k], _scale(fig), 3) for k in ("p5", "p50", "p95"))
+
+
 def margins_table(ms: dict) -> list[str]:
     """One row a loop break, every margin labelled (see MARGIN_KEY)."""
     head = (f"  {'break':22s}{'broken at':19s}{'others':29s}{'fc Hz':>7s}{'PM deg':>10s}"
@@ -155,11 +161,7 @@ def _spread(sides: list[tuple[str, dict]], doc: dict) -> list[str]:
         L.append(f"  {text:34s}" + "".join(f"{fn(p['spread']):>26s}" for _, p in sides))
     for key in ("lift_time_s", "energy_cycle_J", "peak_current_A", "peak_voltage_V",
                 "seating_velocity_m_per_s"):
-        cells = []
-        for _, p in sides:
-            q = p["spread"]["quantiles"].get(key)
-            cells.append("-" if q is None else "/".join(_f(q[k], _scale(key), 3)
-                                                         for k in ("p5", "p50", "p95")))
+        cells = [quantile_cell(p["spread"]["quantiles"].get(key), key) for _, p in sides]
         L.append(f"  {label(key) + ' p5/p50/p95':34s}" + "".join(f"{c:>26s}" for c in cells))
     L.append("\nmargins over the search's draw, per break (draws meeting PM and GM; the worst "
              "of each margin over the draws, each from its own draw):")
