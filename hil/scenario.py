@@ -73,6 +73,22 @@ class Scenario:
     sources: dict[str, str] = field(default_factory=dict)
     path: str = ""
 
+    @classmethod
+    def load(cls, name_or_path: str | Path) -> Scenario:
+        """A shipped scenario by name (``Scenario.shipped()``) or a YAML file, checked
+        (``lvvactl run NAME`` loads it the same way).
+
+        >>> from lvvactl import Scenario
+        >>> Scenario.load("leg-10hz").valve("exhaust").node
+        2
+        """
+        return load_scenario(name_or_path)
+
+    @staticmethod
+    def shipped() -> list[str]:
+        """The names of the scenarios that come with lvvactl."""
+        return shipped_scenarios()
+
     def valve(self, name: str) -> Valve:
         for v in self.valves:
             if v.name == name:
