@@ -164,7 +164,15 @@ def check_sequence(sc: Scenario, where: str) -> None:
 
 
 def _resolved(v: Valve, scenario: Path) -> Valve:
-    """The valve with a `plant_overrides` file read in (a path relative to the scenario)."""
+    """The valve with its plant and gains files found beside the scenario when named by a
+    relative path that exists there (what `lvvactl new-rig` writes: the three files side by
+    side, run from anywhere), and a `plant_overrides` file read in (relative to the
+    scenario)."""
+    for key in ("plant", "gains"):
+        name = Path(getattr(v, key))
+        if name.suffix in (".yaml", ".yml") and not name.is_absolute() \
+                and (scenario.parent / name).is_file():
+            v = dataclasses.replace(v, **{key: str(scenario.parent / name)})
     if not isinstance(v.plant_overrides, str):
         return v
     path = Path(v.plant_overrides)

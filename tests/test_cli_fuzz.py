@@ -32,6 +32,7 @@ from hypothesis import HealthCheck, Phase, given, settings
 from hypothesis import strategies as st
 
 from lvvactl import cli
+from lvvactl.commands import new_rig
 from lvvactl.errors import ConfigError, LvvaError
 from lvvactl.hil.scenario import scenario_file
 
@@ -358,6 +359,15 @@ def _flags(command: str, f: dict[str, str]) -> dict[str, st.SearchStrategy[V] | 
                                            f["bundle-nope"]],
                                       [f"exhaust={f['gains.yaml']}", f["bundle"]])},
         "scenarios": {"--json": None},
+        # the datasheet's numbers, each within the plant file's own bound (new_rig's ranges)
+        "new-rig": {"@name": texts(["myvalve", "rig_2"], ["-x", "a/b", "é"]),
+                    **{"--" + k.replace("_", "-"): numbers(r)
+                       for k, r in new_rig._flag_ranges().items()},
+                    # the required datasheet: actuators like the paper's (so that a rig is
+                    # taken often enough to exercise writing it), or past its bounds
+                    **{k: texts(good, ["-1", "0", "nan", "1e9", "x"] if k in (
+                        "--mass", "--stroke") else [], []) for k, good in DATASHEETS.items()},
+                    "--out": _out_dirs(f), "--force": None},
         "record": {"@log": _out_files(f, [".blf", ".asc", ".log", ".csv", ".trc", ".asc.gz"]),
                    **BUS_PARTS, "--bus": BUSES, "--duration": numbers(SECONDS_RUN),
                    "--scenario": _scenarios(f), "--json": None,
@@ -402,7 +412,11 @@ def _flags(command: str, f: dict[str, str]) -> dict[str, st.SearchStrategy[V] | 
     }[command]
 
 
-REQUIRED = {"--model"}  # the one required option (validate's)
+DATASHEETS = {"--resistance": ["6.3", "4.2", "1.5"], "--inductance": ["1.6e-3", "5e-3"],
+              "--force-constant": ["26.6", "41.2", "12"], "--mass": ["0.224", "0.837", "0.1"],
+              "--stroke": ["8e-3", "0.012", "4e-3"]}
+# the required options: validate's model; new-rig's datasheet
+REQUIRED = {"--model", "--resistance", "--inductance", "--force-constant", "--mass", "--stroke"}
 
 
 def _argv(draw, command: str, flags: dict) -> tuple[list[str], bool | None, list[str]]:  # noqa: ANN001
@@ -462,8 +476,9 @@ def _context(command: str, argv: list[str], ok: bool | None) -> bool | None:
         return None  # the channel with the interface decides
     if command == "plant" and any(a.startswith("--trace=") for a in argv):
         return None  # the trace's size against its limit
-    if command in ("tune", "sweep", "fit-paper", "validate"):
-        return None  # the valve, the files and the scenario decide together
+    if command in ("tune", "sweep", "fit-paper", "validate", "new-rig"):
+        return None  # the valve, the files and the scenario decide together (new-rig: its
+        # required numbers, and whether the rig they make is stable and fits its encoder)
     return ok
 
 

@@ -16,7 +16,7 @@ from typing import NoReturn
 from lvvactl.errors import ConfigError, LvvaError
 
 COMMANDS = ("run", "tune", "sweep", "validate", "fit-paper", "plant", "controller", "sequence",
-            "record", "scenarios")
+            "record", "scenarios", "new-rig")
 
 
 class Parser(argparse.ArgumentParser):

@@ -57,9 +57,15 @@ FUNCTION_BINS = 64
 # effects outside the library 0.11-1650 (a viscous term for Dahl friction 0.51-0.65, a tight
 # spot for LuGre 0.11 and 11, a directional damping for a cubic or piecewise spring 0.19-8.9,
 # a mass for backlash 2.2-4.6). A Coulomb friction beside that bench's stiction (0.5-0.68) is
-# not written either: the record cannot tell it from a stand-in. Judged only against a residual
-# structured along a state (`dominant`).
+# not written either: the record cannot tell it from a stand-in.
 DOMINANCE = 0.05
+# Against a residual with no dependence on a state found, only a colour above the noise floor
+# (a logger's or a drive's own leftover as often as a missing effect): a fourth outside bench
+# (helper-24) wrote stand-ins there at 0.12-0.95 (a secondary circuit on a null record 0.95,
+# viscous damping for a v|v| drag 0.16-0.27, a pressure delay for a sensor's lag 0.33-0.54)
+# beside right terms at 0.001-0.09 (Coulomb 0.05, kf with mass 0.09); a right gas area on the
+# third bench at 0.23 is then UNEXPLAINED, not written.
+FLOOR_DOMINANCE = 0.1
 
 
 def _stack(w: np.ndarray, blocks: int) -> np.ndarray:
@@ -395,17 +401,14 @@ class Vetoes:
         X = self.s._join(kept)
         for u in unexplained:
             b = u["balance"]
-            # only a residual that depends on a state is what a stand-in leaves: a colour
-            # above the noise floor alone (no dependence found) is a logger's or a drive's
-            # leftover beside right terms (0.23 and 0.08 of a right gas area's and Coulomb
-            # friction's on a third outside bench)
-            if b not in X or u.get("form") == "above the floor":
+            if b not in X:
                 continue
+            limit = FLOOR_DOMINANCE if u.get("form") == "above the floor" else DOMINANCE
             acting = [t for t, sl in self._slices(kept) if np.any(X[b][:, sl])
                       and t.cand.key not in rejected]
             removed = before[b] ** 2 - after[b] ** 2
             left = float(u["rms"]) ** 2
-            if not acting or left <= DOMINANCE * max(removed, 0.0):
+            if not acting or left <= limit * max(removed, 0.0):
                 continue
             share = left / removed if removed > 0 else math.inf
             unit = "V" if b == "voltage" else "N"
@@ -415,7 +418,7 @@ class Vetoes:
                     f"unexplained ({float(u['rms']):.3g} {unit} RMS) is "
                     f"{100 * share:.3g} % of the energy the {b} terms "
                     f"({', '.join(c.cand.key for c in acting)}) removed (at most "
-                    f"{100 * DOMINANCE:g} %): they may stand in for the effect the library "
+                    f"{100 * limit:g} %): they may stand in for the effect the library "
                     f"lacks")
                 self.say(f"{t.cand.key} {rejected[t.cand.key]}")
         gone = [t for t in kept if t.cand.key in rejected]

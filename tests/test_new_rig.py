@@ -1,0 +1,130 @@
+"""`lvvactl new-rig` (issue 20, item 1): a plant, gains and scenario file for a user's own
+actuator from a datasheet's numbers, every value marked where it comes from, checked by the
+plant file's own bounds, and a rig that runs, tunes and takes its tuned bundle.
+
+The expectations are physics and the tool's other commands, not the numbers given: the run's
+measured lift reaches the trigger's (the generated gains track), its seating velocity stays
+under the tune's bound, and the tune confirms a design on the generated spread."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+
+from lvvactl.cli import main
+from lvvactl.hil.trace import load_traces
+from lvvactl.plant.params import load_plant
+
+DATASHEET = ["--resistance", "4.2", "--inductance", "2.1e-3", "--force-constant", "18",
+             "--mass", "0.3", "--stroke", "8e-3"]
+
+
+def _main(argv: list[str]) -> int:
+    try:
+        return main(argv)
+    except SystemExit as exc:   # argparse refuses a flag itself, exit 2
+        return int(exc.code)
+
+
+@pytest.fixture(scope="module")
+def rig(tmp_path_factory) -> Path:
+    out = tmp_path_factory.mktemp("rig")
+    assert main(["new-rig", "myvalve", *DATASHEET, "--out", str(out)]) == 0
+    return out
+
+
+def _leaves(doc: object, path: str = "") -> list[tuple[str, object]]:
+    """Every number of a document with the mapping that holds it."""
+    out = []
+    if isinstance(doc, dict):
+        if "value" in doc:
+            return [(path, doc)]
+        for k, v in doc.items():
+            out += _leaves(v, f"{path}.{k}" if path else k)
+    elif isinstance(doc, list):
+        for j, v in enumerate(doc):
+            out += _leaves(v, f"{path}[{j}]")
+    elif isinstance(doc, int | float) and not isinstance(doc, bool):
+        out.append((path, doc))
+    return out
+
+
+def test_every_value_says_where_it_comes_from(rig: Path) -> None:
+    plant = yaml.safe_load((rig / "myvalve.yaml").read_text())
+    gains = yaml.safe_load((rig / "myvalve-gains.yaml").read_text())
+    bare = []
+    for doc, skip in ((plant, ("spread.",)), (gains, ("current_limit_A",))):
+        for path, leaf in _leaves(doc):
+            if path.startswith(skip):
+                continue
+            if not (isinstance(leaf, dict) and ({"source", "assumed"} & set(leaf))):
+                bare.append(path)
+    assert bare == []
+    given = plant["coils"][0]["resistance_ohm"]
+    assert given["value"] == 4.2 and "--resistance" in given["source"]
+    assert "assumed" in plant["drive"]["resistance_ohm"]
+    kp = plant["drive"]["current_kp_V_per_A"]
+    assert kp["source"].startswith("derived") and kp["value"] == pytest.approx(
+        2 * np.pi * 1000 * 2.1e-3)
+    p = load_plant(rig / "myvalve.yaml")
+    assert p.mechanics.moving_mass_kg == 0.3
+
+
+def test_the_rig_runs_and_its_valve_lifts_to_the_trigger(rig: Path, tmp_path: Path,
+                                                         capsys) -> None:  # noqa: ANN001
+    out = tmp_path / "run"
+    assert main(["run", str(rig / "myvalve-scenario.yaml"), "--loop", "inprocess", "--quick",
+                 "--no-fit", "--no-figure", "--out", str(out), "--json"]) == 0
+    doc = json.loads(capsys.readouterr().out)
+    assert list(doc["valves"]) == ["myvalve"]
+    sc = yaml.safe_load((rig / "myvalve-scenario.yaml").read_text())
+    lift = sc["sequence"]["events"][0]["lift_m"]
+    x = load_traces(out / "trace.npz")["myvalve"]["x"]
+    assert x.max() == pytest.approx(lift, rel=0.02)   # measured, not the command
+    assert x[-1] < 5e-5                                # and back on its seat
+    assert doc["valves"]["myvalve"]["seating_velocity_m_per_s"]["emulated"] < 0.05
+
+
+@pytest.mark.parametrize(("flags", "says"), [
+    (["--mass", "-1"], "--mass"),
+    (["--stroke", "0.2"], "--stroke"),
+    (["--encoder", "1e-4", "--stroke", "1e-3"], "--encoder"),
+    (["--pressure", "1e5"], "--valve-area"),
+    (["--current-limit", "25"], "--current-limit"),
+])
+def test_a_bad_datasheet_number_is_one_line_naming_its_flag(tmp_path: Path, capsys, flags,
+                                                            says) -> None:  # noqa: ANN001
+    argv = list(DATASHEET)
+    for j in range(0, len(flags), 2):      # a flag given again replaces the datasheet's
+        if flags[j] in argv:
+            k = argv.index(flags[j])
+            del argv[k:k + 2]
+    code = _main(["new-rig", "r", *argv, *flags, "--out", str(tmp_path)])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert code == 2 and len(err) == 1 and says in err[0], err
+    assert list(tmp_path.iterdir()) == []              # nothing written
+
+
+def test_files_there_are_not_overwritten_without_force(rig: Path, capsys) -> None:  # noqa: ANN001
+    assert _main(["new-rig", "myvalve", *DATASHEET, "--out", str(rig)]) == 2
+    assert "--force" in capsys.readouterr().err
+
+
+@pytest.mark.slow
+def test_tune_confirms_a_design_and_run_takes_its_bundle(rig: Path, tmp_path: Path,
+                                                         capsys) -> None:  # noqa: ANN001
+    tuned = tmp_path / "tuned"
+    assert main(["tune", "myvalve", "--scenario", str(rig / "myvalve-scenario.yaml"),
+                 "--out", str(tuned), "--no-figures", "--json"]) == 0
+    report = json.loads(capsys.readouterr().out)
+    nominal = report["after"]["emulated"]["lift_time_s"]
+    assert main(["run", str(rig / "myvalve-scenario.yaml"), "--gains", str(tuned), "--loop",
+                 "inprocess", "--quick", "--no-fit", "--no-figure", "--out",
+                 str(tmp_path / "r"), "--json"]) == 0
+    doc = json.loads(capsys.readouterr().out)
+    assert doc["valves"]["myvalve"]["lift_time_s"]["emulated"] == pytest.approx(nominal,
+                                                                                rel=1e-6)
