@@ -35,6 +35,7 @@ import time
 from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field
 
+from lvvactl import compiled
 from lvvactl.controller.node import ControllerNode
 from lvvactl.errors import FaultError
 from lvvactl.hil import cpu_pressure
@@ -42,6 +43,7 @@ from lvvactl.hil.plant_node import PlantNode
 from lvvactl.hil.realtime import enter_realtime, is_realtime, leave_realtime
 from lvvactl.hil.sequencer import SequencerNode
 from lvvactl.hil.timing import SPIN_RT_S, SPIN_S, LatencyStats, wait_until
+from lvvactl.own_time import WorkLog, stamp
 from lvvactl.protocol import frames, nmt
 
 FK = frames.FrameKind
@@ -49,6 +51,9 @@ WATCH_EVERY_S = 0.05  # how often a loop looks at its peers' silence
 LINGER_S = 0.05  # real time: a sequencer handles frames this long after the plant's STOPPED
 EVENTS_KEPT = 10_000  # the real-time report times this many missed deadlines, late commands
 ANSWER_SPIN_RT_S = 0.0003  # SCHED_FIFO: spin this long for a command, then sleep in select()
+# the plant's own work in a tick (feedback out; the step after the answer) is kept when it
+# took this share of a period or more: ≈ 0.05-0.2 ms of a 1 ms period as a rule
+PLANT_WORK_SLOW = 0.25
 
 
 def rss_mb() -> float:
@@ -100,10 +105,14 @@ class NodeRun:
     error: FaultError | None = None
     peer_restarts: int = 0
     scheduling: list[str] = field(default_factory=list)  # what --rt-priority did
+    # kernels compiled or loaded after the node said it was ready (lvvactl.compiled): none,
+    # or its warm-up missed one and the loop paid for it
+    compiled_after_ready: list[str] = field(default_factory=list)
 
     def as_dict(self) -> dict:
         out: dict = {"stopped_by": self.stopped_by, "peer_restarts": self.peer_restarts,
-                     "scheduling": self.scheduling or ["default scheduler"]}
+                     "scheduling": self.scheduling or ["default scheduler"],
+                     "compiled_after_ready": self.compiled_after_ready}
         if self.error is not None:
             out["error"] = str(self.error)
         if self.report is not None:
@@ -196,6 +205,8 @@ class RealtimeReport:
     missed_at: list[tuple[float, float]] = field(default_factory=list)
     late_at: list[float] = field(default_factory=list)
     span_s: list[float] = field(default_factory=lambda: [0.0, 0.0])  # the clock's start, end
+    # the plant loop's own time: its work in each tick, beside the wall time (own_time.py)
+    work: WorkLog = field(default_factory=lambda: WorkLog(float("inf")))
 
     def as_dict(self) -> dict:
         return {"ticks": self.ticks, "command_latency": self.latency.summary(),
@@ -205,7 +216,8 @@ class RealtimeReport:
                 "late_commands": self.late_commands,
                 "late_pct": 100.0 * self.late_commands / max(self.ticks, 1),
                 "stalls": self.stalls, "stalls_s": self.stalls_s,
-                "missed_at": self.missed_at, "late_at": self.late_at, "span_s": self.span_s}
+                "missed_at": self.missed_at, "late_at": self.late_at, "span_s": self.span_s,
+                "own_time": self.work.as_dict()}
 
 
 def run_plant(node: PlantNode, n_ticks: int, dt: float, lockstep: bool, stop: Stop,
@@ -217,8 +229,11 @@ def run_plant(node: PlantNode, n_ticks: int, dt: float, lockstep: bool, stop: St
     `rt_priority`: SCHED_FIFO for the loop (hil/realtime.py), entered as it starts;
     `started()` is called as the clock starts (tick 0 follows within 10 ms)."""
     run = NodeRun(report=None if lockstep else RealtimeReport())
+    if run.report is not None:
+        run.report.work = WorkLog(PLANT_WORK_SLOW * dt)
     assert node.watch is not None
     node.watch.timeout_s = peer_timeout_s
+    ready = compiled.signatures()  # warmed up (the command's build): what is loaded now
     settle_heap()
     if rt_priority is not None:
         run.scheduling = enter_realtime(rt_priority)
@@ -263,6 +278,7 @@ def run_plant(node: PlantNode, n_ticks: int, dt: float, lockstep: bool, stop: St
         if run.report is not None:
             run.report.span_s[1] = time.perf_counter()
     run.peer_restarts = node.watch.restarts
+    run.compiled_after_ready = compiled.compiled_since(ready)
     return run
 
 
@@ -315,6 +331,7 @@ def _wait_while(node: PlantNode, producer: nmt.Producer, peer_timeout_s: float,
 def _realtime_tick(node: PlantNode, deadline: float, dt: float, report: RealtimeReport,
                    producer: nmt.Producer, spin_s: float, answer_spin_s: float) -> float:
     late = wait_until(deadline, spin_s)
+    woke = stamp()
     report.lateness.add(late)
     if late > 0.5 * dt:
         report.missed_deadlines += 1
@@ -326,6 +343,7 @@ def _realtime_tick(node: PlantNode, deadline: float, dt: float, report: Realtime
     # feedback not sent: a stranger's, dropped), not taken as the next tick's answer
     node.poll(0.0)
     node.publish()
+    report.work.add(woke)  # its own work from its wake-up to the feedback out
     t_pub = time.perf_counter()
     end = deadline + 0.9 * dt
     while node.waiting_for():
@@ -341,8 +359,10 @@ def _realtime_tick(node: PlantNode, deadline: float, dt: float, report: Realtime
         wait = 0.0 if now - t_pub < answer_spin_s else left
         if node.poll(wait) and not node.waiting_for():
             report.latency.add(time.perf_counter() - t_pub)
+    answered = stamp()
     node.advance()
-    producer.tick(time.perf_counter())
+    producer.tick(answered[0])
+    report.work.add(answered)  # and from the answer (or its due time) to the tick's end
     report.ticks += 1
     return late
 
@@ -370,6 +390,9 @@ def run_controller(node: ControllerNode, stop: Stop, producer: nmt.Producer,
     # booted once it can serve: its boot-up went out 1.4 s before it answered (the kernels'
     # warm-up), and a master that reads the identity on boot-up (canopen's default) timed out
     node.warm_up()
+    ready = compiled.signatures()
+    if not node.lockstep:
+        node.time_answers()
     settle_heap()
     if rt_priority is not None:
         run.scheduling = enter_realtime(rt_priority)
@@ -380,9 +403,11 @@ def run_controller(node: ControllerNode, stop: Stop, producer: nmt.Producer,
         timeout = 0.001
     else:
         timeout = 0.0 if spin else 0.001 if node.lockstep else 0.0002
-    return _serve(node, run, stop, producer, plants, timeout, spin,
-                  None if node.lockstep else node.watchdog, rejoin_wait_s=rejoin_wait_s,
-                  wait_s=wait_s)
+    run = _serve(node, run, stop, producer, plants, timeout, spin,
+                 None if node.lockstep else node.watchdog, rejoin_wait_s=rejoin_wait_s,
+                 wait_s=wait_s)
+    run.compiled_after_ready = compiled.compiled_since(ready)
+    return run
 
 
 def run_sequencer(node: SequencerNode, stop: Stop, producer: nmt.Producer,

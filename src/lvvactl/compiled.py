@@ -122,3 +122,27 @@ def guard() -> str:
         except OSError:  # read-only: numba then cannot write a cache there either
             continue
     return digest
+
+
+def signatures() -> dict[str, int]:
+    """How many compiled versions (one per argument types) each of the project's loaded
+    kernels holds now: taken as a node declares itself ready, and again at its end, it says
+    what the run had to compile or load from the cache after the warm-up (`compiled_since`).
+    A kernel met first in the loop stalls it for milliseconds (loaded from the cache) or
+    seconds (a cold cache compiles: the first real-time run on a fresh clone latched a fault
+    so, issue 23)."""
+    import sys
+
+    out: dict[str, int] = {}
+    for name, mod in list(sys.modules.items()):
+        if not name.startswith("lvvactl") or mod is None:
+            continue
+        for attr, obj in list(vars(mod).items()):
+            if hasattr(obj, "py_func") and hasattr(obj, "signatures"):
+                out[f"{name}.{attr}"] = len(obj.signatures)
+    return out
+
+
+def compiled_since(before: dict[str, int]) -> list[str]:
+    """The kernels that gained a compiled version since `before` (`signatures()`)."""
+    return sorted(k for k, n in signatures().items() if n > before.get(k, 0))

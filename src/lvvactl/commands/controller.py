@@ -79,6 +79,11 @@ def run(args: argparse.Namespace) -> int:
                 "faults_latched": {n: v.faults for n, v in node.valves.items()},
                 "faults_latched_at_s": {n: v.fault_at for n, v in node.valves.items()},
                 "resets": {n: v.resets for n, v in node.valves.items()},
+                # its answers on its own clock (real time; lvvactl.own_time, hil/stalls.py)
+                "own_time": {"answers": node.answers.as_dict() if node.answers else None,
+                             "unanswered": node.unanswered,
+                             "unanswered_at": node.unanswered_at,
+                             "commands_sent": node.commands_sent},
                 "refused_triggers": {n: v.refused_triggers for n, v in node.valves.items()},
                 "canopen": {n: {"cia402_state": d.machine.state.name,
                                 "nmt_state": d.local.nmt.state, "emcy_sent": d.emcys,

@@ -46,7 +46,9 @@ import numpy as np
 
 from lvvactl.controller import cascade, faults
 from lvvactl.controller.cascade import CLOSE_ACTION, OPEN_ACTION, CtrlConsts
+from lvvactl.controller.deliberate_bug import AnswerBug
 from lvvactl.errors import FaultError
+from lvvactl.own_time import CallRing, WorkLog, stamp
 from lvvactl.protocol import frames, nmt
 from lvvactl.protocol.counters import FrameCounters
 from lvvactl.protocol.fastcodec import layout
@@ -196,6 +198,22 @@ class ControllerNode:
         # clamps the controller's current limit inside the first, so it never bites there.
         self._i_range = (frames.CURRENT_MIN_A, frames.CURRENT_MAX_A)
         self._follow_range = (frames.FOLLOWING_ERROR_MIN_M, frames.FOLLOWING_ERROR_MAX_M)
+        self.commands_sent = 0
+        # real time, once `time_answers()`: each answer's own time, from its feedback's
+        # arrival to its command's send (lvvactl.own_time); feedback stepped on and not
+        # answered (arrival times, the first FAULT_TIMES_KEPT * 16)
+        self.answers: WorkLog | None = None
+        self.unanswered_at: list[float] = []
+        self.unanswered = 0
+        self.bug = AnswerBug.from_env()  # TEST ONLY (controller/deliberate_bug.py)
+
+    def time_answers(self) -> None:
+        """Time every answer on its own clock from now (real time: the judgement of its late
+        answers rests on it, hil/stalls.py). An answer whose feedback-to-command stretch took
+        half a period or more is kept: an answer is due 0.9 periods after the plant's
+        deadline, so every late one is among them."""
+        self.rx.calls = CallRing()
+        self.answers = WorkLog(0.5 * min(v.consts.dt for v in self.valves.values()))
 
     def attach_canopen(self, side: CanopenSide) -> CanopenSide:
         """Serve `side`'s CANopen frames from this node's loop (`device.attach` builds it)."""
@@ -207,6 +225,14 @@ class ControllerNode:
     def send(self, msg: can.Message) -> None:
         self.own.sent(msg)
         self.bus.send(msg)
+
+    def _send_command(self, msg: can.Message) -> None:
+        """A command out, counted: whether a feedback was answered is read off this count,
+        not off what the answer path says of itself."""
+        if self.bug is not None and not self.bug.before_answer():  # TEST ONLY
+            return
+        self.send(msg)
+        self.commands_sent += 1
 
     def queue_now(self, v: ValveController, action: int, lift: float, rise: float) -> None:
         """A move the firmware starts itself (profile position, a close): at the next tick."""
@@ -422,7 +448,21 @@ class ControllerNode:
         if status & DRIVE_OFF:
             cascade.follow_drive(*v.state, v.consts, counts)
         v.drive_status = status
-        return self._step(v, counts, True, seq)
+        if self.answers is None or self.rx.calls is None:
+            return self._step(v, counts, True, seq)
+        # the answer's stretch: wall from the feedback's arrival, own CPU from its wake-up (the
+        # read that returned it: the cycle's own work, not the backlog's before it), voluntary
+        # switches from the last wait it could have ended (any block since is the loop's)
+        woke, since = self.rx.calls.last(), self.rx.calls.since(arrival)
+        sent_before = self.commands_sent
+        n = self._step(v, counts, True, seq)
+        if self.commands_sent == sent_before:  # stepped on, and no command went out
+            self.unanswered += 1
+            if len(self.unanswered_at) < 16 * FAULT_TIMES_KEPT:
+                self.unanswered_at.append(arrival)
+        else:
+            self.answers.add((arrival, woke[1], since[2]), stamp())
+        return n
 
     def _conflict(self, v: ValveController, what: str) -> int:
         """A feedback frame the plant cannot have sent: lockstep cannot go on; real time
@@ -438,7 +478,9 @@ class ControllerNode:
         return 0
 
     def _step(self, v: ValveController, counts: int, fresh: bool, seq: int) -> int:
-        """One control period on feedback `seq`: the cascade, then the command answering it."""
+        """One control period on feedback `seq`: the cascade, then the command answering it
+        (returns 1, the command counted sent, even if a deliberate test bug dropped it: the
+        node's own account of its answers is `commands_sent`)."""
         while v.pending and v.pending[0][0] <= v.tick:
             _, action, lift, rise, hold = v.pending.pop(0)
             if action == RESET_ACTION:
@@ -448,7 +490,8 @@ class ControllerNode:
         i_cmd, drive_reset, latched = self._cascade_period(v, counts, fresh)
         v.keep()
         i_cmd = min(max(i_cmd, self._i_range[0]), self._i_range[1])
-        self.send(layout(FK.COMMAND, v.node).pack(seq % TICK_MOD, i_cmd, 1, drive_reset))
+        self._send_command(layout(FK.COMMAND, v.node).pack(seq % TICK_MOD, i_cmd, 1,
+                                                           drive_reset))
         # real time: a fault is told at once, not up to status_every ticks later (a fault
         # latched in a run's last ticks went unreported); lockstep keeps the in-process
         # loop's timing, where the status comes on its ticks

@@ -35,6 +35,7 @@ from dataclasses import dataclass
 import can
 
 from lvvactl.errors import FaultError
+from lvvactl.own_time import CallRing, stamp
 from lvvactl.protocol.counters import FrameCounters, kind_problem
 
 # interfaces whose receive stamp is the arrival on the wall clock (time.time()): the virtual
@@ -64,8 +65,19 @@ class Receiver:
         self.stamped = _class_named(bus, WALL_STAMPED) and not getattr(
             bus, "preserve_timestamps", False)
         self.heard = time.perf_counter()  # everything that arrived before this has been read
+        # a loop that times its own answers (the controller) keeps its calls here: where a
+        # frame's own time starts (lvvactl.own_time)
+        self.calls: CallRing | None = None
 
     def recv(self, timeout: float | None = 0.0) -> can.Message | None:
+        if self.calls is None:
+            return self._recv(timeout)
+        called = time.perf_counter()
+        msg = self._recv(timeout)
+        self.calls.add(called, stamp())
+        return msg
+
+    def _recv(self, timeout: float | None) -> can.Message | None:
         deadline = None if timeout is None else time.monotonic() + timeout
         left = timeout
         while True:

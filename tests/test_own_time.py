@@ -1,0 +1,93 @@
+"""The loops' own time (lvvactl.own_time) and the deliberate test bug of the controller's
+answer path (controller/deliberate_bug.py): the first witness of the real-time judgement."""
+
+from __future__ import annotations
+
+import doctest
+import time
+
+import pytest
+
+from lvvactl import own_time
+from lvvactl.controller.deliberate_bug import ENV, AnswerBug
+from lvvactl.own_time import CallRing, WorkLog, own_use, stamp
+
+
+def test_the_docstring_example_holds():
+    assert doctest.testmod(own_time).failed == 0
+
+
+def test_a_stamp_sees_cpu_spent_and_a_sleep_as_a_voluntary_switch():
+    a = stamp()
+    end = time.thread_time() + 0.003
+    while time.thread_time() < end:  # 3 ms of the thread's own CPU (however long it takes
+        pass  # on a busy machine)
+    b = stamp()
+    time.sleep(0.003)  # 3 ms off the CPU of its own accord
+    c = stamp()
+    assert b[1] - a[1] > 0.002  # the spin is the thread's CPU
+    assert c[1] - b[1] < 0.001 and c[2] - b[2] >= 1  # the sleep is not, and it blocked
+    assert own_use(b[0] - a[0], b[1] - a[1], b[2] - a[2], 0.0009)
+    assert own_use(c[0] - b[0], c[1] - b[1], c[2] - b[2], 0.0009)
+    # off the CPU without blocking (descheduled): not the loop's
+    assert not own_use(0.004, 0.0001, 0, 0.0009)
+
+
+def test_a_work_log_keeps_the_slow_stretches_and_the_cpu_distribution():
+    log = WorkLog(slow_s=0.001)
+    log.add((0.0, 0.0, 0), (0.0002, 0.0001, 0))  # quick: counted, not kept
+    log.add((1.0, 0.0, 0), (1.004, 0.0035, 0))  # slow: kept
+    log.add((2.0, 0.0, 0), (2.0001, 0.00005, 1))  # quick, but it blocked: kept
+    d = log.as_dict()
+    assert d["count"] == 3 and d["slow"] == 2 and d["voluntary"] == 1
+    assert [s[0] for s in d["spans"]] == [1.0, 2.0]
+    assert d["cpu_max_s"] == pytest.approx(0.0035)
+    assert log.cpu_quantile(0.5) == pytest.approx(0.00011, abs=1e-5)  # to a 10 µs bin
+
+
+def _returned(t: float, vol: int) -> tuple[float, float, int]:
+    return (t, 10.0 * t, vol)  # the CPU column says which call's stamp came back
+
+
+def test_a_frame_counts_its_own_time_from_the_last_wait_that_could_have_ended_with_it():
+    ring = CallRing()
+    ring.add(1.0, _returned(1.0004, 5))  # waited from 1.0, returned at 1.0004
+    ring.add(1.0006, _returned(1.009, 6))  # waited from 1.0006; held till 1.009
+    ring.add(1.0091, _returned(1.0092, 6))  # a backlog: returned at once
+    # arrived while the second call waited (the thread runnable, not run: the machine's)
+    assert ring.since(1.002)[1] == pytest.approx(10.09)
+    # arrived while the loop was busy after the first call (no wait until its answer)
+    assert ring.since(1.0005)[1] == pytest.approx(10.004)
+    assert ring.last()[1] == pytest.approx(10.092)
+    # older than every call kept: one switch short, so no excuse rests on it
+    assert ring.since(0.5)[2] == 4
+    assert CallRing().since(1.0)[2] < stamp()[2]
+
+
+@pytest.mark.parametrize("spec, kind, every, amount", [
+    ("sleep:300:0.004", "sleep", 300, 0.004), ("spin:300:0.004", "spin", 300, 0.004),
+    ("drop:200", "drop", 200, 0.0), ("write:1500:1000", "write", 1500, 1000.0)])
+def test_the_deliberate_bug_reads_its_variant(monkeypatch, spec, kind, every, amount):
+    monkeypatch.setenv(ENV, spec)
+    bug = AnswerBug.from_env()
+    assert bug is not None and (bug.kind, bug.every, bug.amount) == (kind, every, amount)
+
+
+@pytest.mark.parametrize("spec", ["sleep:300", "drop", "nap:3:1", "drop:0", "drop:x"])
+def test_a_malformed_bug_is_an_error_not_a_clean_controller(monkeypatch, spec):
+    monkeypatch.setenv(ENV, spec)
+    with pytest.raises(ValueError):
+        AnswerBug.from_env()
+
+
+def test_no_bug_without_the_variable_and_the_bug_strikes_every_nth_answer(monkeypatch):
+    monkeypatch.delenv(ENV, raising=False)
+    assert AnswerBug.from_env() is None
+    monkeypatch.setenv(ENV, "drop:3")
+    bug = AnswerBug.from_env()
+    assert bug is not None
+    assert [bug.before_answer() for _ in range(7)] == [True, True, False] * 2 + [True]
+    monkeypatch.setenv(ENV, "write:2:100000")
+    bug = AnswerBug.from_env()
+    assert bug is not None and bug.before_answer() and bug.before_answer()
+    assert bug.strikes == 1 and __import__("os").fstat(bug._fd).st_size == 100000
