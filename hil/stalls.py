@@ -15,9 +15,11 @@ rest is the code's, and a real-time bound is judged on it.
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 
 import numpy as np
+
+from lvvactl.own_time import own_use
 
 PROBE_SLEEP_S = 0.0005  # the probe's own sleep: a stall may begin anywhere in it
 LISTED_LATE_S = 0.0002  # the probe lists a wake-up this late: twice this VM's usual latency
@@ -59,29 +61,144 @@ def chance(stalls: Sequence[Sequence[float]], t_from: float, t_to: float,
     return round(float(covered / (t_to - t_from)), 12)
 
 
+# A stretch of a loop's work is its own doing when it used more of its own CPU than this
+# share of a period: in clean 5-60 s runs at 1 kHz (load 4-6.5, a CI run and other agents
+# beside) the answers of the controller took p99.99 0.26-0.44 ms of their own CPU and any
+# stretch of the plant's work at most 0.69 ms (its first tick; p99.99 0.19-0.28 ms); a
+# deliberate 4 ms spin took 3.9 ms, a 20 MB write 3.0 ms. 0.9 periods is the time an answer
+# has: a stretch that used it up was late by itself. Once in 85 000 clean answers one was
+# charged 1.79 ms of CPU in 3.05 ms while a probe was held 2.8 ms: this kernel has no
+# IRQ_TIME_ACCOUNTING, so interrupts and softirqs (the other runs' network traffic on this
+# host) are charged to the task they interrupt; judged the loop's all the same, since a
+# system call of its own looks just so (README, "Real time").
+OWN_CPU_PERIODS = 0.9
+
+
+class OwnTime:
+    """The loops' own account of a real-time run: the controller's answers (spans
+    [arrival, send, own CPU, voluntary switches], those of half a period or more or that
+    blocked), the feedback it stepped on and did not answer (arrival times, and how many in
+    all), and the plant's stretches of work (the same spans)."""
+
+    def __init__(self, answers: Sequence[Sequence[float]], unanswered_at: Sequence[float],
+                 unanswered: int, plant_work: Sequence[Sequence[float]], dt: float) -> None:
+        self.budget_s = OWN_CPU_PERIODS * dt
+        own = [(a, e) for a, e, cpu, vol in [*answers, *plant_work]
+               if own_use(e - a, cpu, int(vol), self.budget_s)]
+        own += [(a, a) for a in unanswered_at]
+        self.spans = np.array(sorted(own), float).reshape(-1, 2)
+        self.untimed = unanswered - len(unanswered_at)  # unanswered beyond those timed
+
+    @classmethod
+    def of_reports(cls, plant: dict, controller: dict, dt: float) -> OwnTime:
+        """From the plant's and the controller's --json reports."""
+        ct = controller["own_time"]
+        return cls(ct["answers"]["spans"], ct["unanswered_at"], ct["unanswered"],
+                   plant["realtime"]["own_time"]["spans"], dt)
+
+    def between(self, t_from: float, t_to: float) -> bool:
+        """Whether a stretch of the loops' own doing overlaps [t_from, t_to]."""
+        s = self.spans
+        return bool(len(s) and np.any((s[:, 0] <= t_to) & (s[:, 1] >= t_from)))
+
+
 def attribute(realtime: dict, fault_at: Sequence[float], counted_faults: int,
-              stalls: Sequence[Sequence[float]], dt: float, feedback_timeout_s: float) -> dict:
+              stalls: Sequence[Sequence[float]], dt: float, feedback_timeout_s: float,
+              own: OwnTime | None = None) -> dict:
     """How many of a run's missed deadlines, late commands and faults no stall explains.
 
     `realtime`: the plant's real-time report; `fault_at`: when the controller latched each
     fault (its first ones), of `counted_faults` in all. A missed deadline is explained by a
     stall between one period before it and its wake-up; a late command by one within a period
     either side of its feedback (the answer was due 0.9 periods after); a fault by one within
-    two feedback timeouts before it latched. Events beyond those the reports time count as
-    unexplained. Returns {kind: {"all": n, "unexplained": n}}, "ticks", and "chance": the
-    share of the run (its `span_s`) in which a late command would have been excused blind."""
+    two feedback timeouts before it latched. With `own` (the loops' own time), an event whose
+    window a stretch of the loops' own doing overlaps is theirs (counted `own`) and no probe
+    excuses it. Events beyond those the reports time count as unexplained. Returns {kind:
+    {"all": n, "own": n, "unexplained": n}}, "ticks", and the chance levels: the share of the
+    run (its `span_s`) in which a late command ("chance") or a fault ("fault_chance", its
+    window is two feedback timeouts wide) would have been excused blind."""
     s = np.asarray(stalls, float).reshape(-1, 2)  # once, not for every event
-    missed = [d for d, late in realtime["missed_at"] if not stalled_between(s, d - dt, d + late)]
-    late = [d for d in realtime["late_at"] if not stalled_between(s, d - dt, d + dt)]
-    faults = [f for f in fault_at if not stalled_between(s, f - 2 * feedback_timeout_s, f)]
-    return {"missed": _split(realtime["missed_deadlines"], realtime["missed_at"], missed),
-            "late": _split(realtime["late_commands"], realtime["late_at"], late),
-            "faults": _split(counted_faults, fault_at, faults),
-            "ticks": max(realtime["ticks"], 1),
-            "chance": chance(s, *realtime["span_s"], dt, dt)}
+    windows = {"missed": [(d - dt, d + late) for d, late in realtime["missed_at"]],
+               "late": [(d - dt, d + dt) for d in realtime["late_at"]],
+               "faults": [(f - 2 * feedback_timeout_s, f) for f in fault_at]}
+    counted = {"missed": realtime["missed_deadlines"], "late": realtime["late_commands"],
+               "faults": counted_faults}
+    out: dict = {}
+    for kind, spans in windows.items():
+        mine = [own is not None and own.between(a, b) for a, b in spans]
+        excused = sum(not m and stalled_between(s, a, b)
+                      for m, (a, b) in zip(mine, spans, strict=True))
+        out[kind] = {"all": counted[kind], "own": sum(mine),
+                     "unexplained": counted[kind] - excused}
+    if own is not None:  # a feedback not answered, of those the report could not time
+        out["late"]["own"] += own.untimed
+    out["ticks"] = max(realtime["ticks"], 1)
+    out["chance"] = chance(s, *realtime["span_s"], dt, dt)
+    out["fault_chance"] = chance(s, *realtime["span_s"], 2 * feedback_timeout_s, 0.0)
+    return out
 
 
-def _split(counted: int, timed: Sequence, unexplained_timed: list) -> dict:
-    """All events of a kind, and those no stall explains: the timed ones that none does, and
-    every one beyond those the report timed."""
-    return {"all": counted, "unexplained": len(unexplained_timed) + counted - len(timed)}
+# The real-time bounds, on what the machine does not explain (both witnesses, above) in a run
+# of a few seconds. The loops' own late and missed rates, in long runs: 600 s at 1 kHz
+# (README, "Real time"), 0.036 % late and 0.009 % missed with no probe stall; by the loops' own
+# time in 20-60 s runs here (load 4-5) 0.0-0.05 % late commands unexplained, no stretch of the
+# loops' own doing at all. A controller 4 ms late once every ~300 cycles makes ~1.3 % of its
+# commands late (0.9-2.1 % measured, issue 23), which passed the old 2.5 %; one answer in 200
+# dropped 0.5 %. The bounds sit a few times above the loops' own rate, below either bug:
+LATE_PCT_MAX = 0.25  # ≈ 4 late commands in a 1.5 s run: one machine stall of 3-4 ms
+MISSED_PCT_MAX = 0.25  # the plant's own rate is a quarter of the late one (600 s: 0.009 %)
+# and nothing of the loops' own doing: a clean run had no stretch over its CPU budget, none
+# that slept, no feedback unanswered; every deliberate bug had one at each late command
+OWN_MAX = 0
+CHANCE_MAX = 0.2  # excuses count only where a miss chosen blind would be excused less often
+
+
+def judged(u: dict) -> list[str]:
+    """The real-time bounds a run missed (`u`: `attribute` with the loops' own time)."""
+    missed_pct = 100.0 * u["missed"]["unexplained"] / u["ticks"]
+    late_pct = 100.0 * u["late"]["unexplained"] / u["ticks"]
+    out = [f"{u[k]['own']} {what} of the loops' own doing (own CPU over its budget, a sleep, "
+           "or an answer not sent)" for k, what in (("late", "late command(s)"),
+                                                     ("missed", "missed deadline(s)"),
+                                                     ("faults", "fault(s)"))
+           if u[k]["own"] > OWN_MAX]
+    out += [f"missed {missed_pct:.2f} % > {MISSED_PCT_MAX} % not the machine's"
+            ] if missed_pct > MISSED_PCT_MAX else []
+    out += [f"late {late_pct:.2f} % > {LATE_PCT_MAX} % not the machine's"
+            ] if late_pct > LATE_PCT_MAX else []
+    out += [f"{u['faults']['unexplained']} fault(s) latched not the machine's"
+            ] if u["faults"]["unexplained"] else []
+    return out
+
+
+def spoiled(u: dict) -> bool:
+    """The machine spoiled the run: a fault latched that it explains (the safe reaction, but
+    the run no longer shows the LEG's cycles), or it stalled so often that a late command or
+    a fault at a moment chosen blind would be excused in more than CHANCE_MAX of the run, so
+    excuses say nothing."""
+    return (u["faults"]["all"] > u["faults"]["unexplained"] or u["chance"] > CHANCE_MAX
+            or u["fault_chance"] > CHANCE_MAX)
+
+
+def retry_allowed(u: dict, comparable: bool = True) -> bool:
+    """Whether a run may be measured again: only if the machine spoiled it (or it left too
+    few openings `comparable`) and the loops' own time clears every miss in it (nothing of
+    their own doing). A run with a miss of the loops' own doing is judged as it is: measuring
+    again until a clean one came is how a bug passed (issue 23: a 20 MB write every 1500
+    cycles, 5 of 5 PASSED, 3 of them at the second or third attempt)."""
+    if any(u[k]["own"] for k in ("late", "missed", "faults")):
+        return False
+    return spoiled(u) or not comparable
+
+
+R = dict
+
+
+def measured(run: Callable[[str], R], may_retry: Callable[[R], bool], name: str
+             ) -> tuple[R, list[R]]:
+    """`run(name)`, and once more (`run(name + "-again")`), at most, if `may_retry` allows
+    it: (the run judged, the attempt before it, if any)."""
+    first = run(name)
+    if not may_retry(first):
+        return first, []
+    return run(f"{name}-again"), [first]

@@ -63,12 +63,14 @@ hz = round(rt["ticks"] / p["simulated_s"]) if p["simulated_s"] else 0
 # the misses an idle probe met too (the machine's), per kind (lvvactl.hil.stalls)
 from lvvactl.hil import assemble
 from lvvactl.hil.scenario import load_scenario
-from lvvactl.hil.stalls import attribute
+from lvvactl.hil.stalls import OwnTime, attribute
 stalls = sorted(x for q in probes for x in q.get("stalls", []))
 cc = assemble.setups_for(load_scenario(sys.argv[3]))[0].ctrl_consts
 node = next(iter(c["faults_latched"]))
+# both witnesses: the loops' own time (their CPU and voluntary switches), and the probes
 why = attribute(rt, c["faults_latched_at_s"][node], c["faults_latched"][node], stalls, cc.dt,
-                cc.fb_timeout_ticks * cc.dt)
+                cc.fb_timeout_ticks * cc.dt, OwnTime.of_reports(p, c, cc.dt))
+ca, pw = c["own_time"]["answers"], rt["own_time"]
 openings = sum(p["openings"].values())
 cycles = round(p["simulated_s"] / 0.1)
 print(f"{sys.argv[3]}: {p['simulated_s']:.0f} s at {hz} Hz, {rt['ticks']} ticks; "
@@ -79,13 +81,19 @@ print(f"command latency: median {lat['median_s']*1e6:.0f} us, p99 {lat['p99_s']*
 print(f"missed deadlines {rt['missed_deadlines']} ({rt['missed_pct']:.3f} %, goal <= 0.5 %), "
       f"late commands {rt['late_commands']} ({rt['late_pct']:.3f} %), stalls {rt['stalls']} "
       f"({rt['stalls_s']*1e3:.1f} ms in all)")
-print("where an idle probe above the nodes was held at the same moment (the machine's): "
+print("the loops' own doing (own CPU over budget, a sleep, an answer not sent): "
+      + ", ".join(f"{k} {v['own']}" for k, v in why.items() if isinstance(v, dict))
+      + f"; own CPU per answer p99 {ca['cpu_p99_s']*1e6:.0f} us, max {ca['cpu_max_s']*1e6:.0f}"
+      f" us; per stretch of plant work p99 {pw['cpu_p99_s']*1e6:.0f} us, max "
+      f"{pw['cpu_max_s']*1e6:.0f} us; unanswered {c['own_time']['unanswered']}")
+print("off the CPU and an idle probe above the nodes held at the same moment (the machine's): "
       + ", ".join(f"{k} {v['all'] - v['unexplained']} of {v['all']}"
                   for k, v in why.items() if isinstance(v, dict))
       + f"; the rest: missed {100 * why['missed']['unexplained'] / why['ticks']:.3f} %, "
       f"late {100 * why['late']['unexplained'] / why['ticks']:.3f} %, "
       f"{why['faults']['unexplained']} fault(s) (blind, a late command would have been "
-      f"excused in {100 * why['chance']:.1f} % of the run)")
+      f"excused in {100 * why['chance']:.1f} %, a fault in {100 * why['fault_chance']:.1f} % "
+      "of the run)")
 print(f"frames lost: plant {p['counters']['lost']}, controller {c['counters']['lost']} (goal 0)")
 print(f"openings {openings} of {cycles} cycles; triggers sent {s['sent']}; faults seen "
       f"{s['faults_seen']} {[f['causes'] for f in s['faults'][:5]]}, resets {s['resets_sent']}, "
@@ -112,5 +120,10 @@ print(json.dumps({"scenario": sys.argv[3], "seconds": p["simulated_s"], "rate_hz
                   "unexplained_missed_pct": 100 * why["missed"]["unexplained"] / why["ticks"],
                   "unexplained_late_pct": 100 * why["late"]["unexplained"] / why["ticks"],
                   "unexplained_faults": why["faults"]["unexplained"],
-                  "excused_blind_share": why["chance"]}))
+                  "own_late": why["late"]["own"], "own_missed": why["missed"]["own"],
+                  "own_faults": why["faults"]["own"], "answer_cpu_max_s": ca["cpu_max_s"],
+                  "plant_work_cpu_max_s": pw["cpu_max_s"],
+                  "unanswered": c["own_time"]["unanswered"],
+                  "excused_blind_share": why["chance"],
+                  "fault_excused_blind_share": why["fault_chance"]}))
 PY

@@ -8,11 +8,16 @@ limit, 10 ms feedback timeout, 16 ms rise), no fault latched, peaks equal within
 Real time needs the real-time scheduler on a shared 2-core machine (hil/realtime.py); where
 it is refused the test skips, and under CI=true fails. The host can still stall a real-time
 task (a busy hypervisor: a SCHED_FIFO process that only sleeps has met 72-230 ms stalls here
-at a load average of 3-5): a stall monitor (one idle probe per CPU, above every node) runs
-beside each run, and a missed deadline, late command or fault that falls where a probe met a
-stall is the machine's, not the code's; the bounds hold on the rest. A fault the machine
-made (the safe reaction: the valve closes) changes the run, so it is measured again, up to
-`ATTEMPTS` runs in all (then skip with the figures; under CI=true, fail). Peaks are compared
+at a load average of 3-5): the loops time themselves (their own CPU and voluntary switches
+beside the wall time of each answer and each stretch of work, lvvactl.own_time), a stall
+monitor (one idle probe per CPU, above every node) runs beside each run, and a missed
+deadline, late command or fault is the machine's only where the loops' own time clears it
+(off the CPU, descheduled) and a probe met a stall at the same moment; the bounds
+(hil/stalls.py) hold on the rest, and nothing may be of the loops' own doing. A fault the
+machine made (the safe reaction: the valve closes) changes the run, so it is measured again,
+once, and only if nothing in it was the loops' own (then skip with the figures; under
+CI=true, fail). tests/hil/test_realtime_bugs.py sees each judgement fail on a controller
+late of its own doing. Peaks are compared
 on the openings whose commands all came on time (a late one is replaced by the last, as a
 drive does, and moves the peak by up to 10 %); a run with fewer than `ON_TIME_MIN` of them
 is measured again too. These need IPv4 multicast on lo: `.ci/run` runs the suite inside
@@ -33,66 +38,47 @@ from pathlib import Path
 import can
 import numpy as np
 import pytest
-from support import IN_CI, RT_PRIORITY, StallMonitor, commands_on_time, with_priority
+from rt_rig import (
+    BUS,
+    GROUP,
+    judgement,
+    leg_run,
+    lvvactl,
+    multicast,
+    premise,
+    realtime_args,
+    wait_for_line,
+)
+from support import RT_PRIORITY, commands_on_time
 
-from lvvactl.controller.gains import load_gains
-from lvvactl.hil.bus import multicast_on_loopback, open_bus
+from lvvactl.hil.bus import open_bus
 from lvvactl.hil.recorder import DecodedLog
-from lvvactl.hil.stalls import attribute
-from lvvactl.hil.trace import load_traces
+from lvvactl.hil.stalls import CHANCE_MAX, judged, measured, retry_allowed, spoiled
 from lvvactl.protocol import frames
 
-GROUP = "239.74.163.2"
-BUS = f"udp_multicast:{GROUP}"
-SCENARIO = "exhaust-1khz"
 LIFT_M = 0.00624
 RUN_S = 1.5  # fifteen cycles at 10 Hz, the valve moving in every one
-# The real-time report's bounds: missed deadlines ≤ 0.5 % (issue 9's goal); late commands
-# (each replaced by the last, as a drive does) ≤ 2.5 % of a 1.5 s run: over the 600 s
-# benchmark at a load average of 2.5-3.7 they were 0.49 % in all, and per 1.5 s window a
-# median 0.40 %, p99 2.07 %, max 3.27 % (the machine's own stalls, tools/stall_probe.py).
-MISSED_PCT_MAX = 0.5
-LATE_PCT_MAX = 2.5
-ATTEMPTS = 4  # runs, while the machine spoiled one (each a new measurement)
+# The real-time bounds (missed, late, nothing of the loops' own doing) are hil/stalls.py's,
+# with their reasons; a run the machine spoiled is measured again once (hil/stalls.py
+# retry_allowed: never one with a miss of the loops' own doing)
+ATTEMPTS = 2
 # Openings compared, at least, peak for peak: what these tests catch (a loop that does not
 # track, a replay off by a tick, a trigger lost) moves every opening alike, so five on time
 # tell as much as fifteen. "Half" was asked before: stop 17's CI (load average ~2) had 7 of
 # 15 on time in one run, all of its late commands in reach of a machine stall (here, quiet:
 # 11-15 of 15, 4-29 late commands a run, all but one of them at a stall).
 ON_TIME_MIN = 5
-CHANCE_MAX = 0.2  # excuses count only where a miss chosen blind would be excused less often
 DT_S = 1e-3  # the scenario's control period
-FB_TIMEOUT_S = load_gains(SCENARIO).feedback_timeout_s
-
-
-def _premise(ok: bool, reason: str) -> None:
-    if not ok:
-        if IN_CI:
-            pytest.fail(f"CI: {reason}")
-        pytest.skip(reason)
 
 
 @pytest.fixture(scope="module", autouse=True)
 def _multicast():
-    _premise(multicast_on_loopback(GROUP),
-             "multicast does not route via lo: run under tools/netns-run.sh")
+    multicast()
 
 
 @pytest.fixture(scope="module")
 def rt() -> list[str]:
-    try:
-        ok = subprocess.run(["chrt", "-f", "1", "true"], capture_output=True).returncode == 0
-    except OSError:
-        ok = False
-    _premise(ok, "SCHED_FIFO refused here (needs root or CAP_SYS_NICE): real time on a "
-             "shared machine does not hold without it")
-    return ["--realtime", "--rt-priority", "50"]
-
-
-def _lvvactl(*args: str, cwd: Path) -> subprocess.Popen:
-    return subprocess.Popen([sys.executable, "-m", "lvvactl.cli", *with_priority(list(args))],
-                            cwd=cwd,
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    return realtime_args()
 
 
 def _can_tool(tool: str, *args: str, cwd: Path, rt: bool = False) -> subprocess.Popen:
@@ -109,44 +95,6 @@ def _sigint_default() -> None:
     SIGINT is not ignored: a suite started in the background by a shell script ignores it,
     and the logger never stopped (seen here)."""
     signal.signal(signal.SIGINT, signal.SIG_DFL)
-
-
-def _wait_for_line(p: subprocess.Popen, text: str, seconds: float = 60.0) -> None:
-    """Read the process's stderr until a line with `text` (it says when it starts running)."""
-    t_end = time.monotonic() + seconds
-    while time.monotonic() < t_end:
-        line = p.stderr.readline()
-        if text in line:
-            return
-        assert line or p.poll() is None, "process ended before it started running"
-    raise AssertionError(f"no '{text}' within {seconds} s")
-
-
-def _run(tmp_path: Path, name: str, rt: list[str], duration: float,
-         sequencer: list[str] | None, started=None) -> dict:
-    """One real-time run: controller, (sequencer), plant with its trace; their reports."""
-    args = ["--bus", BUS, "--scenario", SCENARIO, *rt, "--json"]
-    monitor = StallMonitor()
-    ctrl = _lvvactl("controller", *args, cwd=tmp_path)
-    seq = _lvvactl("sequence", *args, *sequencer, cwd=tmp_path) if sequencer is not None \
-        else None
-    plant = _lvvactl("plant", *args, "--duration", str(duration), "--trace", f"{name}.npz",
-                     "--record-every", "3", *([] if seq else ["--no-sequencer"]), cwd=tmp_path)
-    _wait_for_line(plant, "running")
-    monitor.start()  # from the run's start: the nodes' own start-up is no stall
-    if started is not None:
-        started()
-    out, err = plant.communicate(timeout=120)
-    stall = monitor.stop()
-    assert plant.returncode == 0, err
-    reports = {"plant": json.loads(out), "stall": stall}
-    for key, p in (("controller", ctrl), ("sequencer", seq)):
-        if p is not None:
-            o, e = p.communicate(timeout=30)
-            assert p.returncode == 0, e
-            reports[key] = json.loads(o)
-    reports["trace"] = load_traces(tmp_path / f"{name}.npz")["exhaust"]
-    return reports
 
 
 def _openings(tr) -> np.ndarray:
@@ -181,58 +129,33 @@ def _enough_on_time(ok: np.ndarray) -> bool:
 def _need(ok: np.ndarray, what: str, reps: list[dict]) -> None:
     """Enough openings on time to compare, or the premise fails with the runs' figures."""
     if not _enough_on_time(ok):
-        _premise(False, f"{what}: a command came late during the rise in {len(ok) - ok.sum()} "
+        premise(False, f"{what}: a command came late during the rise in {len(ok) - ok.sum()} "
                  f"of {len(ok)} openings (within the late bound, but in the openings): too "
                  f"few on time to compare (< {ON_TIME_MIN}), in each of {ATTEMPTS} runs; "
                  f"before: {[r['spoiled_attempts'] for r in reps]}")
 
 
-def _unexplained(rep: dict) -> dict:
-    """Missed deadlines, late commands and latched faults that no stall of the machine
-    explains (hil/stalls.py): an idle probe above every node met nothing where each fell."""
-    ctrl = rep["controller"]
-    u = attribute(rep["plant"]["realtime"], ctrl["faults_latched_at_s"]["2"],
-                  ctrl["faults_latched"]["2"], rep["stall"]["stalls"], DT_S, FB_TIMEOUT_S)
-    return {k: (v["unexplained"] if isinstance(v, dict) else v) for k, v in u.items()}
-
-
 def _missed(rep: dict) -> list[str]:
-    """The real-time bounds this run missed, on what the machine's stalls do not explain."""
-    u = _unexplained(rep)
-    missed_pct, late_pct = 100.0 * u["missed"] / u["ticks"], 100.0 * u["late"] / u["ticks"]
-    missed = [f"missed {missed_pct:.2f} % > {MISSED_PCT_MAX} % with no machine stall"
-              ] if missed_pct > MISSED_PCT_MAX else []
-    missed += [f"late {late_pct:.2f} % > {LATE_PCT_MAX} % with no machine stall"
-               ] if late_pct > LATE_PCT_MAX else []
-    missed += [f"{u['faults']} fault(s) latched with no machine stall"] if u["faults"] else []
-    return missed
+    """The real-time bounds this run missed, on what the machine does not explain."""
+    return judged(judgement(rep))
 
 
 def _machine_spoiled(rep: dict) -> bool:
-    """A fault latched that a stall of the machine explains (a 21 ms stall against the 10 ms
-    feedback timeout, at CI): the safe reaction, but the run no longer shows the LEG's
-    cycles; or the machine stalled so often that a miss at a moment chosen blind would be
-    excused in more than CHANCE_MAX of the run, so excuses say nothing. Measured again."""
-    u = _unexplained(rep)
-    return rep["controller"]["faults_latched"]["2"] > u["faults"] or u["chance"] > CHANCE_MAX
+    return spoiled(judgement(rep))
 
 
 def _once_more_if_spoiled(run: Callable[[str], dict], name: str,
                           comparable: Callable[[dict], bool] = lambda rep: True) -> dict:
-    """The run, and again (up to ATTEMPTS in all) while the machine spoiled it (this shared
-    VM holds an idle FIFO task for 2-80 ms now and then, even when quiet) or left too few
-    openings `comparable` (late commands within the bound, but in the rises): a new
-    measurement, not a looser bound. The report keeps the spoiled attempts' figures."""
-    rep, spoiled = run(name), []
-    for k in range(1, ATTEMPTS):
-        if not _machine_spoiled(rep) and comparable(rep):
-            break
-        spoiled.append({"faults_latched_at_s": rep["controller"]["faults_latched_at_s"],
-                        "stall_max_s": rep["stall"]["max_s"],
-                        "excused_blind": _unexplained(rep)["chance"],
-                        "late_ticks": rep["plant"]["late_command_ticks"][:40]})
-        rep = run(f"{name}-again{k}")
-    rep["spoiled_attempts"] = spoiled
+    """The run, and once more if the machine spoiled it (this shared VM holds an idle FIFO
+    task for 2-80 ms now and then, even when quiet) or left too few openings `comparable`
+    (late commands within the bound, but in the rises), and nothing in it was the loops' own
+    doing (hil/stalls.py retry_allowed): a new measurement, not a looser bound. The report
+    keeps the spoiled attempt's figures."""
+    rep, before = measured(run, lambda r: retry_allowed(judgement(r), comparable(r)), name)
+    rep["spoiled_attempts"] = [
+        {"faults_latched_at_s": r["controller"]["faults_latched_at_s"],
+         "stall_max_s": r["stall"]["max_s"], "excused_blind": judgement(r)["chance"],
+         "late_ticks": r["plant"]["late_command_ticks"][:40]} for r in before]
     return rep
 
 
@@ -241,17 +164,23 @@ def _run_on_time(rep: dict) -> np.ndarray:
 
 
 def _assert_realtime_held(rep: dict, cycles: int | None, why: object = None) -> None:
+    u = judgement(rep)
+    own = [m for m in _missed(rep) if "own doing" in m]
+    assert not own, (own, u)  # never excused, never measured away
+    for node in ("plant", "controller"):  # the warm-up loaded every kernel the loop ran
+        assert rep[node]["compiled_after_ready"] == [], node
     if _machine_spoiled(rep):
         load = Path("/proc/loadavg").read_text().split()[:3]
-        _premise(False, f"the machine stalled a real-time task that only sleeps for "
+        premise(False, f"the machine stalled a real-time task that only sleeps for "
                  f"{rep['stall']['max_s'] * 1e3:.1f} ms, and a fault latched with it or a "
-                 f"miss would be excused blind in {100 * _unexplained(rep)['chance']:.0f} % "
-                 f"of the run (> {100 * CHANCE_MAX:.0f} %), in each of {ATTEMPTS} runs (load "
+                 f"miss would be excused blind in {100 * u['chance']:.0f} % (a fault in "
+                 f"{100 * u['fault_chance']:.0f} %) of the run (> {100 * CHANCE_MAX:.0f} "
+                 f"%), in each of {ATTEMPTS} runs (load "
                  f"average {' '.join(load)}; before: {rep['spoiled_attempts']}): the LEG's "
                  "real time cannot be judged")
     rt_report = {k: v for k, v in rep["plant"]["realtime"].items()
                  if k not in ("missed_at", "late_at")}
-    assert not _missed(rep), (_missed(rep), _unexplained(rep), rt_report, rep["stall"]["max_s"])
+    assert not _missed(rep), (_missed(rep), u, rt_report, rep["stall"]["max_s"])
     assert rep["plant"]["counters"]["lost"] == 0 == rep["controller"]["counters"]["lost"]
     if cycles is not None:  # the valve moved every cycle
         assert len(_openings(rep["trace"])) == cycles, why or _openings(rep["trace"])
@@ -267,7 +196,7 @@ def first(tmp_path_factory, rt) -> tuple[dict, Path]:
         logger = _can_tool("logger", "-f", "bus.log", cwd=folders[-1])
         time.sleep(2.0)
         assert logger.poll() is None, logger.stderr.read()
-        rep = _run(folders[-1], "first", rt, RUN_S, ["--repeat"])
+        rep = leg_run(folders[-1], "first", rt, RUN_S, ["--repeat"])
         logger.send_signal(signal.SIGINT)
         logger.wait(timeout=30)
         return rep
@@ -301,7 +230,7 @@ def test_can_logger_records_the_emulator_and_can_player_replays_its_triggers(fir
     player = []
 
     def played(name: str) -> dict:
-        rep = _run(d, name, rt, RUN_S + 3.0, None,  # the player starts in 0.5-2 s
+        rep = leg_run(d, name, rt, RUN_S + 3.0, None,  # the player starts in 0.5-2 s
                    started=lambda: player.append(_can_tool("player", "triggers.log", cwd=d,
                                                            rt=True)))
         player[-1].wait(timeout=60)
@@ -335,7 +264,7 @@ def test_a_realtime_recording_replays_at_its_ticks_within_the_latency(first, rt)
     (read off the feedback around them): each opening lands where it did, within the
     measured latency (a trigger late by a tick, at most two)."""
     rep, d = first
-    replay = _once_more_if_spoiled(lambda name: _run(d, name, rt, RUN_S, ["--log", "bus.log"]),
+    replay = _once_more_if_spoiled(lambda name: leg_run(d, name, rt, RUN_S, ["--log", "bus.log"]),
                                    "replay")
     a, b = _openings(rep["trace"]), _openings(replay["trace"])
     why = (a, b, replay["sequencer"], replay["controller"], replay["plant"]["missed_command_ticks"])
@@ -346,8 +275,8 @@ def test_a_realtime_recording_replays_at_its_ticks_within_the_latency(first, rt)
 
 def test_lvvactl_record_survives_sigint_with_every_frame_and_its_summary(tmp_path):
     """Issue 9: after Ctrl-C it exited 1 (ValueError) whenever an id occurred once."""
-    rec = _lvvactl("record", "out.blf", "--bus", BUS, "--json", cwd=tmp_path)
-    _wait_for_line(rec, "Ctrl-C")
+    rec = lvvactl("record", "out.blf", "--bus", BUS, "--json", cwd=tmp_path)
+    wait_for_line(rec, "Ctrl-C")
     time.sleep(0.5)
     n = 500
     with open_bus(BUS) as bus:

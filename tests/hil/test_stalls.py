@@ -8,7 +8,17 @@ import doctest
 import pytest
 
 from lvvactl.hil import stalls
-from lvvactl.hil.stalls import attribute, chance, stalled_between
+from lvvactl.hil.stalls import (
+    OWN_CPU_PERIODS,
+    OwnTime,
+    attribute,
+    chance,
+    judged,
+    measured,
+    retry_allowed,
+    spoiled,
+    stalled_between,
+)
 
 DT = 1e-3
 
@@ -35,9 +45,9 @@ def test_attribute_counts_as_the_codes_what_no_stall_explains():
                     feedback_timeout_s=0.01)
     # missed: 3.0 unexplained, and the one beyond the timed list; late: 4.0; faults: 7.0 and
     # the one beyond the timed list (2.015 is 15 ms after the stall: within two timeouts)
-    assert got["missed"] == {"all": 3, "unexplained": 2}
-    assert got["late"] == {"all": 2, "unexplained": 1}
-    assert got["faults"] == {"all": 3, "unexplained": 2}
+    assert got["missed"] == {"all": 3, "own": 0, "unexplained": 2}
+    assert got["late"] == {"all": 2, "own": 0, "unexplained": 1}
+    assert got["faults"] == {"all": 3, "own": 0, "unexplained": 2}
     # blind, a late command is excused in [1.9997 - 1 ms, 2.0006 + 1 ms]: 2.9 ms of 10 s
     assert got["chance"] == pytest.approx(0.0029 / 10)
     assert attribute(rt, [2.015], 1, [], DT, 0.01)["faults"]["unexplained"] == 1
@@ -53,3 +63,114 @@ def test_the_chance_level_counts_overlapping_stalls_once_and_only_inside_the_run
     # a machine held all the time excuses everything: the level says so
     busy = [(k * 0.001, 0.0008) for k in range(10_000)]
     assert chance(busy, 0.0, 10.0, 0.001, 0.001) > 0.99
+
+
+# The loops' own time (lvvactl.own_time): the first witness. A run of 10 s: late commands at
+# 2.0 and 4.0 s, a missed deadline at 6.0 s, faults at 2.015 and 8.0 s; a probe was held at
+# each of them (1.5 ms), so the probes alone excuse everything.
+RT = {"ticks": 10_000, "missed_deadlines": 1, "missed_at": [(6.0, 0.0008)],
+      "late_commands": 2, "late_at": [2.0, 4.0], "span_s": [0.0, 10.0]}
+HELD = [(2.0, 0.0015), (4.0, 0.0015), (6.0, 0.0015), (7.99, 0.0015)]
+FAULTS = [2.015, 8.0]
+
+
+def _own(answers=(), unanswered_at=(), unanswered=None, plant=()) -> OwnTime:
+    n = len(unanswered_at) if unanswered is None else unanswered
+    return OwnTime(list(answers), list(unanswered_at), n, list(plant), DT)
+
+
+def test_the_probes_alone_excuse_what_the_loops_own_time_clears():
+    # the controller's answer at 2.0 s took 1.5 ms off the CPU (0.1 ms its own, no sleep):
+    # descheduled, so the probe held then may speak for the machine
+    got = attribute(RT, FAULTS, 2, HELD, DT, 0.01, _own([[2.0, 2.0015, 1e-4, 0]]))
+    assert all(got[k]["own"] == got[k]["unexplained"] == 0 for k in ("late", "missed", "faults"))
+    assert judged(got) == [] and spoiled(got)  # the faults were the machine's: it spoiled it
+    assert retry_allowed(got)  # so it may be measured again
+
+
+@pytest.mark.parametrize("why, own", [
+    # the answer at 4.0 s used 2 ms of its own CPU (a spin, a 20 MB write): the loop's,
+    # whatever the probe held at 4.0 s says
+    ("own CPU", _own([[4.0, 4.002, 0.002, 0]])),
+    ("a sleep", _own([[4.0, 4.004, 2e-5, 1]])),  # 4 ms, one voluntary switch
+    ("a backlog behind it", _own([[3.9995, 4.0012, 1e-4, 1]])),
+    ("not answered", _own(unanswered_at=[4.0003])),  # a feedback stepped on, no command
+    ("the plant's own work", _own(plant=[[3.9995, 4.0015, 0.0019, 0]])),
+])
+def test_a_late_command_near_the_loops_own_doing_is_theirs_whatever_a_probe_saw(why, own):
+    got = attribute(RT, FAULTS, 2, HELD, DT, 0.01, own)
+    assert got["late"] == {"all": 2, "own": 1, "unexplained": 1}, why
+    assert any("own doing" in m for m in judged(got)), why
+    assert not retry_allowed(got), why  # never measured again until a clean one comes
+
+
+def test_the_budget_is_a_share_of_the_period_and_exactly_it_is_still_clear():
+    budget = OWN_CPU_PERIODS * DT
+    at_budget = _own([[4.0, 4.002, budget, 0]])
+    over = _own([[4.0, 4.002, budget + 1e-6, 0]])
+    assert attribute(RT, [], 0, HELD, DT, 0.01, at_budget)["late"]["own"] == 0
+    assert attribute(RT, [], 0, HELD, DT, 0.01, over)["late"]["own"] == 1
+
+
+def test_a_fault_is_judged_by_the_same_rule_over_its_window():
+    # a 3 ms write 12 ms before the fault at 8.0 s: within two feedback timeouts (20 ms)
+    got = attribute(RT, FAULTS, 2, HELD, DT, 0.01, _own([[7.988, 7.991, 0.003, 0]]))
+    assert got["faults"] == {"all": 2, "own": 1, "unexplained": 1}
+    assert "1 fault(s) of the loops' own doing" in " ".join(judged(got))
+    assert not retry_allowed(got)
+    # 25 ms before: outside the window, the probe's excuse stands
+    far = attribute(RT, FAULTS, 2, HELD, DT, 0.01, _own([[7.972, 7.975, 0.003, 0]]))
+    assert far["faults"]["own"] == 0 and far["faults"]["unexplained"] == 0
+
+
+def test_unanswered_feedback_beyond_those_timed_counts_as_the_loops():
+    got = attribute(RT, [], 0, HELD, DT, 0.01, _own(unanswered_at=[], unanswered=3))
+    assert got["late"]["own"] == 3 and not retry_allowed(got)
+
+
+def test_the_fault_window_has_its_own_chance_level():
+    # one 1 ms stall in 10 s: a late command's window (1 ms each side) is excused blind in
+    # 3.5 ms of it, a fault's (20 ms before) in 21.5 ms: the guard measures both
+    got = attribute(RT, [], 0, [(5.0, 0.001)], DT, 0.01)
+    assert got["chance"] == pytest.approx(0.0035 / 10)
+    assert got["fault_chance"] == pytest.approx(0.0215 / 10)
+    busy = [(k * 0.02, 0.001) for k in range(500)]  # a 1 ms stall every 20 ms
+    got = attribute(RT, [], 0, busy, DT, 0.01)
+    assert got["chance"] < 0.2 < got["fault_chance"] and spoiled(got)
+
+
+def _counted(verdicts: list[bool]):
+    """A run that records its calls, and a rule that answers from `verdicts` in turn."""
+    calls: list[str] = []
+
+    def run(name: str) -> dict:
+        calls.append(name)
+        return {"name": name}
+
+    return calls, run, lambda rep: verdicts[len(calls) - 1]
+
+
+def test_a_run_is_measured_again_at_most_once_and_only_when_allowed():
+    calls, run, rule = _counted([False])
+    rep, before = measured(run, rule, "rt")
+    assert calls == ["rt"] and before == [] and rep["name"] == "rt"
+    calls, run, rule = _counted([True, True, True])  # spoiled every time: still only once
+    rep, before = measured(run, rule, "rt")
+    assert calls == ["rt", "rt-again"] and [b["name"] for b in before] == ["rt"]
+
+
+def test_a_clean_run_and_a_run_of_the_loops_own_doing_are_not_measured_again():
+    """The retry rule itself: a mutant that always retries fails here."""
+    clean = attribute(RT, [], 0, [], DT, 0.01, _own())
+    assert not spoiled(clean) and not retry_allowed(clean)
+    assert retry_allowed(clean, comparable=False)  # too few openings to compare, nothing own
+    mine = attribute(RT, FAULTS, 2, HELD, DT, 0.01, _own([[4.0, 4.004, 2e-5, 1]]))
+    assert spoiled(mine) and not retry_allowed(mine) and not retry_allowed(mine, False)
+    calls = []
+    measured(lambda n: calls.append(n) or {}, lambda rep: retry_allowed(mine), "rt")
+    assert calls == ["rt"]
+
+
+def test_a_voluntary_switch_in_an_answer_that_still_came_in_time_costs_nothing():
+    quick = _own([[4.0, 4.00008, 4e-5, 1]])  # 0.08 ms, one switch (once in 60 000 clean)
+    assert attribute(RT, [], 0, HELD, DT, 0.01, quick)["late"]["own"] == 0
