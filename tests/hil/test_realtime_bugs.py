@@ -1,0 +1,79 @@
+"""The real-time judgement against a firmware bug (issue 23): the controller process is made
+late of its own doing (controller/deliberate_bug.py, TEST ONLY, set through its environment)
+and each real-time judgement must fail, with no retry; the same run without the bug passes.
+Kept in the suite so that the excuses (a probe held at the same moment, a run measured again)
+can never grow to hide a bug.
+
+Before the loops timed themselves (hil/stalls.py with the probes alone, 2.5 % late, up to
+four attempts), every one of these passed here: a 4 ms sleep or spin every 300 answers made
+1.36 % of the commands late (under 2.5 %); one answer in 200 dropped 0.52 %; a blocking 20 MB
+os.write every 1500 answers held the probes too, so 18 of its 19 late commands "fell at a
+probe stall" (0.02 % left). These need what test_python_can_tools.py needs: IPv4 multicast on
+lo (tools/netns-run.sh) and SCHED_FIFO.
+"""
+
+from __future__ import annotations
+
+import os
+
+import pytest
+from rt_rig import judgement, leg_run, multicast, realtime_args  # the real-time tests' rig
+
+from lvvactl.controller.deliberate_bug import ENV
+from lvvactl.hil.stalls import judged, retry_allowed
+
+# 3.5 s at 1 kHz: the write (every 1500 answers) strikes twice, the others 11-17 times
+RUN_S = 3.5
+BUGS = {
+    "sleep": "sleep:300:0.004",  # 4 ms late once every 300 cycles, blocked in time.sleep
+    "spin": "spin:300:0.004",  # the same, busy in user space
+    "drop": "drop:200",  # one answer in 200 not sent
+    "write": "write:1500:20000000",  # a blocking 20 MB os.write every 1500 cycles
+}
+
+
+@pytest.fixture(scope="module", autouse=True)
+def _multicast():
+    multicast()
+
+
+@pytest.fixture(scope="module")
+def rt() -> list[str]:
+    return realtime_args()
+
+
+def _leg(tmp_path, rt: list[str], bug: str | None) -> dict:
+    env = dict(os.environ)
+    env.pop(ENV, None)
+    if bug is not None:
+        env[ENV] = bug
+    return leg_run(tmp_path, "bug", rt, RUN_S, ["--repeat"], controller_env=env)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("kind", sorted(BUGS))
+def test_a_controller_late_of_its_own_doing_fails_the_judgement(tmp_path, rt, kind):
+    rep = _leg(tmp_path, rt, BUGS[kind])
+    u = judgement(rep)
+    missed = judged(u)
+    assert any("own doing" in m for m in missed), (kind, u, rep["stall"]["max_s"])
+    assert u["late"]["own"] > 0, u
+    # and the run is never measured again in the hope of a clean one
+    assert not retry_allowed(u) and not retry_allowed(u, comparable=False)
+    if kind == "drop":  # the controller's own account names what it did not answer
+        assert rep["controller"]["own_time"]["unanswered"] > 0
+
+
+@pytest.mark.slow
+def test_the_same_run_without_the_bug_passes(tmp_path, rt):
+    """The judgement that failed each bug holds on the clean controller (its bounds: faults
+    the machine made are the safe reaction, which the LEG's own tests measure again). Judged
+    again once only if the rule allows it: nothing of the loops' own doing."""
+    rep = _leg(tmp_path, rt, None)
+    u = judgement(rep)
+    if judged(u) and retry_allowed(u):
+        rep = _leg(tmp_path, rt, None)
+        u = judgement(rep)
+    for node in ("plant", "controller", "sequencer"):  # a cold cache cannot reach the loop
+        assert rep[node]["compiled_after_ready"] == [], node
+    assert judged(u) == [], (u, rep["stall"]["max_s"])
