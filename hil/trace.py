@@ -33,6 +33,79 @@ UNITS = {
     "seat_v": "m/s", "seatings": "-", "current_clips": "-", "voltage_clips": "-",
 }
 
+# What each channel is, for the trace format's documentation (docs/trace-format.md is made
+# from this, `python -m lvvactl.hil.trace`; a test holds the two equal).
+MEANING = {
+    "t": "simulated time at the end of the current-loop period",
+    "x": "valve position above its seat (the plant's own, + open)",
+    "v": "valve velocity (+ opening)",
+    "i": "drive current (the coil's, all branches)",
+    "i_b0": "current in coil branch 0", "i_b1": "current in coil branch 1 (0 with one coil)",
+    "u": "drive voltage averaged over the period that just ended",
+    "i_cmd": "current the position/velocity loop commands",
+    "x_ref": "the loop's position reference (its trajectory)",
+    "v_ref": "the loop's velocity reference",
+    "mode": "the loop's mode (lvvactl.protocol.enums.Mode, as a number)",
+    "flags": "the loop's fault flags (lvvactl.controller.faults, a bit set)",
+    "p_dif": "gas pressure difference across the valve",
+    "f_mag": "magnetic force kf(x)·i on the moving part",
+    "counts": "encoder counts (floor(x / resolution))",
+    "x_meas": "position as a rig's record holds it (the encoder's counts in metres, its "
+              "sensor's gain, offset, delay)",
+    "i_meas": "current as the drive samples it (sensor gain, offset, delay)",
+    "u_meas": "voltage as a rig logs it: averaged over the half periods either side of the "
+              "sample instant",
+    "p_dif_meas": "pressure difference as its sensor reads it",
+    "seat_v": "velocity at the last seating (landing speed)",
+    "seatings": "number of seatings so far",
+    "current_clips": "periods the drive's current limit clipped the command (cumulative)",
+    "voltage_clips": "periods the supply clipped the voltage (cumulative)",
+    "e_in": "net electrical energy in, ∫u·i dt (cumulative)",
+    "e_drawn": "energy drawn from the supply, ∫max(u·i, 0) dt (cumulative)",
+    "e_drive": "drive's own loss, ∫R0·i² dt (cumulative)",
+    "e_emf": "back-EMF work, ∫kb·v·i dt (cumulative)",
+    "w_mag": "magnetic force's work on the mass (cumulative)",
+    "w_friction": "friction's work (cumulative, lost)",
+    "w_gas": "gas force's work (cumulative)",
+    "w_contact": "seat and stop contact work (cumulative)",
+    "w_extra": "extra forces' work (viscous, spring, constant...: cumulative)",
+    "w_rel": "reluctance force's work (0 unless L varies with x; cumulative)",
+    "e_coil0": "coil 0's Joule loss, winding and secondary circuit (cumulative)",
+    "e_coil1": "coil 1's Joule loss (cumulative)",
+    "e_kin": "kinetic energy ½·m·v²",
+    "e_mag": "magnetic energy stored in the coil(s)",
+}
+
+
+def unit_of(name: str) -> str:
+    """A channel's SI unit ('-' for a count or a code; the energies and works in J)."""
+    return UNITS.get(name, "J")
+
+
+def format_markdown() -> str:
+    """The trace format as a page: files, channels, units, meanings."""
+    rows = "\n".join(f"| {j} | `{c}` | {unit_of(c)} | {MEANING[c]} |"
+                      for j, c in enumerate(CHANNELS))
+    return f"""# The trace format
+
+`lvvactl run` (and `lvvactl plant --trace`) writes each valve's run as a table of fixed
+channels sampled once per current-loop period (every `record_every`-th period), SI units:
+
+- **`trace.npz`** (numpy's `.npz`, `numpy.load`): one 2-D float64 array per valve, named by
+  the valve, one row per sample, one column per channel in the order below; the array
+  `channels` holds the channel names. In Python: `lvvactl.load_traces(path)` gives
+  `{{valve: Trace}}`, and `trace["x"]` a channel by name.
+- **`trace.csv`**: the valves stacked, a `valve` column first, each channel's column named
+  `<channel>_<unit>` (`x_m`, `i_A`, `e_in_J`).
+
+Energies and works are cumulative from the start of the run, so a window's energy is the
+difference of two samples; the energy balance of eq. (12) closes per cycle on them.
+
+| column | channel | unit | meaning |
+|---|---|---|---|
+{rows}
+"""
+
 
 @dataclass
 class Trace:
@@ -90,3 +163,7 @@ def load_traces(path: str | Path) -> dict[str, Trace]:
     with np.load(path) as z:
         names = [k for k in z.files if k != "channels"]
         return {k: Trace(z[k]) for k in names}
+
+
+if __name__ == "__main__":
+    print(format_markdown(), end="")
