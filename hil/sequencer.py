@@ -56,6 +56,7 @@ from lvvactl.protocol.sequence import SeqVerdict, TickTracker
 
 if TYPE_CHECKING:
     from lvvactl.hil.canopen_master import DriveMaster
+    from lvvactl.hil.master_identity import MasterIdentity
     from lvvactl.hil.setup import ValveSetup
 
 FK = frames.FrameKind
@@ -167,6 +168,7 @@ class SequencerNode:
         self.own = OwnFrames(bus, [*own, frames.frame_id(FK.HEARTBEAT,
                                                          frames.SEQUENCER_NODE_ID)])
         self.master: DriveMaster | None = None  # the CANopen master side, once attached
+        self.identity: MasterIdentity | None = None  # its SDO server, once served
         self._master_ids: frozenset[int] = frozenset()
         # lockstep with time off the bus (its own process): SYNC paces the plant
         self.paces = lockstep and clock is None
@@ -188,6 +190,20 @@ class SequencerNode:
         self.own = OwnFrames(self.bus, self.own.ids | self.master.own_ids)
         self.master.listen(self.gate, self.counters)
         return self.master
+
+    def serve_identity(self, producer: nmt.Producer) -> MasterIdentity:
+        """Answer SDO requests to the sequencer's node-id (hil/master_identity.py): the node
+        its heartbeat (`producer`'s) makes a scanner list answers the reads a master makes of
+        it. Its 0x1017 is the producer's period."""
+        from lvvactl.hil.master_identity import MasterIdentity
+
+        ident = MasterIdentity(frames.SEQUENCER_NODE_ID, self.send,
+                               lambda: producer.period_s,
+                               lambda s: setattr(producer, "period_s", s), self.paces)
+        self.identity = ident
+        self.own = OwnFrames(self.bus, self.own.ids | {ident.tx_id})
+        self.gate.listen([ident.rx_id], 8, ident.take)  # CiA 301: an SDO frame is 8 bytes
+        return ident
 
     @property
     def done(self) -> bool:
@@ -375,6 +391,8 @@ class SequencerNode:
             out["syncs_sent"] = self.syncs_sent
         if self.master is not None:
             out["canopen"] = self.master.report()
+        if self.identity is not None:
+            out["identity"] = self.identity.report()
         return out
 
 

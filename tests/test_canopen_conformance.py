@@ -556,3 +556,105 @@ def test_the_eds_high_limit_is_what_the_device_takes(rig, index, size):
     too = _sdo(bus, [cmd, index & 0xFF, index >> 8, 0, *struct.pack(fmt, high + 1),
                      *bytes(4 - size)])
     assert _abort(too) == 0x06090031
+
+
+# --- the network: every node a scan lists is a CANopen node (CiA 301 7.2.8.3, 7.4.3) ---
+
+@pytest.fixture
+def with_sequencer(request):
+    """The controller's devices and lvvactl's sequencer (real time, its own heartbeat and
+    receive loop, as `lvvactl sequence` runs it) on one virtual bus, and a tester's bus."""
+    import threading
+
+    from lvvactl.hil import assemble
+    from lvvactl.hil.scenario import load_scenario
+    from lvvactl.protocol import nmt
+
+    channel = f"scan-{request.node.name}"
+    with served_controller(channel) as (node, co):
+        sc = load_scenario("exhaust-1khz")
+        setups = assemble.setups_for(sc)
+        seq = assemble.sequencer_node(can.Bus(interface="virtual", channel=channel), sc,
+                                      setups, lockstep=False)
+        producer = nmt.Producer(seq.send, [frames.SEQUENCER_NODE_ID])
+        seq.serve_identity(producer)
+        producer.boot()
+        producer.operational()
+        stop = threading.Event()
+
+        def serve() -> None:
+            while not stop.is_set():
+                msg = seq.rx.recv(0.0005)
+                if msg is not None:
+                    seq.handle(msg)
+                producer.tick(time.perf_counter())
+
+        th = threading.Thread(target=serve, daemon=True)
+        th.start()
+        tester = can.Bus(interface="virtual", channel=channel)
+        try:
+            yield seq, producer, tester
+        finally:
+            stop.set()
+            th.join(2)
+            tester.shutdown()
+
+
+def test_every_node_canopens_scanner_lists_answers_its_device_type(with_sequencer):
+    """CiA 301: 0x1000 (device type) is mandatory in every CANopen device, and a node whose
+    heartbeat is on 0x700 + id is one. canopen's `scanner.search()` lists the nodes it hears
+    (heartbeats too): with the sequencer running it listed 0x20, whose read of 0x1000 timed
+    out (no SDO server: issue 21). Now each node listed answers, the sequencer as an NMT
+    master device (device type 0: no device profile)."""
+    import canopen
+
+    _, _, bus = with_sequencer
+    net = canopen.Network(bus)
+    net.connect()
+    try:
+        time.sleep(0.25)  # a heartbeat period: the nodes heard
+        net.scanner.search()
+        time.sleep(0.3)
+        listed = sorted(net.scanner.nodes)
+        assert listed == [NID, frames.SEQUENCER_NODE_ID], listed
+        types = {}
+        for n in listed:
+            probe = net.add_node(canopen.RemoteNode(n, canopen.ObjectDictionary()))
+            probe.sdo.RESPONSE_TIMEOUT = 0.5
+            types[n] = int.from_bytes(probe.sdo.upload(0x1000, 0), "little")
+        assert types == {NID: objects.DEVICE_TYPE, frames.SEQUENCER_NODE_ID: 0}
+    finally:
+        net.disconnect()
+
+
+def test_the_sequencer_answers_as_an_nmt_master_device(with_sequencer):
+    """CiA 301's mandatory objects (0x1000, 0x1001, 0x1018 with its four entries) and what a
+    master reads of an NMT master (CiA 302: 0x1F80 bit 0; 0x1017 its producer heartbeat time,
+    which is its period on the bus), CiA 301's abort codes for the rest: no object
+    0x06020000, no sub-index 0x06090011, read-only 0x06010002, a segment outside a transfer
+    0x05040001. Before: no answer to any of them."""
+    seq, producer, bus = with_sequencer
+    sid = frames.SEQUENCER_NODE_ID
+
+    def ask(data: list[int]) -> bytes | None:
+        _drain(bus)
+        bus.send(can.Message(arbitration_id=0x600 + sid, data=bytes(data), is_extended_id=False))
+        return _await(bus, 0x580 + sid)
+
+    def up(index: int, sub: int = 0) -> bytes | None:
+        return ask([0x40, index & 0xFF, index >> 8, sub, 0, 0, 0, 0])
+
+    assert up(0x1000)[0] == 0x43 and _value(up(0x1000)) == 0
+    assert up(0x1001)[0] == 0x4F  # one byte, size indicated
+    assert _value(up(0x1018, 0)) & 0xFF == 4
+    assert _value(up(0x1018, 4)) == sid
+    assert _value(up(0x1F80)) & 1
+    assert up(0x1017)[0] == 0x4B and _value(up(0x1017)) & 0xFFFF == 100
+    assert _abort(up(0x6041)) == 0x06020000
+    assert _abort(up(0x1018, 5)) == NO_SUB
+    assert _abort(ask([0x23, 0x00, 0x10, 0, 1, 0, 0, 0])) == 0x06010002
+    assert _abort(ask([0x60, 0, 0, 0, 0, 0, 0, 0])) == BAD_COMMAND
+    # its heartbeat time written is its period (within the drives' 10-500 ms)
+    assert _abort(ask([0x2B, 0x17, 0x10, 0, 0xF4, 0x01 + 1, 0, 0])) == 0x06090031
+    assert ask([0x2B, 0x17, 0x10, 0, 50, 0, 0, 0])[0] == 0x60
+    assert producer.period_s == 0.05 and _value(up(0x1017)) & 0xFFFF == 50

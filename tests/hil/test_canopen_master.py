@@ -194,3 +194,52 @@ def test_a_master_that_reads_the_identity_on_boot_up_is_answered(tmp_path, multi
     assert answer is not None and answer[:4] == bytes([0x43, 0x18, 0x10, 1]), answer
     assert int.from_bytes(answer[4:], "little") == 0xAB  # Copley's vendor id
     assert waited < 0.1, waited
+
+
+@pytest.mark.slow
+def test_with_the_sequencer_running_every_node_a_scan_lists_answers(tmp_path, multicast):
+    """`lvvactl controller` and `lvvactl sequence` (real time, each in its own process, the
+    sequencer the drives' master): canopen's `scanner.search()` lists the drive 0x12 and the
+    sequencer 0x20 (its heartbeat), and each answers a read of 0x1000 (CiA 301: mandatory).
+    Before, 0x20 was listed and its read timed out: a scan-then-read master failed while a
+    sequencer ran (issue 21)."""
+    import can
+    import canopen
+
+    bus = f"udp_multicast:{GROUP}"
+    ctrl = _lvvactl(["controller", "--bus", bus, "--scenario", SCENARIO, "--realtime"],
+                    tmp_path, "controller")
+    seq = _lvvactl(["sequence", "--bus", bus, "--scenario", SCENARIO, "--realtime"],
+                   tmp_path, "sequence")
+    try:
+        with can.Bus(interface="udp_multicast", channel=GROUP) as raw:
+            t_end = time.monotonic() + 120
+            while True:  # the sequencer operational: it has configured the drive by SDO
+                m = raw.recv(0.5)
+                assert time.monotonic() < t_end and seq.poll() is None, "no sequencer"
+                if m is not None and m.arbitration_id == 0x720 and bytes(m.data) == b"\x05":
+                    break
+            net = canopen.Network(raw)
+            net.connect()
+            try:
+                net.scanner.search()
+                time.sleep(0.5)
+                listed = sorted(net.scanner.nodes)
+                types = {}
+                for n in listed:
+                    probe = net.add_node(canopen.RemoteNode(n, canopen.ObjectDictionary()))
+                    probe.sdo.RESPONSE_TIMEOUT = 0.5
+                    try:
+                        types[n] = int.from_bytes(probe.sdo.upload(0x1000, 0), "little")
+                    except (canopen.SdoCommunicationError, canopen.SdoAbortedError) as exc:
+                        types[n] = repr(exc)
+            finally:
+                net.disconnect()
+    finally:
+        for p in (seq, ctrl):
+            p.send_signal(signal.SIGTERM)
+            p.wait(60)
+    assert listed == [0x12, 0x20], listed
+    assert types == {0x12: 0x00060192, 0x20: 0}, types
+    report = json.loads((tmp_path / "sequence.json").read_text())
+    assert report["identity"]["sdo_answered"] >= 1

@@ -84,6 +84,7 @@ def run(args: argparse.Namespace) -> int:
     def loop(node, stop, setups):  # noqa: ANN001, ANN202
         nodes = [s.valve.node for s in setups]
         producer = nmt.Producer(node.send, [frames.SEQUENCER_NODE_ID])
+        node.serve_identity(producer)  # its heartbeat lists it in a scan: it answers SDO
         return run_sequencer(node, stop, producer,
                              [frames.controller_node_id(n) for n in nodes],
                              [frames.drive_id(n) for n in nodes],
