@@ -658,3 +658,143 @@ def test_the_sequencer_answers_as_an_nmt_master_device(with_sequencer):
     assert _abort(ask([0x2B, 0x17, 0x10, 0, 0xF4, 0x01 + 1, 0, 0])) == 0x06090031
     assert ask([0x2B, 0x17, 0x10, 0, 50, 0, 0, 0])[0] == 0x60
     assert producer.period_s == 0.05 and _value(up(0x1017)) & 0xFFFF == 50
+
+
+# --- PDO (CiA 301 7.2.2, 7.5.2.35-38): a master maps them ---
+
+def _nmt(bus: can.BusABC, cmd: int) -> None:
+    bus.send(can.Message(arbitration_id=0, data=bytes([cmd, NID]), is_extended_id=False))
+    time.sleep(0.05)
+
+
+def _w32(bus: can.BusABC, index: int, sub: int, value: int) -> bytes | None:
+    return _sdo(bus, [0x23, index & 0xFF, index >> 8, sub, *struct.pack("<L", value)])
+
+
+def _w8(bus: can.BusABC, index: int, sub: int, value: int) -> bytes | None:
+    return _sdo(bus, [0x2F, index & 0xFF, index >> 8, sub, value, 0, 0, 0])
+
+
+def test_a_master_remaps_a_tpdo_and_the_device_sends_what_it_mapped(rig):
+    """canopen's own PDO configuration (`pdo.read()`, remap, `pdo.save()`: disable by COB-ID
+    bit 31, sub 0 to 0, the entries, sub 0, enable) in PRE-OPERATIONAL: TPDO1 to 0x6064
+    (position actual) + 0x6041 (statusword); in OPERATIONAL its frames carry them, decoded by
+    canopen from the map it saved. Before: every PDO parameter read-only (0x06010002), the
+    save failed. A reset communication brings back the EDS's static default (CiA 301)."""
+    import canopen
+
+    from lvvactl.controller import od_check
+
+    node, co, bus = rig
+    v = node.valves[2]
+    v.last_counts = 1234  # the encoder's last feedback
+    net = canopen.Network(bus)
+    net.connect()
+    try:
+        drive = canopen.RemoteNode(NID, str(od_check.shipped_eds()))
+        net.add_node(drive)
+        drive.nmt.state = "PRE-OPERATIONAL"
+        time.sleep(0.05)
+        drive.tpdo.read()
+        assert [var.index for var in drive.tpdo[1].map] == [0x6041, 0x6061]  # the EDS's
+        drive.tpdo[1].clear()
+        drive.tpdo[1].add_variable(0x6064)
+        drive.tpdo[1].add_variable(0x6041)
+        drive.tpdo[1].trans_type = 254
+        drive.tpdo[1].event_timer = 10
+        drive.tpdo[1].enabled = True
+        drive.tpdo[1].save()  # this PDO (tpdo.save() also saves the static ones: refused)
+        # (the bus is canopen's now: read through its client)
+        assert drive.sdo[0x1A00][0].raw == 2 and drive.sdo[0x1A00][1].raw == 0x60640020
+        drive.nmt.state = "OPERATIONAL"
+        drive.tpdo[1].wait_for_reception(1.0)
+        time.sleep(0.05)
+        drive.tpdo[1].wait_for_reception(1.0)
+        assert drive.tpdo[1]["Position actual value"].raw == 1234
+        assert drive.tpdo[1]["Statusword"].raw == co.devices[2].statusword()
+        assert len(drive.tpdo[1].data) == 6
+    finally:
+        net.notifier.stop()  # the bus stays the rig's
+    _nmt(bus, 0x82)  # reset communication: the power-on (EDS) mapping again
+    time.sleep(0.05)
+    assert _value(_upload(bus, 0x1A00, 0)) & 0xFF == 2
+    assert _value(_upload(bus, 0x1A00, 1)) == 0x60410010
+    assert _value(_upload(bus, 0x1A00, 2)) == 0x60610008
+
+
+def test_the_mapping_is_refused_while_operational_or_the_pdo_valid(rig):
+    """CiA 301: the mapping changes only with the PDO not valid and its sub 0 at 0 (0x06090030
+    otherwise; the device refuses it in OPERATIONAL too, 0x08000022), each entry an object the
+    device can map (0x06040041: not mappable, not in that direction, or not whole; 0x06020000
+    no such object) and the PDO's objects within its 8 bytes when sub 0 is set (0x06040042).
+    The COB-ID keeps its CAN-ID (0x06090030 for another), transmission types 241-253 are
+    refused, the lvvactl frames' PDOs stay static (0x06010002)."""
+    _, co, bus = rig
+    dev = co.devices[2]
+    assert _abort(_w8(bus, 0x1A00, 0, 0)) == 0x08000022  # OPERATIONAL
+    _nmt(bus, 0x80)
+    assert _abort(_w8(bus, 0x1A00, 0, 0)) == 0x06090030  # valid
+    assert _w32(bus, 0x1800, 1, 0x80000000 | 0x180 + NID)[0] == 0x60  # not valid
+    assert _abort(_w32(bus, 0x1A00, 1, 0x60640020)) == 0x06090030  # sub 0 is 2
+    assert _w8(bus, 0x1A00, 0, 0)[0] == 0x60
+    assert _abort(_w32(bus, 0x1A00, 1, 0x21100010)) == 0x06040041  # not mappable
+    assert _abort(_w32(bus, 0x1A00, 1, 0x60640010)) == 0x06040041  # half of 0x6064
+    assert _abort(_w32(bus, 0x1A00, 1, 0x60990020)) == 0x06020000  # no such object
+    for k, raw in enumerate((0x60640020, 0x60F40020, 0x607A0020), 1):
+        assert _w32(bus, 0x1A00, k, raw)[0] == 0x60
+    assert _abort(_w8(bus, 0x1A00, 0, 3)) == 0x06040042  # 96 bits
+    assert _abort(_w8(bus, 0x1A00, 0, 4)) == 0x06040041  # entry 4 is empty
+    assert _w8(bus, 0x1A00, 0, 2)[0] == 0x60
+    assert _abort(_w32(bus, 0x1800, 1, 0x181 + NID)) == 0x06090030  # another CAN-ID
+    assert _abort(_w8(bus, 0x1800, 2, 252)) == 0x06090030  # RTR: not served
+    assert _w32(bus, 0x1800, 1, 0x180 + NID)[0] == 0x60  # valid again
+    assert dev.pdo_map(0x1800) == [(0x6064, 0, 32), (0x60F4, 0, 32)]
+    # an RPDO maps what the firmware takes (the statusword is read-only: not into an RPDO)
+    assert _w32(bus, 0x1400, 1, 0x80000000 | 0x200 + NID)[0] == 0x60
+    assert _w8(bus, 0x1600, 0, 0)[0] == 0x60
+    assert _abort(_w32(bus, 0x1600, 1, 0x60410010)) == 0x06040041
+    # the static PDOs of the lvvactl frames (the LEG trigger, the inner link)
+    assert _abort(_w8(bus, 0x1601, 0, 0)) == 0x06010002
+    assert _abort(_w32(bus, 0x1802, 1, 0x80000000 | 0x380 + NID)) == 0x06010002
+
+
+def test_synchronous_pdos_go_on_sync(rig):
+    """CiA 301 transmission types: a TPDO of type n is sent on every n-th SYNC (TPDO4, mapped
+    by the EDS to 0x6064 + 0x60F4, enabled by a master); an RPDO of type 0-240 is actuated at
+    the next SYNC, not on arrival (RPDO1 remapped to the controlword + 0x607A). Before: no
+    PDO parameter could be written and SYNC was ignored."""
+    node, co, bus = rig
+    dev, v = co.devices[2], node.valves[2]
+    v.last_counts = 321
+    _nmt(bus, 0x80)
+    assert _w8(bus, 0x1803, 2, 2)[0] == 0x60  # every 2nd SYNC
+    assert _w32(bus, 0x1803, 1, 0x480 + NID)[0] == 0x60  # valid
+    assert _w32(bus, 0x1400, 1, 0x80000000 | 0x200 + NID)[0] == 0x60
+    assert _w8(bus, 0x1600, 0, 0)[0] == 0x60
+    assert _w32(bus, 0x1600, 1, 0x60400010)[0] == 0x60
+    assert _w32(bus, 0x1600, 2, 0x607A0020)[0] == 0x60
+    assert _w8(bus, 0x1600, 0, 2)[0] == 0x60
+    assert _w8(bus, 0x1400, 2, 1)[0] == 0x60  # synchronous
+    assert _w32(bus, 0x1400, 1, 0x200 + NID)[0] == 0x60
+    _nmt(bus, 0x01)
+    _drain(bus)
+    sync = can.Message(arbitration_id=0x80, data=b"", is_extended_id=False)
+    got = []
+    for _ in range(4):
+        bus.send(sync)
+        got.append(_await(bus, 0x480 + NID, 0.2))
+    assert [g is not None for g in got] == [False, True, False, True], got
+    assert struct.unpack("<ll", got[1]) == (321, 0)
+    bus.send(can.Message(arbitration_id=0x200 + NID, data=struct.pack("<Hl", 0x06, 777),
+                         is_extended_id=False))
+    time.sleep(0.05)
+    assert dev.get(0x607A) != 777 and dev.machine.state.name == "SWITCH_ON_DISABLED"
+    bus.send(sync)
+    time.sleep(0.05)
+    assert dev.get(0x607A) == 777 and dev.machine.state.name == "READY_TO_SWITCH_ON"
+    # of another length than its mapping (6 bytes): not processed (CiA 301)
+    bus.send(can.Message(arbitration_id=0x200 + NID, data=bytes([0x07, 0]),
+                         is_extended_id=False))
+    bus.send(sync)
+    time.sleep(0.05)
+    assert dev.machine.state.name == "READY_TO_SWITCH_ON"

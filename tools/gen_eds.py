@@ -25,10 +25,19 @@ def _value(v: int | float | str, dtype: int) -> str:
     return f"0x{v:08X}" if dtype in (O.UNSIGNED32,) and v > 0xFFFF else str(v)
 
 
+def _default(o: O.Obj) -> str:
+    # a mapping entry is an index:sub:bits word: hex, all eight digits, 0 too (eds-utils
+    # reads "0" there as misformatted)
+    if 0x1600 <= o.index < 0x1C00 and o.sub and isinstance(o.default, int) and \
+            o.dtype == O.UNSIGNED32 and (o.index < 0x1800 or o.index >= 0x1A00):
+        return f"0x{o.default:08X}"
+    return _value(o.default, o.dtype)
+
+
 def _var_lines(section: str, o: O.Obj) -> list[str]:
     out = [f"[{section}]", f"ParameterName={o.name}", "ObjectType=0x7",
            f"DataType=0x{o.dtype:04X}", f"AccessType={o.access}",
-           f"DefaultValue={_value(o.default, o.dtype)}", f"PDOMapping={int(o.pdo)}"]
+           f"DefaultValue={_default(o)}", f"PDOMapping={int(o.pdo)}"]
     if o.low is not None:
         out.append(f"LowLimit={_value(o.low, o.dtype)}")
     if o.high is not None:

@@ -64,6 +64,12 @@ NO_SUB = 0x06090011  # sub-index does not exist
 MAX_BELOW_MIN = 0x06090036  # maximum value is less than minimum value
 INCOMPATIBLE = 0x06040043  # general parameter incompatibility reason
 SDO_TIMED_OUT = 0x05040000  # SDO protocol timed out
+NO_OBJECT = 0x06020000  # object does not exist in the object dictionary
+NOT_MAPPABLE = 0x06040041  # object cannot be mapped to the PDO
+PDO_TOO_LONG = 0x06040042  # the number and length of the objects exceed the PDO length
+SYNC_ID = 0x080  # CiA 301: SYNC, 0 bytes or 1 (the counter)
+TPDO_COMMS = tuple(i for i in objects.REMAPPABLE if i >= 0x1800)  # the TPDOs the device sends
+RPDO1 = 0x1400
 # a segmented transfer left open this long is aborted (CiA 301 leaves the time to the device;
 # canopen's client waits 0.3 s for each answer, so 1 s is three of its retries), assumed
 SDO_TIMEOUT_S = 1.0
@@ -109,7 +115,10 @@ class Device:
         self.settled_from: int | None = None  # tick since which it is inside 0x6067
         self.follow_out_from: int | None = None  # tick since which it is outside 0x6065
         self.sw_sent: int | None = None
-        self.tpdo_due = 0.0
+        self.tpdo_due = dict.fromkeys(TPDO_COMMS, 0.0)  # each event-driven TPDO's timer
+        self.tpdo_last: dict[int, bytes] = {}  # acyclic synchronous TPDOs: the last sent
+        self.rpdo_sync: bytes | None = None  # a synchronous RPDO's data, actuated at SYNC
+        self.syncs = 0  # SYNCs taken in OPERATIONAL (the cyclic TPDOs count them)
         self.boot_at: float | None = None  # a boot-up was sent: PRE-OPERATIONAL at this time
         self.consumer_lost: set[int] = set()
         self.emcys = 0
@@ -195,6 +204,13 @@ class Device:
             return
         c = self.v.consts
         self.cache.pop((index, subindex), None)  # stored after the callbacks: read it again
+        if 0x1400 <= index < 0x1C00:
+            try:
+                self._pdo_parameter(index, subindex, int(value))
+            finally:  # the checks read the old value: it is stored after this callback
+                self.cache.pop((index, subindex), None)
+            self.side.dirty = True
+            return
         if 0x2000 <= index < 0x6000 and \
                 self.local.data_store.get(index, {}).get(subindex) == bytes(data):
             return  # a configuration write of the value held: nothing changes (CME2-style)
@@ -241,6 +257,99 @@ class Device:
                 # (issue 18: Pp 1e9 or Vi 3e9 by SDO slammed the valve on its stop and seat)
                 raise SdoAbortedError(PARAM_INVALID)
             self._judged(new)
+
+    # --- PDOs (CiA 301 7.2.2, 7.5.2.35-38) ---
+    def pdo_valid(self, comm: int) -> bool:
+        return not self.get(comm, 1) & objects.PDO_VALID_BIT
+
+    def pdo_map(self, comm: int) -> list[tuple[int, int, int]]:
+        """The PDO's mapped objects (index, sub, bits), in frame order."""
+        m = objects.REMAPPABLE[comm]
+        raws = (self.get(m, k) for k in range(1, self.get(m, 0) + 1))
+        return [(r >> 16, r >> 8 & 0xFF, r & 0xFF) for r in raws]
+
+    def pdo_bytes(self, comm: int) -> int:
+        return -(-sum(bits for _, _, bits in self.pdo_map(comm)) // 8)
+
+    def _mappable(self, comm: int, raw: int) -> int:
+        """0, or the CiA 301 abort code for mapping entry `raw` in the PDO `comm`."""
+        index, sub, bits = raw >> 16, raw >> 8 & 0xFF, raw & 0xFF
+        od = self.local.object_dictionary
+        if index not in od:
+            return NO_OBJECT
+        obj = od[index]
+        var = obj if isinstance(obj, canopen.objectdictionary.ODVariable) else (
+            obj.get(sub) if sub in obj.subindices else None)
+        if var is None or (isinstance(obj, canopen.objectdictionary.ODVariable) and sub):
+            return NO_SUB
+        table = objects.RPDO_MAPPABLE if comm < 0x1800 else objects.TPDO_MAPPABLE
+        # whole objects only: the firmware packs and unpacks an object's own width
+        if (index, sub) not in table or not var.fixed_size or bits != len(var):
+            return NOT_MAPPABLE
+        return 0
+
+    def _pdo_parameter(self, index: int, sub: int, value: int) -> None:
+        """A write of a remappable PDO's communication or mapping parameter, checked as CiA
+        301 has it: the mapping only with the PDO not valid (COB-ID bit 31) and its sub 0 at
+        0 (0x06090030 else), and not in OPERATIONAL (0x08000022: the frames on the bus
+        would change under the master's feet); each entry an object the firmware maps, whole
+        (0x06020000, 0x06090011, 0x06040041); sub 0 set to n: the first n entries valid and
+        within 8 bytes (0x06040042). The COB-ID keeps the id plan's CAN-ID."""
+        if index - 0x200 in objects.REMAPPABLE:  # a mapping parameter
+            comm = index - 0x200
+            if self.side.nmt_state(self) is NmtState.OPERATIONAL:
+                raise SdoAbortedError(DEVICE_STATE)
+            if self.pdo_valid(comm):
+                raise SdoAbortedError(PARAM_INVALID)  # disable it first (bit 31)
+            if sub:
+                if self.get(index, 0):
+                    raise SdoAbortedError(PARAM_INVALID)  # sub 0 to 0 first
+                if value and (code := self._mappable(comm, value)):
+                    raise SdoAbortedError(code)
+                return
+            raws = [self.get(index, k) for k in range(1, value + 1)]
+            for raw in raws:
+                if code := (self._mappable(comm, raw) if raw else NOT_MAPPABLE):
+                    raise SdoAbortedError(code)
+            if sum(r & 0xFF for r in raws) > objects.PDO_BITS:
+                raise SdoAbortedError(PDO_TOO_LONG)
+            return
+        if sub == 1:
+            default = self._var(index, 1).default
+            if value & 0x3FFFFFFF != default & 0x7FF:
+                raise SdoAbortedError(PARAM_INVALID)  # another CAN-ID, or an extended one
+        elif sub == 2 and 240 < value < 254:
+            raise SdoAbortedError(PARAM_INVALID)  # reserved, or RTR (not served)
+        elif sub == 3 and self.pdo_valid(index):
+            raise SdoAbortedError(PARAM_INVALID)  # CiA 301: only with the PDO not valid
+
+    def live(self, index: int, sub: int) -> int:
+        value = self.on_read(index, sub, None)  # type: ignore[arg-type]
+        return self.get(index, sub) if value is None else value
+
+    def tpdo(self, comm: int) -> can.Message:
+        """The TPDO `comm` as mapped now, its objects' values now."""
+        data = b"".join(self._var(i, s).encode_raw(self.live(i, s))
+                        for i, s, _ in self.pdo_map(comm))
+        return can.Message(arbitration_id=self.get(comm, 1) & 0x7FF, data=data,
+                           is_extended_id=False)
+
+    def take_rpdo(self, data: bytes) -> None:
+        """RPDO1's data, actuated: each mapped object written through the firmware's checks
+        (refused as an SDO write would be: that object changes nothing), the controlword
+        last (CiA 402: a new set-point's target and mode in the same PDO are taken first)."""
+        pos, writes = 0, []
+        for index, sub, bits in self.pdo_map(RPDO1):
+            writes.append((index, sub, data[pos // 8:(pos + bits) // 8]))
+            pos += bits
+        writes.sort(key=lambda w: w[0] == 0x6040)
+        for index, sub, chunk in writes:
+            var = self._var(index, sub)
+            try:
+                self.on_write(index, sub, var, chunk)
+                self.put(index, sub, var.decode_raw(chunk))
+            except SdoAbortedError:
+                pass
 
     def _judged(self, new: cascade.CtrlConsts, faults_allowed: bool = False) -> None:
         """A write of the loop's gains or limits: taken with the valve at rest on its seat
@@ -473,9 +582,7 @@ class Device:
         self.side.dirty = True
 
     def tpdo1(self) -> can.Message:
-        return can.Message(arbitration_id=frames.frame_id(FK.STATUSWORD, self.v.node),
-                           data=struct.pack("<Hb", self.statusword(), self.mode),
-                           is_extended_id=False)
+        return self.tpdo(0x1800)
 
     def boot(self, now: float) -> None:
         """Boot-up (NMT state 0 and its frame), PRE-OPERATIONAL after BOOT_GAP_S."""
@@ -530,11 +637,12 @@ class CanopenSide:
             self.devices[n] = dev
         self.by_id = {d.node_id: d for d in self.devices.values()}
         self.start_consts = {n: v.consts._asdict() for n, v in node.valves.items()}
-        self.rx_ids = {NMT_ID} | {SDO_RX_BASE + i for i in self.by_id} | {
+        self.rx_ids = {NMT_ID, SYNC_ID} | {SDO_RX_BASE + i for i in self.by_id} | {
             frames.frame_id(FK.CONTROLWORD, n) for n in self.devices}
         self.own_ids = {SDO_TX_BASE + i for i in self.by_id} | {
             EMCY_BASE + i for i in self.by_id} | {
-            frames.frame_id(FK.STATUSWORD, n) for n in self.devices}
+            frames.frame_id(FK.STATUSWORD, n) for n in self.devices} | {
+            0x480 + i for i in self.by_id}  # TPDO4 (off unless a master enables it)
         self.dirty = False
         self.nmt_frames = 0  # every frame on 0x000
         self.nmt_ignored = 0  # NMT frames dropped: wrong length, unknown command
@@ -574,8 +682,10 @@ class CanopenSide:
         statusword) are the node's own, which the gate knows from the node."""
         gate.listen([NMT_ID], None, self._take_nmt)  # its length counted in nmt_ignored too
         gate.listen([SDO_RX_BASE + i for i in self.by_id], SDO_LENGTH, self._take_sdo)
-        gate.listen([frames.frame_id(FK.CONTROLWORD, n) for n in self.devices], 2,
-                    self._take_controlword)
+        # RPDO1's length is its mapping's (checked on arrival: a master may remap it)
+        gate.listen([frames.frame_id(FK.CONTROLWORD, n) for n in self.devices], None,
+                    self._take_rpdo1)
+        gate.listen([SYNC_ID], None, self._take_sync)
 
     def _take_sdo(self, msg: can.Message) -> int:
         c, data = self.node.counters, bytes(msg.data)
@@ -667,20 +777,63 @@ class CanopenSide:
         c.accepted += 1
         return True
 
-    def _take_controlword(self, msg: can.Message) -> int:
+    def _take_rpdo1(self, msg: can.Message) -> int:
+        """RPDO1 (the controlword by default, or what a master mapped): its mapping's length
+        (CiA 301: a PDO of another length is not processed), in OPERATIONAL only, valid;
+        event-driven (254/255) actuated at once, synchronous (0-240) at the next SYNC."""
         c, data = self.node.counters, bytes(msg.data)
         n = msg.arbitration_id - frames.BASE_ID[FK.CONTROLWORD]
         dev = self.devices[n]
-        if self.nmt_state(dev) is not NmtState.OPERATIONAL:
+        if len(data) != dev.pdo_bytes(RPDO1):
+            c.reject("wrong_length")
+            return 0
+        if self.nmt_state(dev) is not NmtState.OPERATIONAL or not dev.pdo_valid(RPDO1):
             self.pdos_ignored += 1
-            c.ignored += 1  # PDOs only in OPERATIONAL
+            c.ignored += 1  # PDOs only in OPERATIONAL, and only a valid one
             return 0
         c.accepted += 1
-        try:
-            dev.on_write(0x6040, 0, dev.local.object_dictionary[0x6040], data)
-            dev.put(0x6040, 0, struct.unpack("<H", data)[0])
-        except SdoAbortedError:
-            pass  # refused as an SDO write would be: nothing changes
+        if dev.get(RPDO1, 2) <= 240:
+            dev.rpdo_sync = data  # the last one before the SYNC counts (CiA 301)
+        else:
+            dev.take_rpdo(data)
+        self.serve_dirty()
+        return 0
+
+    def _sync_driven(self, dev: Device) -> bool:
+        return (dev.pdo_valid(RPDO1) and dev.get(RPDO1, 2) <= 240) or any(
+            dev.pdo_valid(t) and dev.get(t, 2) <= 240 for t in TPDO_COMMS)
+
+    def _take_sync(self, msg: can.Message) -> int:
+        """SYNC (CiA 301 7.2.5): the synchronous TPDOs sampled and sent (type n: every n-th
+        SYNC; 0: when their data changed), then the synchronous RPDO's data actuated. A
+        device with no synchronous PDO takes nothing from it (as before: counted ignored;
+        lvvactl's own lockstep sequencer paces its plant with SYNC)."""
+        c = self.node.counters
+        if len(msg.data) > 1:
+            c.reject("wrong_length")
+            return 0
+        devices = [d for d in self.devices.values()
+                   if self.nmt_state(d) is NmtState.OPERATIONAL and self._sync_driven(d)]
+        if not devices:
+            c.ignored += 1
+            return 0
+        c.accepted += 1
+        for dev in devices:
+            dev.syncs += 1
+            for comm in TPDO_COMMS:
+                ttype = dev.get(comm, 2)
+                if not dev.pdo_valid(comm) or ttype > 240:
+                    continue
+                frame = dev.tpdo(comm)
+                if ttype == 0 and dev.tpdo_last.get(comm) == bytes(frame.data):
+                    continue  # acyclic: only when it changed
+                if ttype and dev.syncs % ttype:
+                    continue
+                dev.tpdo_last[comm] = bytes(frame.data)
+                self.node.send(frame)
+            if dev.rpdo_sync is not None:
+                data, dev.rpdo_sync = dev.rpdo_sync, None
+                dev.take_rpdo(data)
         self.serve_dirty()
         return 0
 
@@ -746,9 +899,10 @@ class CanopenSide:
         operational = [d for d in self.devices.values()
                        if self.nmt_state(d) is NmtState.OPERATIONAL]
         for dev in operational:
-            timer = dev.get(0x1800, 5) / 1000
-            if self.dirty or (timer and now >= dev.tpdo_due):
-                self._tpdo(dev, now, timer)
+            for comm in self._event_tpdos(dev):
+                timer = dev.get(comm, 5) / 1000
+                if self.dirty or (timer and now >= dev.tpdo_due[comm]):
+                    self._tpdo(dev, comm, now)
         self.dirty = False
         self._consumers(now)
 
@@ -757,12 +911,22 @@ class CanopenSide:
             now = time.perf_counter()
             for dev in self.devices.values():
                 if self.nmt_state(dev) is NmtState.OPERATIONAL:
-                    self._tpdo(dev, now, dev.get(0x1800, 5) / 1000)
+                    self._tpdos(dev, now)
             self.dirty = False
 
-    def _tpdo(self, dev: Device, now: float, timer: float) -> None:
-        self.node.send(dev.tpdo1())
-        dev.tpdo_due = now + timer
+    @staticmethod
+    def _event_tpdos(dev: Device) -> list[int]:
+        """The valid event-driven TPDOs (254/255): sent when the statusword changes (the
+        firmware's event) and on their event timer (sub 5)."""
+        return [t for t in TPDO_COMMS if dev.pdo_valid(t) and dev.get(t, 2) >= 254]
+
+    def _tpdos(self, dev: Device, now: float) -> None:
+        for comm in self._event_tpdos(dev):
+            self._tpdo(dev, comm, now)
+
+    def _tpdo(self, dev: Device, comm: int, now: float) -> None:
+        self.node.send(dev.tpdo(comm))
+        dev.tpdo_due[comm] = now + dev.get(comm, 5) / 1000
 
     def after_step(self, v: ValveController) -> None:
         dev = self.devices[v.node]
@@ -770,7 +934,7 @@ class CanopenSide:
         sw = dev.statusword()  # each tick: the settling time (0x6068) counts ticks
         if sw != dev.sw_sent and self.nmt_state(dev) is NmtState.OPERATIONAL:
             dev.sw_sent = sw
-            self._tpdo(dev, time.perf_counter(), dev.get(0x1800, 5) / 1000)
+            self._tpdos(dev, time.perf_counter())
 
     def _consumers(self, now: float) -> None:
         """0x1016: a peer heard and then silent beyond its consumer time latches

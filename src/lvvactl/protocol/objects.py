@@ -79,8 +79,33 @@ def _rec(index: int, name: str, subs: list[tuple], kind: int = 0x9) -> Rec:
     return Rec(index, name, tuple(Obj(index, k, *s) for k, s in enumerate(subs, 1)), kind)
 
 
+# The PDOs a master may map (CiA 301 7.5.2.35-38): the CiA 402 ones, RPDO1 (the controlword
+# by default) and TPDO1 (statusword and mode), and TPDO4 (position and following error, off
+# by default). The lvvactl frames' PDOs (RPDO2-4, TPDO2-3: the LEG trigger, the stamped
+# control, the inner link) keep their static maps: they are decoded by the compiled codec
+# bit for bit as the DBC has them, and the inner link is the drive's current loop.
+REMAPPABLE = {0x1400: 0x1600, 0x1800: 0x1A00, 0x1803: 0x1A03}  # communication -> mapping
+MAP_ENTRIES = 8  # mapping entries each remappable PDO has (CiA 301 allows up to 64)
+PDO_BITS = 64  # a classic CAN frame's 8 bytes (CiA 301: 0x06040042 past them)
+# What the firmware can map, whole objects only (Granularity=1 lets a master ask for less:
+# refused 0x06040041): an RPDO's objects are written through the firmware's checks (the
+# same as an SDO write), a TPDO's read live at transmission
+RPDO_MAPPABLE = frozenset({(0x6040, 0), (0x6060, 0), (0x607A, 0)})
+TPDO_MAPPABLE = frozenset({(0x1001, 0), (0x2183, 0), (0x6040, 0), (0x6041, 0), (0x6060, 0),
+                           (0x6061, 0), (0x6064, 0), (0x607A, 0), (0x60F4, 0)})
+PDO_VALID_BIT, PDO_RTR_BIT = 1 << 31, 1 << 30  # COB-ID bit 31: not valid; 30: no RTR
+COB_SRC = ("CiA 301: bit 31 the PDO not valid, bit 30 no RTR; the CAN-ID (bits 0-10) is the "
+           "id plan's, fixed: another is refused (0x06090030)")
+TTYPE_SRC = ("CiA 301: 0 acyclic and 1-240 cyclic synchronous, 254/255 event-driven; 241-253 "
+             "(reserved, RTR) are refused (0x06090030)")
+MAP_SRC = ("CiA 301: index << 16 | sub << 8 | bits; checked against what the firmware maps "
+           "(0x06040041) when written and when sub 0 is set (0x06040042 past 64 bits)")
+
+
 def _pdo_comm(index: int, cob: str, ttype: int, timer_ms: int | None) -> Rec:
-    # static PDOs (CiA 301 allows it): the plan is fixed, so every parameter is read-only
+    # the lvvactl frames' PDOs are static (CiA 301 allows it): every parameter read-only
+    if index in REMAPPABLE:
+        return _pdo_comm_rw(index, cob, ttype, timer_ms)
     subs = [("COB-ID", UNSIGNED32, "ro", cob), ("Transmission type", UNSIGNED8, "ro", ttype)]
     if timer_ms is not None:  # a TPDO: inhibit time (sub 3) and event timer (sub 5)
         subs += [("Inhibit time", UNSIGNED16, "ro", 0, None, None, False, "100 us")]
@@ -92,8 +117,33 @@ def _pdo_comm(index: int, cob: str, ttype: int, timer_ms: int | None) -> Rec:
     return rec
 
 
+def _pdo_comm_rw(index: int, cob: str, ttype: int, timer_ms: int | None) -> Rec:
+    """A master's PDO's communication parameter: writable (CiA 301), each in its range."""
+    subs = [("COB-ID", UNSIGNED32, "rw", cob, 0, 0xFFFFFFFF, False, "", COB_SRC),
+            ("Transmission type", UNSIGNED8, "rw", ttype, 0, 255, False, "", TTYPE_SRC)]
+    if timer_ms is not None:
+        subs += [("Inhibit time", UNSIGNED16, "rw", 0, 0, 0xFFFF, False,
+                  "100 us; stored (every frame of the firmware is sent at once)",
+                  "CiA 301: any; changed only with the PDO not valid")]
+    kind, first = ("T", 0x1800) if index >= 0x1800 else ("R", 0x1400)
+    rec = _rec(index, f"{kind}PDO{index - first + 1} communication parameter", subs)
+    if timer_ms is not None:
+        rec = rec._replace(subs=(*rec.subs, Obj(
+            index, 5, "Event timer", UNSIGNED16, "rw", timer_ms, 0, 0xFFFF, False, "ms",
+            "CiA 301: 0 (none) to 65535 ms")))
+    return rec
+
+
 def _pdo_map(index: int, name: str, entries: list[tuple[int, int, int]]) -> Rec:
     """`entries`: (index, sub, bits)."""
+    if index - 0x200 in REMAPPABLE:  # writable: its count and MAP_ENTRIES entries
+        raw = [(i << 16) | (s << 8) | b for i, s, b in entries]
+        raw += [0] * (MAP_ENTRIES - len(raw))
+        subs = [(f"Mapped object {k}", UNSIGNED32, "rw", r, 0, 0xFFFFFFFF, False, "", MAP_SRC)
+                for k, r in enumerate(raw, 1)]
+        return _rec(index, name, subs)._replace(count=Obj(
+            index, 0, "Number of mapped objects", UNSIGNED8, "rw", len(entries), 0,
+            MAP_ENTRIES, False, "", "CiA 301: 0 (mapping off) to the entries it has"))
     subs = [(f"Mapped object {k}", UNSIGNED32, "ro", (i << 16) | (s << 8) | b)
             for k, (i, s, b) in enumerate(entries, 1)]
     return _rec(index, name, subs)
@@ -256,7 +306,9 @@ def dictionary() -> list[Obj | Rec]:
         _pdo_comm(0x1800, "$NODEID+0x180", 255, 20),
         _pdo_comm(0x1801, TPDO_RECORDS[2][1], 255, 0),
         _pdo_comm(0x1802, TPDO_RECORDS[3][1], 255, 0),
+        _pdo_comm(0x1803, "$NODEID+0x80000480", 255, 0),  # off until a master enables it
         _pdo_map(0x1A00, "TPDO1 mapping parameter", [(0x6041, 0, 16), (0x6061, 0, 8)]),
+        _pdo_map(0x1A03, "TPDO4 mapping parameter", [(0x6064, 0, 32), (0x60F4, 0, 32)]),
         _pdo_map(0x1A01, "TPDO2 mapping parameter", _record_map(0x2402)),
         _pdo_map(0x1A02, "TPDO3 mapping parameter", _record_map(0x2411)),
         _var(0x2110, "User peak current limit", INTEGER16, "rw", 1500, *_raw((0x2110, 0)),
