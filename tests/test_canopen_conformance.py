@@ -10,6 +10,7 @@ import struct
 import time
 
 import can
+import numpy as np
 import pytest
 from canopen_rig import served_controller
 
@@ -798,3 +799,74 @@ def test_synchronous_pdos_go_on_sync(rig):
     bus.send(sync)
     time.sleep(0.05)
     assert dev.machine.state.name == "READY_TO_SWITCH_ON"
+
+
+# --- cyclic synchronous position (CiA 402 mode 8) ---
+
+def _csp(bus: can.BusABC) -> None:
+    """Mode 8, operation enabled (SDO), OPERATIONAL."""
+    _enable(bus)
+    assert _w8(bus, 0x6060, 0, 8)[0] == 0x60
+
+
+def _sync_ticks(node, co, bus, k0: int, n: int, counts) -> int:  # noqa: ANN001
+    """SYNC, then one tick per period (the rig's valve at `counts(tick)`)."""
+    v = node.valves[2]
+    for k in range(k0, k0 + n):
+        bus.send(can.Message(arbitration_id=0x80, data=b"", is_extended_id=False))
+        time.sleep(0.003)
+        v.tick = k
+        node._step(v, counts(k), True, k)
+    return k0 + n
+
+
+def test_csp_is_a_supported_mode_and_its_period_a_whole_number_of_ticks(rig):
+    """CiA 402: 0x6502 bit 7 (cyclic synchronous position), 0x6060 = 8 taken and displayed;
+    0x60C2 (interpolation time period) a whole number of the loop's periods. Before: 0x6502
+    0x00010001 and 0x6060 = 8 refused."""
+    _, _, bus = rig
+    assert _value(_upload(bus, 0x6502, 0)) & 1 << 7
+    assert _w8(bus, 0x6060, 0, 8)[0] == 0x60 and _value(_upload(bus, 0x6061, 0)) & 0xFF == 8
+    assert _abort(_w8(bus, 0x6060, 0, 7)) == 0x06090030  # interpolated position: not here
+    assert _value(_upload(bus, 0x60C2, 1)) & 0xFF == 1
+    assert _abort(_w8(bus, 0x60C2, 1, 0)) == 0x06090032  # CiA 402: 1-255
+    assert _w8(bus, 0x60C2, 1, 2)[0] == 0x60  # 2 ms: two periods at 1 kHz
+    assert _abort(_sdo(bus, [0x2F, 0xC2, 0x60, 2, 0xFC, 0, 0, 0])) == 0x06090030  # 200 us
+
+
+def test_csp_follows_the_set_points_within_the_limits_and_a_jump_is_a_following_error(rig):
+    """Each SYNC's 0x607A is the set-point of the next period, the reference a straight line
+    to it (clipped to 0x607D, as profile position); a set-point further than the valve can
+    follow in one period is a following error (CiA 402): EMCY 0x8611, the fault's slow close
+    (the reference never jumps: the valve is not driven onto the seat). Before: no mode 8."""
+    from lvvactl.controller import cascade
+    from lvvactl.controller.cia402 import State
+
+    node, co, bus = rig
+    dev, v = co.devices[2], node.valves[2]
+    s = v.state[0]
+    _csp(bus)
+    assert _sdo(bus, [0x23, 0x7D, 0x60, 2, *struct.pack("<l", 3000)])[0] == 0x60
+    follow = lambda k: round(s[cascade.X_REF] / v.consts.enc_res)  # noqa: E731
+    k = 0
+    for x in range(100, 3501, 100):  # 0.1 mm a period, up to past the software limit
+        assert _sdo(bus, [0x23, 0x7A, 0x60, 0, *struct.pack("<l", x)])[0] == 0x60
+        k = _sync_ticks(node, co, bus, k, 1, follow)
+    k = _sync_ticks(node, co, bus, k, 3, follow)
+    assert abs(s[cascade.X_REF] - 3e-3) < 1e-9, s[cascade.X_REF]  # clipped at 0x607D
+    assert v.mode in (cascade.OPENING, cascade.OPEN) and not v.flags
+    _drain(bus)
+    assert _sdo(bus, [0x23, 0x7A, 0x60, 0, *struct.pack("<l", 0)])[0] == 0x60  # 3 mm to 0
+    k = _sync_ticks(node, co, bus, k, 2, follow)
+    assert v.flags & faults.FOLLOWING_ERROR and dev.csp_jumps == 1
+    assert dev.machine.state in (State.FAULT_REACTION_ACTIVE, State.FAULT)
+    emcy = _await(bus, 0x80 + NID)
+    assert emcy is not None and struct.unpack_from("<H", emcy)[0] == 0x8611
+    # the fault's close from 3 mm over its slow close time, not the jump
+    refs = []
+    for j in range(k, k + round(v.consts.fault_close_time / v.consts.dt)):
+        v.tick = j
+        node._step(v, follow(j), True, j)
+        refs.append(s[cascade.X_REF])
+    steps = np.abs(np.diff(refs))
+    assert refs[0] > 2.5e-3 and steps.max() < 3e-3 / (0.25 * len(refs)), steps.max()

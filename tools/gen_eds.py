@@ -82,8 +82,9 @@ def render() -> str:
         f"NrOfRXPDO={n_rpdo}", f"NrOfTXPDO={n_tpdo}", "LSS_Supported=0", "",
         "[DummyUsage]", *(f"Dummy000{k}=0" for k in range(1, 8)), "",
         "[Comments]", "Lines=3",
-        "Line1=Modes of operation (0x6060): 1 profile position; -1 LEG trigger "
-        "(manufacturer-specific: the LEG trigger RPDO2 moves the valve).",
+        "Line1=Modes of operation (0x6060): 1 profile position; 8 cyclic synchronous "
+        "position; -1 LEG trigger (manufacturer-specific: the LEG trigger RPDO2 moves the "
+        "valve).",
         "Line2=0x2400-0x2411: the lvvactl frames (LEG trigger, stamped control, status, "
         "drive feedback, current command) as records, bit widths as in lvva.dbc.",
         "Line3=Units: positions in encoder counts (1 um), velocities 0.1 counts/s, "

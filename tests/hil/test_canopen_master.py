@@ -243,3 +243,42 @@ def test_with_the_sequencer_running_every_node_a_scan_lists_answers(tmp_path, mu
     assert types == {0x12: 0x00060192, 0x20: 0}, types
     report = json.loads((tmp_path / "sequence.json").read_text())
     assert report["identity"]["sdo_answered"] >= 1
+
+
+CSP = ROOT / "examples" / "canopen_csp.py"
+
+
+def check_csp(summary: dict, ctrl: dict) -> None:
+    assert summary["mapping"] == {"rpdo1": ["0x6040", "0x607a"], "tpdo4": ["0x6064", "0x60f4"]}
+    assert summary["modes"] & 1 << 7 and summary["enabled"]  # CiA 402 0x6502 bit 7: CSP
+    csp, pp = summary["csp"], summary["pp"]
+    assert abs(pp["lift"] - 5000) <= 20, pp  # profile position: at its target
+    # the master's own opening, interpolated by the drive: the lift within 2 % of PP's
+    assert abs(summary["lift_ratio"] - 1) < 0.02, summary
+    assert csp["lift_max"] <= 5000 + 100 and csp["end"] <= 20, csp  # no overshoot; seated
+    assert not summary["fault"] and summary["emcy"] == [], summary
+    assert ctrl["faults_latched"]["2"] == 0
+
+
+@pytest.mark.slow
+def test_a_canopen_master_drives_csp_in_lockstep(tmp_path, multicast):
+    """CiA 402 mode 8 (issue 21, part C): a master with python canopen alone maps RPDO1 and
+    TPDO4, computes the opening itself and sends a set-point every SYNC; plant and controller
+    in lockstep, the drive's tick waiting for each SYNC. Before: mode 8 refused (0x06090030).
+    Measured: the hold's lift 4978-4981 counts against PP's 5000 (0.4 %), every run alike."""
+    summary, ctrl = run_master(tmp_path, f"udp_multicast:{GROUP}", "udp_multicast", GROUP,
+                               realtime=False, script=CSP,
+                               extra=("--lockstep", "--hold-ms", "40"))
+    check_csp(summary, ctrl)
+    assert summary["csp"]["missed_tpdo"] == 0  # one TPDO4 for every SYNC
+
+
+@pytest.mark.slow
+def test_a_canopen_master_drives_csp_in_real_time(tmp_path, multicast):
+    """As in lockstep, the SYNC on the master's wall clock (1 ms, a sleeping Python loop) and
+    the drive in real time. Measured on this 2-core machine: 0.4-1.4 % in 4 runs of 6, 2.4 %
+    in 2 (the master's late SYNCs hold the reference: the valve lags the rise by up to 1 mm
+    and creeps up through the hold)."""
+    summary, ctrl = run_master(tmp_path, f"udp_multicast:{GROUP}", "udp_multicast", GROUP,
+                               script=CSP, extra=("--hold-ms", "40"))
+    check_csp(summary, ctrl)

@@ -33,11 +33,14 @@ SEATED, OPENING, OPEN, CLOSING, FAULT = (int(m) for m in ControllerState)
 OPEN_ACTION, CLOSE_ACTION = int(TriggerAction.OPEN), int(TriggerAction.CLOSE)
 
 FLOAT_STATE = ("x_est", "x_prev", "v_est", "integ", "i2t", "tj_x0", "tj_x1", "tj_t0", "tj_t",
-               "close_at", "close_rise", "x_ref", "v_ref", "a_ref", "follow", "i_cmd", "x_top")
-INT_STATE = ("mode", "flags", "tick", "fb_age", "primed")
+               "close_at", "close_rise", "x_ref", "v_ref", "a_ref", "follow", "i_cmd", "x_top",
+               "csp_a")
+# csp: the reference is a master's set-point segment (cyclic synchronous position, CiA 402
+# mode 8: `csp`), not the trajectory generator's S-curve
+INT_STATE = ("mode", "flags", "tick", "fb_age", "primed", "csp")
 (X_EST, X_PREV, V_EST, INTEG, I2T, TJ_X0, TJ_X1, TJ_T0, TJ_T, CLOSE_AT, CLOSE_RISE, X_REF,
- V_REF, A_REF, FOLLOW, I_CMD, X_TOP) = range(len(FLOAT_STATE))
-MODE, FLAGS, TICK, FB_AGE, PRIMED = range(len(INT_STATE))
+ V_REF, A_REF, FOLLOW, I_CMD, X_TOP, CSP_A) = range(len(FLOAT_STATE))
+MODE, FLAGS, TICK, FB_AGE, PRIMED, CSP = range(len(INT_STATE))
 # What the controller reports per tick beside the plant's trace (lockstep merges it in).
 RECORD = ("x_ref", "v_ref", "mode", "flags")
 
@@ -125,6 +128,7 @@ def trigger(s: np.ndarray, si: np.ndarray, c: CtrlConsts, action: int, lift: flo
     t = si[TICK] * c.dt
     if si[MODE] == FAULT:
         return False
+    si[CSP] = 0  # the trajectory generator's move from here
     if action == OPEN_ACTION:
         if not (0.0 < lift <= c.pos_limit) or rise <= 0.0 or hold < 0.0:
             si[FLAGS] |= faults.TRIGGER_REJECTED
@@ -150,6 +154,45 @@ def trigger(s: np.ndarray, si: np.ndarray, c: CtrlConsts, action: int, lift: flo
         return True
     si[FLAGS] |= faults.TRIGGER_REJECTED
     return False
+
+
+@njit(cache=True)
+def csp(s: np.ndarray, si: np.ndarray, c: CtrlConsts, x1: float, period: float,
+        accel: float) -> bool:
+    """A cyclic synchronous position set-point (CiA 402 mode 8), taken now: the reference
+    runs in a straight line from the last set-point (or, leaving the seat or a move of the
+    generator's, from where the reference is) to `x1` over one interpolation `period`, at
+    its constant speed, with `accel` (the set-points' second difference) the acceleration
+    feed-forward, and holds there if the next one is late. The firmware's safety gates are
+    the caller's (controller/device.py: the limits, the jump a valve cannot follow); False
+    (and flagged) for a set-point outside the stroke or in FAULT."""
+    if si[MODE] == FAULT:
+        return False
+    if not (0.0 < x1 <= c.pos_limit) or period <= 0.0:
+        si[FLAGS] |= faults.TRIGGER_REJECTED
+        return False
+    if si[MODE] == SEATED:
+        s[X_REF] = max(s[X_EST], 0.0)
+        s[INTEG] = 0.0
+        s[X_TOP] = 0.0
+    following = si[CSP] == 1 and si[MODE] in (OPENING, OPEN)
+    s[TJ_X0] = s[TJ_X1] if following else s[X_REF]
+    s[TJ_X1] = x1
+    s[TJ_T0] = si[TICK] * c.dt
+    s[TJ_T] = period
+    s[CSP_A] = accel
+    s[CLOSE_AT] = NEVER
+    si[MODE] = OPENING
+    si[CSP] = 1
+    return True
+
+
+@njit(cache=True)
+def _csp_reference(s: np.ndarray, t: float) -> tuple[float, float, float]:
+    if t >= s[TJ_T0] + s[TJ_T]:
+        return s[TJ_X1], 0.0, 0.0
+    v = (s[TJ_X1] - s[TJ_X0]) / s[TJ_T]
+    return s[TJ_X0] + v * (t - s[TJ_T0]), v, s[CSP_A]
 
 
 @njit(cache=True)
@@ -314,8 +357,12 @@ def step(s: np.ndarray, si: np.ndarray, c: CtrlConsts, counts: int, fresh: bool)
         # (the reference at the landing depth would pull it down at the loop's full speed)
         _close_from_here(s, c, t)
     # 4. reference
-    xr, vr, ar = evaluate_shaped(s[TJ_X0], s[TJ_X1], s[TJ_T0], s[TJ_T], c.cruise_fraction,
-                                 c.jerk_fraction, c.crack_lift_fraction, c.crack_time_fraction, t)
+    if si[CSP] == 1 and mode in (OPENING, OPEN):
+        xr, vr, ar = _csp_reference(s, t)
+    else:
+        xr, vr, ar = evaluate_shaped(s[TJ_X0], s[TJ_X1], s[TJ_T0], s[TJ_T], c.cruise_fraction,
+                                     c.jerk_fraction, c.crack_lift_fraction,
+                                     c.crack_time_fraction, t)
     s[X_REF], s[V_REF], s[A_REF] = xr, vr, ar
     # 5. position loop and its watchdogs
     err = xr - x

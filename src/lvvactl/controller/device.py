@@ -46,6 +46,7 @@ from canopen.sdo import SdoAbortedError
 from lvvactl.controller import cascade, cia402, faults, od_check, stability
 from lvvactl.controller.cia402 import State
 from lvvactl.controller.co_network import NodeNetwork
+from lvvactl.controller.node import CSP_ACTION
 from lvvactl.protocol import frames, nmt, objects
 from lvvactl.protocol.enums import EMCY_BASE, NMT_ID, SDO_RX_BASE, SDO_TX_BASE, NmtState
 from lvvactl.protocol.receive import Gate
@@ -119,6 +120,11 @@ class Device:
         self.tpdo_last: dict[int, bytes] = {}  # acyclic synchronous TPDOs: the last sent
         self.rpdo_sync: bytes | None = None  # a synchronous RPDO's data, actuated at SYNC
         self.syncs = 0  # SYNCs taken in OPERATIONAL (the cyclic TPDOs count them)
+        # cyclic synchronous position: the last set-point taken (m) and its segment's speed
+        # (m/s); lockstep: the tick the next SYNC's set-point is due at (the loop waits there)
+        self.csp_last: tuple[float, float] | None = None
+        self.csp_until: int | None = None
+        self.csp_jumps = 0  # set-points refused as a following error (a jump too large)
         self.boot_at: float | None = None  # a boot-up was sent: PRE-OPERATIONAL at this time
         self.consumer_lost: set[int] = set()
         self.emcys = 0
@@ -219,10 +225,17 @@ class Device:
         if index == 0x6040:
             self.controlword(int(value))
         elif index == 0x6060:
-            if int(value) not in (objects.MODE_PROFILE_POSITION, objects.MODE_LEG_TRIGGER):
+            if int(value) not in objects.MODES:
                 raise SdoAbortedError(PARAM_INVALID)  # not a mode 0x6502 lists (CiA 402)
             self.put(0x6061, 0, int(value))  # the mode applies at once: display = mode
+            self.csp_stop()
             self.side.dirty = True
+        elif index == 0x60C2:
+            other = self.get(0x60C2, 2 if subindex == 1 else 1)
+            period = value * 10.0**other if subindex == 1 else other * 10.0**value
+            ticks = period / c.dt
+            if ticks < 1 - 1e-9 or abs(ticks - round(ticks)) > 1e-6:
+                raise SdoAbortedError(PARAM_INVALID)  # not a whole number of control periods
         elif index == 0x607D and subindex == 2:
             if value > self.stroke_max:
                 raise SdoAbortedError(TOO_HIGH)  # past the valve's own position limit
@@ -425,6 +438,7 @@ class Device:
         m.controlword(cw)
         if before is State.OPERATION_ENABLED and m.state is not before:
             self.side.close(v)  # out of operation enabled: the valve is closed and held
+            self.csp_stop()
         if not cw & cia402.CW_NEW_SETPOINT:
             self.setpoint_ack = False
         pp = m.enabled and self.mode == objects.MODE_PROFILE_POSITION
@@ -436,6 +450,62 @@ class Device:
             self.halted = False
             self.plan_move(self.target)  # CiA 402: halt cleared, the move goes on
         self.side.dirty = True
+
+    # --- cyclic synchronous position (CiA 402 mode 8) ---
+    def csp_ticks(self) -> int:
+        """The interpolation period 0x60C2 in control ticks (a whole number: checked when
+        written)."""
+        return max(1, round(self.get(0x60C2, 1) * 10.0**self.get(0x60C2, 2) / self.v.consts.dt))
+
+    def csp_stop(self) -> None:
+        self.csp_last = None
+        self.csp_until = None
+
+    def csp_sync(self) -> None:
+        """A SYNC in mode 8, operation enabled: the target 0x607A (the master's RPDO, actuated
+        at this SYNC) is the set-point of the period that starts at the next tick. Through the
+        gates of profile position: clipped to the software limits 0x607D; refused in a fault
+        (its reaction runs). A set-point further from the last than the valve can follow in
+        one period (more than the tracking window 0x2120, or faster than twice the mean speed
+        the loop is proven at: an S-curve's peak, `move_speed_max`) is a following error (CiA
+        402): latched, and the valve closed along the fault's slow profile, never driven at
+        the jump. A set-point on the seat (within the seat band) is the landing: the firmware
+        closes the valve itself from the reference, at most at the landing speed (a master's
+        profile or step into the seat does not slam it). Lockstep: the loop waits for the
+        next SYNC one period on (`csp_until`), so each set-point lands on its tick."""
+        v, c, node = self.v, self.v.consts, self.side.node
+        period = self.csp_ticks()
+        if node.lockstep:
+            self.csp_until = v.tick + 1 + period
+        if v.mode == cascade.FAULT:
+            self.csp_stop() if not node.lockstep else setattr(self, "csp_last", None)
+            return
+        lo, hi = self.get(0x607D, 1), self.get(0x607D, 2)
+        x1 = min(max(self.get(0x607A), lo), hi) * c.enc_res
+        s, si = v.state
+        moving = v.mode in (cascade.OPENING, cascade.OPEN)
+        if self.csp_last is not None and moving:
+            x0, v0 = self.csp_last
+        else:
+            x0, v0 = (max(s[cascade.X_EST], 0.0) if v.mode == cascade.SEATED
+                      else s[cascade.X_REF]), 0.0
+        t_seg = period * c.dt
+        speed = (x1 - x0) / t_seg
+        if abs(x1 - x0) > c.follow_limit or abs(speed) > 2 * v.move_speed_max:
+            self.csp_jumps += 1
+            self.csp_last = None
+            node.latch(v, faults.FOLLOWING_ERROR)
+            return
+        if x1 <= c.seat_band:
+            self.csp_last = None
+            if moving:  # the landing: the firmware's own close, slowly
+                rise = (max(x0, 0.0) + c.landing_depth) / cascade.LANDING_SPEED_M_PER_S
+                node.queue_now(v, cascade.CLOSE_ACTION, 0.0,
+                               min(max(rise, t_seg), c.fault_close_time))
+            return
+        v.pending.append((v.tick + 1, CSP_ACTION, x1, t_seg, (speed - v0) / t_seg))
+        v.pending.sort(key=lambda p: p[0])
+        self.csp_last = (x1, speed)
 
     def start_move(self, target: int, go: bool = True) -> None:
         """Profile position: latch the set-point (bit 12), clipped to the software position
@@ -499,6 +569,9 @@ class Device:
             # Copley's move done: inside the window (0x6067) for the window time (0x6068)
             if inside and (v.tick - self.settled_from) * v.consts.dt * 1000 >= self.get(0x6068):
                 extra |= cia402.SW_TARGET_REACHED
+        elif self.mode == objects.MODE_CSP:
+            if self.machine.enabled and v.mode != cascade.FAULT:
+                extra |= cia402.SW_SETPOINT_ACK  # CiA 402 mode 8: follows the command value
         elif not moving:
             extra |= cia402.SW_TARGET_REACHED
         # CiA 402: bit 13 once outside the window 0x6065 for longer than the time out 0x6066
@@ -800,6 +873,8 @@ class CanopenSide:
         return 0
 
     def _sync_driven(self, dev: Device) -> bool:
+        if dev.mode == objects.MODE_CSP and dev.machine.enabled:
+            return True
         return (dev.pdo_valid(RPDO1) and dev.get(RPDO1, 2) <= 240) or any(
             dev.pdo_valid(t) and dev.get(t, 2) <= 240 for t in TPDO_COMMS)
 
@@ -834,8 +909,21 @@ class CanopenSide:
             if dev.rpdo_sync is not None:
                 data, dev.rpdo_sync = dev.rpdo_sync, None
                 dev.take_rpdo(data)
+            if dev.mode == objects.MODE_CSP and dev.machine.enabled:
+                dev.csp_sync()
+                self.node.release(dev.v)  # lockstep: the tick that waited for this SYNC
         self.serve_dirty()
         return 0
+
+    def holds(self, v: ValveController) -> bool:
+        """Lockstep, mode 8: the valve's next tick waits for the SYNC that brings its
+        set-point (the master's SYNC is the drive's clock; its plant waits with it)."""
+        if not self.node.lockstep:
+            return False
+        dev = self.devices[v.node]
+        return dev.csp_until is not None and v.tick + 1 >= dev.csp_until and \
+            dev.mode == objects.MODE_CSP and dev.machine.enabled and \
+            self.nmt_state(dev) is NmtState.OPERATIONAL
 
     def _take_nmt(self, msg: can.Message) -> int:
         c, data = self.node.counters, bytes(msg.data)
@@ -896,6 +984,10 @@ class CanopenSide:
                 server._buffer = None
                 dev.sdo_open_at = None
         self.network.serve(now)
+        for dev in self.devices.values():  # a tick held for a SYNC that no longer comes
+            if dev.v.held is not None and not self.holds(dev.v):
+                dev.csp_stop()
+                self.node.release(dev.v)
         operational = [d for d in self.devices.values()
                        if self.nmt_state(d) is NmtState.OPERATIONAL]
         for dev in operational:

@@ -76,6 +76,8 @@ class CanopenSide(Protocol):
 
     def after_step(self, v: ValveController) -> None: ...
 
+    def holds(self, v: ValveController) -> bool: ...
+
 FK = frames.FrameKind
 MOD = frames.COUNTER_MODULO  # triggers' and status frames' 8-bit seq
 TICK_MOD = frames.TICK_MODULO  # feedback and command seq
@@ -84,6 +86,7 @@ DRIVE_OFF = int(frames.DriveStatus.FAULT | frames.DriveStatus.TIMEOUT_DISABLED)
 TIMEOUT_OFF = int(frames.DriveStatus.TIMEOUT_DISABLED)
 RESET_TICKS = 20  # a reset request stays in force this long: the drive's answer takes a tick
 RESET_ACTION = -1  # a queued fault reset, beside the triggers' OPEN and CLOSE
+CSP_ACTION = -2  # a queued cyclic synchronous set-point (lift, period, acceleration)
 RT_HOLD_TICKS = 2  # real time: a trigger naming a tick this close ahead waits for it
 # real time: a trigger naming a tick this recent takes effect at the next tick, counted late;
 # one older than this window is refused once its master is seen stamping (see _due)
@@ -137,6 +140,7 @@ class ValveController:
     # the fastest mean speed a profile-position move is planned at [m/s] (hil.gains_judge's
     # standard opening, which the gains and limits in force are proven on); inf: none
     move_speed_max: float = float("inf")
+    held: can.Message | None = None  # lockstep, CSP: a feedback waiting for the master's SYNC
 
     def keep(self) -> None:
         """Note this tick's reference, mode and faults, if a record was asked for."""
@@ -255,6 +259,8 @@ class ControllerNode:
             cascade.trigger(*s, v.consts, OPEN_ACTION, 0.5 * v.consts.pos_limit, 0.01, 0.0)
             cascade.step(*s, v.consts, 0, True)
             cascade.trigger(*s, v.consts, CLOSE_ACTION, 0.0, 0.01, 0.0)
+            cascade.csp(*s, v.consts, 0.5 * v.consts.pos_limit, v.consts.dt, 0.0)
+            cascade.step(*s, v.consts, 0, True)
             cascade.step(*s, v.consts, 0, False)
             cascade.latch_fault(*s, v.consts, faults.DRIVE_FAULT)
             cascade.follow_drive(*s, v.consts, 0)
@@ -401,7 +407,18 @@ class ControllerNode:
         v.pending.sort(key=lambda p: p[0])  # stable: one tick's items keep their order
         self.counters.accepted += 1
 
+    def release(self, v: ValveController) -> int:
+        """Step on the feedback `holds` kept waiting (if any); returns commands sent."""
+        msg, v.held = v.held, None
+        return 0 if msg is None else self._on_feedback(v, msg)
+
     def _on_feedback(self, v: ValveController, msg: can.Message) -> int:
+        if self.co is not None and (v.held is not None or self.co.holds(v)):
+            if v.held is None:
+                v.held = msg  # lockstep, CSP: its tick waits for the master's SYNC
+            else:
+                self.counters.ignored += 1  # one tick waits; the plant sends no other
+            return 0
         fb = layout(FK.FEEDBACK, v.node)
         values = fb.unpack(msg.data)
         if values is None:
@@ -485,6 +502,9 @@ class ControllerNode:
             _, action, lift, rise, hold = v.pending.pop(0)
             if action == RESET_ACTION:
                 v.reset_ticks = RESET_TICKS
+            elif action == CSP_ACTION:
+                if not cascade.csp(*v.state, v.consts, lift, rise, hold):
+                    v.refused_triggers += 1
             elif not cascade.trigger(*v.state, v.consts, action, lift, rise, hold):
                 v.refused_triggers += 1
         i_cmd, drive_reset, latched = self._cascade_period(v, counts, fresh)

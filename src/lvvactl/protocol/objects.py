@@ -38,7 +38,13 @@ CONSUMER_MS = 1000  # 0x1016 default: hil's PEER_TIMEOUT_S
 CONSUMERS = 2  # 0x1016's entries
 MODE_PROFILE_POSITION = 1
 MODE_LEG_TRIGGER = -1  # manufacturer-specific (CiA 402: negative modes are the maker's)
-SUPPORTED_MODES = 0x00010001  # 0x6502: bit 0 PP; bit 16 the maker's first: LEG trigger
+MODE_CSP = 8  # cyclic synchronous position (CiA 402)
+MODES = (MODE_PROFILE_POSITION, MODE_LEG_TRIGGER, MODE_CSP)
+# 0x6502: bit 0 PP, bit 7 CSP; bit 16 the maker's first: LEG trigger
+SUPPORTED_MODES = 0x00010081
+# 0x60C2 interpolation time period: value x 10^index s (CiA 402); the default one control
+# period of the 1 kHz loops (a period the device's loop does not divide is refused)
+INTERPOLATION_DEFAULT = (1, -3)
 ERROR_HISTORY = 8  # 0x1003: the errors kept, newest first (CiA 301 allows 1-254; assumed)
 
 
@@ -347,9 +353,11 @@ def dictionary() -> list[Obj | Rec]:
              unit="2: to switch on disabled once the valve is closed; 6: stay in quick stop "
              "active (the ramp: the valve's close to its seat)",
              limits="the codes the firmware has; 3-5 refused (0x06090030)"),
-        _var(0x6060, "Modes of operation", INTEGER8, "rw", MODE_LEG_TRIGGER, -1, 1, pdo=True,
-             unit="1 profile position, -1 LEG trigger (manufacturer-specific)",
-             limits="the modes 0x6502 names (0 is no mode; the firmware has no others)"),
+        _var(0x6060, "Modes of operation", INTEGER8, "rw", MODE_LEG_TRIGGER, -1, MODE_CSP,
+             pdo=True, unit="1 profile position, 8 cyclic synchronous position, -1 LEG "
+             "trigger (manufacturer-specific)",
+             limits="the modes 0x6502 names (0 and 2-7 refused, 0x06090030: the firmware "
+             "has no others)"),
         _var(0x6061, "Modes of operation display", INTEGER8, "ro", MODE_LEG_TRIGGER, pdo=True),
         _var(0x6064, "Position actual value", INTEGER32, "ro", 0, pdo=True,
              unit="encoder counts"),
@@ -385,6 +393,13 @@ def dictionary() -> list[Obj | Rec]:
              limits="as 0x6083, the profile acceleration"),
         _var(0x60F4, "Following error actual value", INTEGER32, "ro", 0, pdo=True,
              unit="counts"),
+        _rec(0x60C2, "Interpolation time period", [
+            ("Interpolation time period value", UNSIGNED8, "rw", INTERPOLATION_DEFAULT[0], 1,
+             255, False, "x 10^index s", "CiA 402: 1-255; the period a whole number of the "
+             "loop's control periods (else 0x06090030)"),
+            ("Interpolation time index", INTEGER8, "rw", INTERPOLATION_DEFAULT[1], -6, 0,
+             False, "power of ten", "CiA 402: -128..63; -6 (us) to 0 (s) here: a period "
+             "between one control period and 255 s")]),
         _var(0x6502, "Supported drive modes", UNSIGNED32, "ro", SUPPORTED_MODES),
     ]
     return sorted(od, key=lambda o: o.index)
