@@ -35,7 +35,7 @@ from lvvactl.errors import FaultError
 from lvvactl.hil.drive_guard import COMMAND_WATCHDOG_S, DriveGuard
 from lvvactl.hil.inprocess import advance_tick
 from lvvactl.hil.sequencer import PACE_SLACK_TICKS, SYNC_EVERY_TICKS
-from lvvactl.hil.setup import ValveSetup
+from lvvactl.hil.setup import ValveSetup, drive_limits
 from lvvactl.hil.trace import CHANNELS, Trace, record_skews
 from lvvactl.plant import model
 from lvvactl.protocol import frames, nmt
@@ -159,7 +159,7 @@ class HostedDrive:
         pc = self.setup.plant_consts
         meta = {"valve": self.setup.valve.name, "node": self.node, "over_bus": True,
                 "step_s": pc.h, "dt_current": pc.dt_current,
-                "seatings": int(self.state[2][model.SEATINGS])}
+                "seatings": int(self.state[2][model.SEATINGS]), **drive_limits(self.setup)}
         return Trace(record_skews(self.out[: self.row].copy(), self.setup.plant.sensors), meta)
 
     def finite(self) -> bool:

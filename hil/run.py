@@ -8,7 +8,7 @@ from lvvactl.controller import cascade
 from lvvactl.controller.cascade import CLOSE_ACTION, OPEN_ACTION
 from lvvactl.hil.inprocess import run_loop
 from lvvactl.hil.scenario import Event, Scenario
-from lvvactl.hil.setup import Timebase, ValveSetup, check_events, setup_valve
+from lvvactl.hil.setup import Timebase, ValveSetup, check_events, drive_limits, setup_valve
 from lvvactl.hil.trace import CHANNELS, Trace, record_skews
 from lvvactl.plant import model
 from lvvactl.protocol.frames import CURRENT_LSB_A
@@ -38,7 +38,8 @@ def run_setup(setup: ValveSetup, events: list[Event], duration_s: float,
                     *trigger_arrays(events, tb), out, record_every, CURRENT_LSB_A)
     meta = {"valve": setup.valve.name, "plant": setup.plant.name, "dt_current": pc.dt_current,
             "step_s": pc.h, "control_dt": cc.dt, "seatings": int(pcnt[model.SEATINGS]),
-            "branches": pc.nb, "events": events, "notes": list(setup.notes)}
+            "branches": pc.nb, "events": events, "notes": list(setup.notes),
+            **drive_limits(setup)}
     return Trace(record_skews(out[:rows], setup.plant.sensors), meta)
 
 

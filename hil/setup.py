@@ -156,6 +156,13 @@ def setup_valve(valve: Valve, where: str, step_s: float | None = None,
     return ValveSetup(valve, plant, gains, pc, cc, tb, notes)
 
 
+def drive_limits(setup: ValveSetup) -> dict[str, float]:
+    """What a trace carries of the drive for its figures: the supply and the current limit
+    (a user's rig has its own, not the paper's 60 V / 15 A)."""
+    d = setup.plant.drive
+    return {"supply_V": d.supply_V, "current_limit_A": d.current_limit_A}
+
+
 def check_events(events: list[Event], setup: ValveSetup, where: str) -> None:
     """Each opening's lift within the position limit; rise and hold within what a trigger
     frame can carry (so a bus run cannot fail at its start on what the file asked)."""

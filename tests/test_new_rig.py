@@ -128,3 +128,23 @@ def test_tune_confirms_a_design_and_run_takes_its_bundle(rig: Path, tmp_path: Pa
     doc = json.loads(capsys.readouterr().out)
     assert doc["valves"]["myvalve"]["lift_time_s"]["emulated"] == pytest.approx(nominal,
                                                                                 rel=1e-6)
+
+
+def test_the_figure_draws_the_rigs_own_drive_limits_and_both_energies(tmp_path: Path) -> None:
+    """A 24 V / 5 A drive's figure shows 24 V and 5 A, not the paper's 60 V / 15 A; the
+    energy panel names net and drawn; the zoomed column is the bench's first averaged cycle."""
+    from lvvactl.hil.figures import lift_axes
+    from lvvactl.hil.run import run_scenario
+    from lvvactl.hil.scenario import load_scenario
+
+    assert main(["new-rig", "lowv", *DATASHEET, "--supply", "24", "--current-limit", "5",
+                 "--out", str(tmp_path)]) == 0
+    traces = run_scenario(load_scenario(tmp_path / "lowv-scenario.yaml"))
+    fig = lift_axes(traces)
+    current, voltage, energy = fig.axes[2 * 2], fig.axes[3 * 2], fig.axes[4 * 2]
+    dashed = {ax: sorted({round(abs(float(ln.get_ydata()[0])), 6) for ln in ax.lines
+                          if ln.get_linestyle() == "--"}) for ax in (current, voltage)}
+    assert dashed == {current: [5.0], voltage: [24.0]}
+    labels = [t.get_text() for t in energy.get_legend().get_texts()]
+    assert any("drawn" in t for t in labels) and any("net" in t for t in labels)
+    assert "cycle 2" in fig.axes[1].get_title()

@@ -30,20 +30,29 @@ def test_every_time_plot_has_the_supply_limits_and_an_energy_panel(traces):
         assert "15 A current limit" in [t.get_text() for t in axes[2, col].get_legend().texts]
         # the limits are in view, not clipped off the panel
         assert axes[3, col].get_ylim()[1] >= 60.0
-    # energy: the run's ends at the trace's total; the zoom starts from the cycle's zero
+    # energy, net and drawn, each named (issue 20: the panel showed net as "drawn", 34 %
+    # below the gross): the run's end at the trace's totals; the zoom from the cycle's zero
     name = next(iter(traces))
-    e_run = axes[4, 0].get_lines()[0].get_ydata()
-    assert e_run[-1] == pytest.approx(traces[name]["e_in"][-1])
-    assert axes[4, 1].get_lines()[0].get_ydata()[0] == 0.0
+    lines = {ln.get_label().split(",")[0]: ln for ln in axes[4, 0].get_lines()}
+    assert lines["net in"].get_ydata()[-1] == pytest.approx(traces[name]["e_in"][-1])
+    assert lines["drawn from the supply"].get_ydata()[-1] == pytest.approx(
+        traces[name]["e_drawn"][-1])
+    assert traces[name]["e_drawn"][-1] > traces[name]["e_in"][-1]  # the drive takes some back
+    assert all(ln.get_ydata()[0] == 0.0 for ln in axes[4, 1].get_lines())
     plt.close(fig)
 
 
-def test_the_zoom_is_the_first_opening(traces):
+def test_the_zoom_is_the_first_cycle_the_bench_averages(traces):
+    """The bench's figures are the mean of cycles 2.. (hil/cycles.py): the zoom shows cycle 2
+    and says so (it showed the first, which the bench leaves out)."""
     fig = lift_axes(traces)
     axes = np.array(fig.axes).reshape(5, -1)
     for col, tr in enumerate(traces.values()):
+        assert "cycle 2" in axes[0, 2 * col + 1].get_title()
         lo, hi = (v / 1e3 for v in axes[0, 2 * col + 1].get_lines()[0].get_xdata()[[0, -1]])
-        t_open = tr["t"][np.argmax(tr["x_ref"] > 0)]
+        up = tr["x_ref"] > 0
+        starts = np.flatnonzero(up[1:] & ~up[:-1]) + 1
+        t_open = tr["t"][starts[0] if tr["x_ref"][0] > 0 else starts[1]]
         assert lo < t_open < hi
         assert hi - lo < 0.5 * (tr["t"][-1] - tr["t"][0])  # one cycle, not the run
         # the whole lift of that cycle is inside the window

@@ -11,7 +11,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from lvvactl.hil.figures import SUPPLY_LIMITS, limit_lines  # noqa: E402
+from lvvactl.hil.figures import drive_limits, limit_lines  # noqa: E402
 from lvvactl.tuning.plots_loops import loop_figures, save_figure  # noqa: E402
 from lvvactl.tuning.proof import Proof  # noqa: E402
 from lvvactl.tuning.steptest import SETTLING_BAND  # noqa: E402
@@ -35,8 +35,9 @@ def step_axes(r: TuneResult) -> plt.Figure:
         ax.set_ylabel(text)
         ax.set_xlabel("time from trigger [ms]")
         ax.grid(alpha=0.3)
-    limit_lines(axes[1, 0], "i")
-    axes[1, 0].set_ylim(-1.08 * SUPPLY_LIMITS["i"][0], 1.08 * SUPPLY_LIMITS["i"][0])
+    limits = drive_limits(tr)   # the tuned valve's drive, not the paper's
+    limit_lines(axes[1, 0], "i", limits)
+    axes[1, 0].set_ylim(-1.08 * limits["i"][0], 1.08 * limits["i"][0])
     axes[0, 0].plot((sim["t"] - t0) * 1e3, sim["ref_x"] * 1e3, ":", color="k", lw=0.8,
                     label="reference")
     for ax in axes[:, 0]:
@@ -77,10 +78,11 @@ def lift_axes(proofs: list[Proof], t0: float, title: str) -> plt.Figure:
                     label=f"{p.label} (rise {p.rise_time_s * 1e3:.2f} ms)")
             ax.set_ylabel(text)
             ax.grid(alpha=0.3)
+    limits = drive_limits(proofs[0].trace) if proofs else {}
     for ax, (ch, _s, _t) in zip(axes, panels, strict=True):
-        if ch in SUPPLY_LIMITS:
-            limit_lines(ax, ch)
-            peak = max(float(np.abs(ax.get_ylim()).max()), SUPPLY_LIMITS[ch][0])
+        if ch in limits:
+            limit_lines(ax, ch, limits)
+            peak = max(float(np.abs(ax.get_ylim()).max()), limits[ch][0])
             ax.set_ylim(-1.08 * peak, 1.08 * peak)
         ax.legend(fontsize=8, loc="upper right")
     axes[-1].set_xlabel("time from trigger [ms]")
