@@ -29,6 +29,7 @@ from lvvactl.hil.setup import reconcile, timebase
 from lvvactl.plant import model
 from lvvactl.plant.gas import GasLoad
 from lvvactl.plant.params import PlantParams, check_plant, plant_file
+from lvvactl.protocol import frames
 from lvvactl.protocol.frames import CURRENT_LSB_A
 from lvvactl.schema import Provenance, load_record, read_yaml
 
@@ -169,8 +170,9 @@ class Runner:
             pc = model.plant_consts(plant, gas, tb.step_s)
             row = np.empty(len(sweep_kernel.FIELDS))
             sweep_kernel.run_one(pc, cc, tb.ticks(self.period_s), tb.periods_per_tick,
-                                 tb.tick_of(ev.time_s % self.period_s), cond.lift_m,
-                                 ev.rise_time_s, ev.hold_s, CURRENT_LSB_A, row)
+                                 tb.tick_of(ev.time_s % self.period_s),
+                                 *frames.trigger_as_carried(cond.lift_m, ev.rise_time_s,
+                                                            ev.hold_s), CURRENT_LSB_A, row)
             self.runs += 1
             out[cond] = as_figures(row)
         return out

@@ -11,6 +11,7 @@ from lvvactl.hil.scenario import Event, Scenario
 from lvvactl.hil.setup import Timebase, ValveSetup, check_events, drive_limits, setup_valve
 from lvvactl.hil.trace import CHANNELS, Trace, record_skews
 from lvvactl.plant import model
+from lvvactl.protocol import frames
 from lvvactl.protocol.frames import CURRENT_LSB_A
 
 
@@ -19,10 +20,10 @@ def trigger_arrays(events: list[Event], tb: Timebase) -> tuple[np.ndarray, ...]:
     tick = np.array([tb.tick_of(ev.time_s) for ev in events], np.int64)
     action = np.array([OPEN_ACTION if ev.action == "open" else CLOSE_ACTION for ev in events],
                       np.int64)
-    lift = np.array([ev.lift_m for ev in events], float)
-    rise = np.array([ev.rise_time_s for ev in events], float)
-    hold = np.array([ev.hold_s for ev in events], float)
-    return tick, action, lift, rise, hold
+    # as the trigger frame carries them: the same numbers a bus run's firmware plans from
+    carried = np.array([frames.trigger_as_carried(ev.lift_m, ev.rise_time_s, ev.hold_s)
+                        for ev in events], float).reshape(-1, 3)
+    return tick, action, carried[:, 0].copy(), carried[:, 1].copy(), carried[:, 2].copy()
 
 
 def run_setup(setup: ValveSetup, events: list[Event], duration_s: float,

@@ -92,6 +92,15 @@ def test_the_rig_runs_and_its_valve_lifts_to_the_trigger(rig: Path, tmp_path: Pa
 @pytest.mark.parametrize(("flags", "says"), [
     (["--mass", "-1"], "--mass"),
     (["--stroke", "0.2"], "--stroke"),
+    (["--stroke", "0.05"], "--stroke"),           # the file's bound is open: < 0.05
+    (["--preload", "1500"], "--preload"),          # the file's own +-1 kN
+    # rigs that load but cannot run their own opening (outside tester: both were written
+    # and ran with exit 0, seating at 0.22 and 1.22 m/s, the second past its stop)
+    (["--resistance", "1.5", "--inductance", "1.5e-4", "--force-constant", "3", "--mass",
+      "0.02", "--stroke", "5e-4"], "seats at 0.2"),
+    (["--resistance", "20", "--inductance", "0.08", "--force-constant", "30"], "--supply"),
+    # the derived gains refused by the firmware's judge: the flags they come from named
+    (["--control-rate", "1000"], "--control-rate"),
     (["--encoder", "1e-4", "--stroke", "1e-3"], "--encoder"),
     (["--pressure", "1e5"], "--valve-area"),
     (["--current-limit", "25"], "--current-limit"),
@@ -107,6 +116,14 @@ def test_a_bad_datasheet_number_is_one_line_naming_its_flag(tmp_path: Path, caps
     err = capsys.readouterr().err.strip().splitlines()
     assert code == 2 and len(err) == 1 and says in err[0], err
     assert list(tmp_path.iterdir()) == []              # nothing written
+
+
+def test_a_name_too_long_for_its_files_is_refused_before_anything_is_written(
+        tmp_path: Path, capsys) -> None:  # noqa: ANN001
+    """A 243-character name wrote two files, then a traceback (ENAMETOOLONG)."""
+    assert _main(["new-rig", "w" * 243, *DATASHEET, "--out", str(tmp_path)]) == 2
+    assert "at most 64" in capsys.readouterr().err
+    assert list(tmp_path.iterdir()) == []
 
 
 def test_files_there_are_not_overwritten_without_force(rig: Path, capsys) -> None:  # noqa: ANN001
@@ -148,3 +165,22 @@ def test_the_figure_draws_the_rigs_own_drive_limits_and_both_energies(tmp_path: 
     labels = [t.get_text() for t in energy.get_legend().get_texts()]
     assert any("drawn" in t for t in labels) and any("net" in t for t in labels)
     assert "cycle 2" in fig.axes[1].get_title()
+
+
+def test_the_rigs_bus_run_equals_its_compiled_loop_sample_for_sample(rig: Path) -> None:
+    """The README's claim for every scenario, here with a rise off the shipped ones' round
+    numbers (new-rig's 16.39 ms): the compiled loop planned from the YAML's 0.01639 s, the
+    firmware over the bus from the frame's 1639 x 10 us; the references differed in the last
+    bit and, at a mode switch, a tick apart (x up to 0.22 mm; outside tester, issue 20)."""
+    from lvvactl.hil.bus import BusSettings
+    from lvvactl.hil.lockstep import run_over_bus
+    from lvvactl.hil.run import run_scenario
+    from lvvactl.hil.scenario import load_scenario
+
+    sc = load_scenario(rig / "myvalve-scenario.yaml")
+    rise = sc.sequence.events[0].rise_time_s
+    assert round(rise * 1e5) != rise * 1e5    # not exactly on the frame's grid as a float
+    inproc = run_scenario(sc)["myvalve"].data
+    bus = run_over_bus(sc, BusSettings.parse("virtual")).traces["myvalve"].data
+    assert inproc.shape == bus.shape
+    assert np.array_equal(inproc, bus, equal_nan=True)

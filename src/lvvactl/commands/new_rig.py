@@ -51,7 +51,9 @@ FLAGS = {
     "pressure": ("gas.pressure_difference_Pa", "Pa", "gas pressure difference at opening "
                  "(default: none; needs --valve-area)"),
     "lift": ("sequence.events[0].lift_m", "m", "the scenario's opening (default: 0.75 of "
-             "the stroke)"),
+             "the position limit, 0.3 mm short of the stop)"),
+    "rise_time": ("sequence.events[0].rise_time_s", "s", "the opening's rise (default: 2.5 x "
+                  "the minimum at half the peak force)"),
     "control_rate": ("control_rate_hz", "Hz", "position/velocity loop rate (default: 3000, "
                      "a Copley drive's)"),
 }
@@ -65,19 +67,28 @@ PEAK_SHARE = 0.5       # of the peak force the trigger plans with: the rest for 
 # its intake at 41 %)
 
 
-def _range(cls: type, name: str, unit: str) -> ranges.Range:
-    """The flag's range: the plant file's own bound for the key it sets."""
+def _range(cls: type, name: str, unit: str, lo_min: float | None = None) -> ranges.Range:
+    """The flag's range: the plant file's own bound for the key it sets, open where the
+    file's is (`lo_min`: a tighter lower end for a datasheet value, with the file's upper)."""
+    import dataclasses
+
     from lvvactl.schema import bounds_of
 
     lo, hi, source = bounds_of(cls, name)
+    m = next(f for f in dataclasses.fields(cls) if f.name == name).metadata
+    lo_open = m.get("ge") is None and m.get("gt") is not None
+    if lo_min is not None:
+        lo, lo_open = lo_min, False
     return ranges.Range(lo if lo is not None else -math.inf, hi if hi is not None else math.inf,
-                        unit, source or "the plant file's bound")
+                        unit, source or "the plant file's bound", lo_open=lo_open,
+                        hi_open=m.get("le") is None and m.get("lt") is not None)
 
 
 def _flag_ranges() -> dict[str, ranges.Range]:
     from lvvactl.controller.gains import ControllerGains
     from lvvactl.plant.coil import CoilBranch
     from lvvactl.plant.drive import Drive
+    from lvvactl.plant.effects import ExtraForces
     from lvvactl.plant.encoder import Encoder
     from lvvactl.plant.gas import GasLoad
     from lvvactl.plant.mechanics import Mechanics
@@ -97,9 +108,10 @@ def _flag_ranges() -> dict[str, ranges.Range]:
         "valve_area": _range(PlantParams, "valve_area_m2", "m2"),
         "pressure": _range(GasLoad, "pressure_difference_Pa", "Pa"),
         "control_rate": _range(ControllerGains, "control_rate_hz", "Hz"),
-        "spring": ranges.Range(0.0, 1e6, "N/m", "a return spring: 0 to 1e6 N/m (1 mm of it "
-                               "is 1 kN, past any drive's force here)"),
-        "preload": ranges.Range(-2e3, 2e3, "N", "+-2 kN: past a 20 A drive on a 100 N/A coil"),
+        "spring": _range(ExtraForces, "spring_N_per_m", "N/m", lo_min=0.0),  # a return spring
+        "preload": _range(ExtraForces, "constant_N", "N"),
+        "rise_time": ranges.Range(1e-3, 0.3, "s", "1 ms to what a trigger frame carries "
+                                  "(0.327 s)"),
     }
     r["lift"] = ranges.Range(1e-5, r["stroke"].hi, "m", "10 um to the longest stroke; the "
                              "rig's own position limit is checked with its gains")
@@ -114,7 +126,8 @@ def register(sub: argparse._SubParsersAction) -> None:
         "DIR/NAME-scenario.yaml --out DIR/tuned; lvvactl run DIR/NAME-scenario.yaml --gains "
         "DIR/tuned; lvvactl validate RECORD.csv --model DIR/NAME.yaml",
         formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("name", help="the rig's and its valve's name (letters, digits, - and _)")
+    p.add_argument("name", help="the rig's and its valve's name: letters, digits, - and _, "
+                   "starting with a letter or digit, at most 64 characters")
     req = p.add_argument_group("datasheet (required)")
     opt = p.add_argument_group("datasheet (optional; the default is said in the file)")
     rs = _flag_ranges()
@@ -230,7 +243,8 @@ def plan(args: argparse.Namespace) -> dict[str, dict]:
         "vel_ff": {"value": 1.0, "assumed": "full velocity feed-forward"},
         "acc_ff_A_s2_per_m": {"value": round(m / kf, 8), "source": D + "m/kf"},
         "vel_filter_hz": {"value": 1000.0, "assumed": "as the shipped gains"},
-        "current_limit_A": float(i_pk),
+        "current_limit_A": {"value": float(i_pk), "source": D + "the drive's current limit "
+                            "(the plant file's drive.current_limit_A)"},
         "continuous_current_A": _value(args, "continuous_current", cont,
                                        "0.4 of the peak, as the ACJ-055-18's 6 of 15 A"),
         "peak_current_time_s": {"value": 1.0, "assumed": "I2t time at peak, a typical setting"},
@@ -249,7 +263,8 @@ def plan(args: argparse.Namespace) -> dict[str, dict]:
     }
     lift = args.lift if args.lift is not None else round(0.75 * pos_limit, 6)
     a_max = PEAK_SHARE * kf * i_pk / m
-    rise = max(2e-3, math.ceil(2.5 * 2.0 * math.sqrt(lift / a_max) * 1e4) / 1e4)
+    rise = args.rise_time if args.rise_time is not None else \
+        max(2e-3, math.ceil(2.5 * 2.0 * math.sqrt(lift / a_max) * 1e4) / 1e4)
     hold = max(0.01, rise)
     period = max(0.1, math.ceil(3.0 * (2 * rise + hold) * 100) / 100)
     valve: dict = {"name": name, "node": 1, "plant": f"{name}.yaml", "gains": f"{name}-gains.yaml"}
@@ -260,9 +275,16 @@ def plan(args: argparse.Namespace) -> dict[str, dict]:
     scenario = {
         "name": f"{name}-scenario",
         "description": f"{name}: one opening a cycle (lvvactl new-rig).",
-        "sources": {"timing": f"derived: rise {rise * 1e3:g} ms = 2.5 x the minimum time at "
-                    f"{PEAK_SHARE:g} of the peak force (2 sqrt(lift m / (kf I {PEAK_SHARE:g}))"
-                    f"); hold as long; three cycles"},
+        "sources": {
+            "lift": ("datasheet (lvvactl new-rig --lift)" if args.lift is not None else
+                     "derived: 0.75 of the gains' position limit"),
+            "rise": ("datasheet (lvvactl new-rig --rise-time)" if args.rise_time is not None
+                     else f"derived: rise {rise * 1e3:g} ms = 2.5 x the minimum time at "
+                     f"{PEAK_SHARE:g} of the peak force (2 sqrt(lift m / (kf I "
+                     f"{PEAK_SHARE:g})))"),
+            "timing": "derived: open at 10 ms; hold as long as the rise (at least 10 ms); a "
+                      "period of at least 3 x (2 rise + hold) and 100 ms; three cycles, the "
+                      "bench averaging cycles 2 and 3"},
         "duration_s": round(3 * period, 6),
         "valves": [valve],
         "sequence": {"period_s": period, "cycles": 3, "events": [
@@ -287,7 +309,12 @@ def _shipped_spread() -> dict:
     return out
 
 
+NAME_MAX = 64   # it names three files, the valve and the scenario: room under any file system's 255
+
+
 def _check_name(name: str) -> None:
+    if len(name) > NAME_MAX:
+        raise ConfigError("new-rig NAME", f"{len(name)} characters: at most {NAME_MAX}")
     if not name or not all(c.isascii() and (c.isalnum() or c in "-_") for c in name) \
             or name[0] in "-_":
         raise ConfigError("new-rig NAME", f"{name!r}: letters, digits, - and _ only (it names "
@@ -295,9 +322,17 @@ def _check_name(name: str) -> None:
 
 
 def _flag_of(where: str) -> str:
+    """Which flags a refusal of the written set comes from."""
     for flag, (key, _, _) in FLAGS.items():
         if where.endswith(key) or f"{key}." in where or where.endswith(key.split(".")[-1]):
             return f" (set by --{flag.replace('_', '-')} or its default)"
+    if "-gains.yaml" in where:
+        return (" (the gains new-rig derives from --mass, --force-constant, --current-limit, "
+                "--continuous-current and --control-rate)")
+    if "-scenario.yaml" in where:
+        return " (the opening new-rig derives from --lift, --rise-time and --stroke)"
+    if where.endswith(".yaml") or ".yaml:" in where:
+        return " (the plant new-rig derives from the datasheet's numbers)"
     return ""
 
 
@@ -350,8 +385,51 @@ def _write_and_load(args: argparse.Namespace, docs: dict, paths: dict[str, Path]
         sc = load_scenario(paths[f"{args.name}-scenario.yaml"])
         for s in assemble.setups_for(sc):
             check_events(sc.events_for(s.valve.name), s, str(sc.path))
+        _runs_its_opening(sc, args)
     except ConfigError as exc:
         for p in paths.values():
             p.unlink(missing_ok=True)
-        raise ConfigError(exc.where, exc.reason + _flag_of(exc.where)
+        where = exc.where.replace(str(next(iter(paths.values())).parent), str(args.out))
+        raise ConfigError(where, exc.reason + _flag_of(exc.where)
                           + "; nothing written") from None
+
+
+SEATING_MAX_M_PER_S = 0.05   # tune's default bound (tuning.constraints): the paper's class
+LIFT_TOLERANCE = 0.05        # the lift reached within 5 % of the opening's (no overshoot past)
+
+
+def _runs_its_opening(sc, args: argparse.Namespace) -> None:  # noqa: ANN001 (a Scenario)
+    """The written rig runs its own scenario in the compiled loop (the bus run's trace, sample
+    for sample): without a fault, to its lift and not past it, seating at most at the paper's
+    bound and never at its open stop. A rig that loads but slams (a 20 g armature on the
+    derived gains seated at 0.22 m/s; a slow coil past its stop at 1.22 m/s: outside tester)
+    is refused with what it did."""
+    import numpy as np
+
+    from lvvactl.controller.faults import describe
+    from lvvactl.hil.run import run_scenario
+
+    tr = run_scenario(sc)[args.name]
+    ev = sc.sequence.events[0]
+    x, flags = tr["x"], tr["flags"].astype(np.int64)
+    what = []
+    if np.any(flags):
+        k = int(np.argmax(flags != 0))
+        what.append(f"faults at {1e3 * tr['t'][k]:.1f} ms ({', '.join(describe(int(flags[k])))})")
+    if x.max() > (1 + LIFT_TOLERANCE) * ev.lift_m:
+        what.append(f"overshoots to {1e3 * x.max():.3f} mm")
+    elif x.max() < (1 - LIFT_TOLERANCE) * ev.lift_m:
+        what.append(f"reaches only {1e3 * x.max():.3f} mm")
+    seat_v = float(np.nanmax(np.abs(tr["seat_v"]))) if np.any(tr["seatings"] > 0) else 0.0
+    if seat_v > SEATING_MAX_M_PER_S:
+        what.append(f"seats at {seat_v:.3g} m/s (at most {SEATING_MAX_M_PER_S:g})")
+    if not what:
+        return
+    clips = int(tr["voltage_clips"][-1])
+    hint = (f"; the supply clipped the voltage in {clips} periods (--supply against "
+            "--inductance, --resistance, --back-emf)" if clips else "")
+    raise ConfigError(
+        "new-rig", f"the rig's own opening ({1e3 * ev.lift_m:.3g} mm in "
+        f"{1e3 * ev.rise_time_s:.3g} ms) {'; '.join(what)}{hint}: the gains new-rig derives "
+        "from --mass and --force-constant cannot run it; give a slower opening (--rise-time) "
+        "or a smaller --lift, or tune gains of your own (lvvactl tune)")

@@ -86,8 +86,10 @@ def register(sub: argparse._SubParsersAction) -> None:
     add_number(c, "--pm", R.PM, "least phase margin, deg (45)", default=45.0)
     add_number(c, "--gm", R.GM, "least gain margin, dB, for a gain increase and a reduction "
                "(6)", default=6.0)
-    add_number(c, "--max-current", R.MAX_CURRENT, "(15)", default=15.0, metavar="A")
-    add_number(c, "--max-voltage", R.MAX_VOLTAGE, "(60)", default=60.0, metavar="V")
+    add_number(c, "--max-current", R.MAX_CURRENT, "(default: the plant's drive current "
+               "limit; the paper's 15)", default=None, metavar="A")
+    add_number(c, "--max-voltage", R.MAX_VOLTAGE, "(default: the plant's drive supply; the "
+               "paper's 60)", default=None, metavar="V")
     add_number(c, "--max-overshoot", R.MAX_MM, "overshoot at lift (0.05)", default=0.05,
                metavar="MM")
     add_number(c, "--max-seating-velocity", R.MAX_SEATING_VELOCITY, "(0.05; the paper "
@@ -161,7 +163,9 @@ def options(args: argparse.Namespace):  # noqa: ANN201 - a TuneOptions
         valve=args.valve, scenario=args.scenario, plant=args.plant, gains=args.gains,
         objective=args.objective, seed=args.seed, search=not args.no_search, targets=targets,
         constraints=Constraints(
-            max_current_A=args.max_current, max_voltage_V=args.max_voltage,
+            # not given: the tuned valve's own drive (tuner.tune reads its plant)
+            max_current_A=math.nan if args.max_current is None else args.max_current,
+            max_voltage_V=math.nan if args.max_voltage is None else args.max_voltage,
             max_overshoot_m=args.max_overshoot * 1e-3,
             max_seating_velocity_m_per_s=args.max_seating_velocity,
             max_position_error_m=args.max_position_error * 1e-3, pm_deg=args.pm, gm_db=args.gm,

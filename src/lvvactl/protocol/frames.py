@@ -210,6 +210,26 @@ def encode_trigger(node: int, seq: int, action: TriggerAction, lift_m: float = 0
                                              "rise_time": rise_time_s, "hold": hold_s})
 
 
+def trigger_as_carried(lift_m: float, rise_time_s: float, hold_s: float
+                       ) -> tuple[float, float, float]:
+    """(lift, rise, hold) as a trigger frame carries them to the firmware: each quantised to
+    its signal's step and decoded as the controller decodes it. The in-process loop takes
+    its triggers through this, so it plans from the very numbers the bus delivers (a rise of
+    16.39 ms arrives as 1639 x 10 us = 0.016390000000000002 s: planned from the YAML's
+    0.01639 instead, the two loops' references differed in the last bit and, at a mode
+    switch, a tick apart). Values no frame can carry (a tuning proof's 1 s hold, which only
+    the compiled loop runs) are returned as they are."""
+    try:
+        d = decode(encode_trigger(VALVE_NODES[0], 0, TriggerAction.OPEN, lift_m, rise_time_s,
+                                  hold_s))
+    except FrameValueError:
+        return lift_m, rise_time_s, hold_s
+    if isinstance(d, Rejected):
+        return lift_m, rise_time_s, hold_s
+    s = d.signals
+    return s["lift"], s["rise_time"], s["hold"]
+
+
 def encode_control(node: int, seq: int, fault_reset: bool) -> can.Message:
     """The controlword to valve `node`'s controller (bit 7: fault reset), taking effect at the
     tick `seq` names (mod 256), as a trigger does."""

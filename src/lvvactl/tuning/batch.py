@@ -38,6 +38,7 @@ from lvvactl.hil.setup import reconcile, timebase, valve_plant
 from lvvactl.plant import model
 from lvvactl.plant.gas import GasLoad
 from lvvactl.plant.params import PlantParams, check_plant
+from lvvactl.protocol import frames
 from lvvactl.protocol.frames import CURRENT_LSB_A
 from lvvactl.schema import _check_bounds
 from lvvactl.tuning.blas import once_per_process
@@ -232,7 +233,9 @@ def run_chunk(base: Base, cases: list[Case], memo: dict | None = None) -> np.nda
     memo = {} if memo is None else memo
     for k, case in enumerate(cases):
         b, pc, (cc, ppt, n_ticks, trig) = _prepared(base, case, memo, f"case {k}")
-        sweep_kernel.run_one(pc, cc, n_ticks, ppt, trig, b.lift_m, b.rise_time_s, b.hold_s,
+        # the trigger as its frame carries it: the numbers a run's firmware plans from
+        lift, rise, hold = frames.trigger_as_carried(b.lift_m, b.rise_time_s, b.hold_s)
+        sweep_kernel.run_one(pc, cc, n_ticks, ppt, trig, lift, rise, hold,
                              CURRENT_LSB_A, out[k], b.exchange_delay_ticks)
     return out
 

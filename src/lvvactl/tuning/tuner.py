@@ -207,6 +207,15 @@ def _rises(b: Base, o: TuneOptions) -> tuple[float, float]:
     return lim.shortest_s, b.rise_time_s + b.hold_s
 
 
+def drive_defaults(c: Constraints, plant: PlantParams) -> Constraints:
+    """A current or voltage limit not given (NaN) is the valve's own drive's: its current
+    limit and supply (a 24 V / 5 A rig was judged against the paper's 60 V / 15 A)."""
+    d = plant.drive
+    return dataclasses.replace(
+        c, max_current_A=d.current_limit_A if math.isnan(c.max_current_A) else c.max_current_A,
+        max_voltage_V=d.supply_V if math.isnan(c.max_voltage_V) else c.max_voltage_V)
+
+
 def tune(opts: TuneOptions, say: Callable[[str], None] = lambda _m: None) -> TuneResult:
     t_start = time.perf_counter()
     walls: dict[str, float] = {}
@@ -214,6 +223,7 @@ def tune(opts: TuneOptions, say: Callable[[str], None] = lambda _m: None) -> Tun
     plant = load_plant(opts.plant) if opts.plant else None
     gains = load_gains(opts.gains) if opts.gains else None
     base = base_from_scenario(sc, opts.valve, plant, gains)
+    opts = dataclasses.replace(opts, constraints=drive_defaults(opts.constraints, base.plant))
     c, t, rob = opts.constraints, opts.targets, opts.robustness
     rob.check()
     if base.lift_m > base.gains.position_limit_m:
