@@ -30,6 +30,8 @@ ConfigError naming the file and key.
 from __future__ import annotations
 
 import dataclasses
+import hashlib
+import json
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Literal
@@ -156,6 +158,9 @@ class ValveEntry:
     nominal: Nominal
     spread: SpreadProved
     limits: Limits
+    # what tune wrote, to tell a bundle edited since (older bundles have none: not checked):
+    # each file's sha256, and the digest of this entry's own proved figures
+    sha256: dict[str, str] = dataclasses.field(default_factory=dict)
 
 
 @dataclass(frozen=True)
@@ -185,10 +190,48 @@ class Bundle:
     scenario: str
     report: Path
     valves: dict[str, ValveBundle]
+    changed: tuple[str, ...] = ()   # what differs from what tune wrote (sha256), one line each
 
     @property
     def folder(self) -> Path:
         return self.path.parent
+
+
+def _digest(path: Path) -> str:
+    return hashlib.sha256(path.read_bytes()).hexdigest()
+
+
+def entry_digest(entry: dict[str, Any]) -> str:
+    """The digest of an entry's proved figures (everything but its sha256 block)."""
+    body = {k: v for k, v in entry.items() if k != "sha256"}
+    return hashlib.sha256(json.dumps(_plain(body), sort_keys=True).encode()).hexdigest()
+
+
+def _files_of(folder: Path, entry: dict[str, Any]) -> dict[str, Path]:
+    """The files a valve's entry names (the report is written after the bundle: its figures
+    are the entry's own, digested with it)."""
+    out = {k: (folder / entry[k]) if not Path(entry[k]).is_absolute() else Path(entry[k])
+           for k in ("gains", "drive", "trigger")}
+    out["plant"] = plant_file(entry["plant"])
+    return out
+
+
+def _changes(folder: Path, raw_entry: dict[str, Any], where: str) -> list[str]:
+    """One line per file (or the entry's figures) changed since tune wrote the bundle."""
+    sha = raw_entry.get("sha256") or {}
+    if not sha:
+        return []
+    out = []
+    for key, path in _files_of(folder, raw_entry).items():
+        if key not in sha:
+            continue
+        if not path.is_file():
+            out.append(f"{where}: {key} {path} is gone")
+        elif _digest(path) != sha[key]:
+            out.append(f"{where}: {key} {path} changed since tune proved the gains")
+    if sha.get("entry") and entry_digest(raw_entry) != sha["entry"]:
+        out.append(f"{where}: its proved figures (nominal, spread, limits) were edited")
+    return out
 
 
 def is_bundle(path: Path) -> bool:
@@ -215,6 +258,7 @@ def load_bundle(folder: str | Path) -> Bundle:
     if not doc.valves:
         raise ConfigError(f"{path}: valves", "names no valve")
     valves = {}
+    changed: list[str] = []
     for name, entry_raw in doc.valves.items():
         key = f"valves.{name}"
         where = f"{path}: {key}"
@@ -234,8 +278,9 @@ def load_bundle(folder: str | Path) -> Bundle:
         trigger = load_record(Trigger, read_yaml(trigger_path), str(trigger_path))
         valves[str(name)] = ValveBundle(str(name), entry, where, gains_path, gains, drive,
                                         trigger)
+        changed += _changes(folder, dict(entry_raw), where)
     report = folder / doc.report if doc.report else path
-    return Bundle(path, doc.scenario, report, valves)
+    return Bundle(path, doc.scenario, report, valves, tuple(changed))
 
 
 def apply_bundles(sc: Scenario, bundles: list[Bundle]) -> tuple[Scenario, list[str]]:
@@ -258,7 +303,9 @@ def apply_bundles(sc: Scenario, bundles: list[Bundle]) -> tuple[Scenario, list[s
             by_name[name] = (b, vb)
     if not by_name:
         return sc, []
-    notes: list[str] = []
+    notes: list[str] = [f"{line}: this run is not the one its report proved"
+                        for b in {id(b): b for b, _ in by_name.values()}.values()
+                        for line in b.changed]
     valves = []
     for v in sc.valves:
         if v.name not in by_name:
@@ -312,8 +359,12 @@ def write_bundle(folder: Path, scenario: str, valve: str, entry: dict[str, Any],
                  header: str) -> Path:
     """Write bundle.yaml for one tuned valve (`entry`: ValveEntry's keys, file names relative
     to `folder`) and read it back, so a bundle the loader would refuse is never left."""
+    entry = dict(_plain(entry))
+    files = _files_of(folder, entry)
+    entry["sha256"] = {**{k: _digest(p) for k, p in files.items() if p.is_file()},
+                       "entry": entry_digest(entry)}
     doc = {"format": FORMAT, "scenario": scenario, "report": "report.json",
-           "valves": {valve: _plain(entry)}}
+           "valves": {valve: entry}}
     path = folder / BUNDLE_FILE
     path.write_text(f"# {header}\n# take it whole: lvvactl run --gains {folder} (and sequence, "
                     "sweep, plant, controller)\n" + yaml.safe_dump(doc, sort_keys=False))

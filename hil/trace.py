@@ -160,7 +160,17 @@ def save_traces(traces: dict[str, Trace], path: str | Path) -> Path:
 
 
 def load_traces(path: str | Path) -> dict[str, Trace]:
-    with np.load(path) as z:
+    """Each valve's trace of a `trace.npz` (`save_traces`). A file that is missing or no
+    trace: ConfigError naming it."""
+    from lvvactl.errors import ConfigError
+
+    try:
+        z = np.load(path)
+    except (OSError, ValueError) as exc:
+        why = getattr(exc, "strerror", None) or exc
+        raise ConfigError(str(path), f"cannot read a trace ({why}); `lvvactl run` writes "
+                          "trace.npz") from None
+    with z:
         names = [k for k in z.files if k != "channels"]
         return {k: Trace(z[k]) for k in names}
 

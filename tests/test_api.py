@@ -72,3 +72,18 @@ def test_tune_then_run_with_its_bundle(tmp_path: Path) -> None:
     untuned = lvvactl.run("leg-10hz", loop="inprocess", quick=True, no_fit=True,
                           no_figure=True, out=tmp_path / "u")
     assert abs(untuned.report["valves"]["exhaust"]["lift_time_s"]["emulated"] - nominal) > 1e-4
+
+
+def test_what_an_outside_tester_found_in_the_api(tmp_path: Path) -> None:
+    """check=True raised FileNotFoundError (nothing written to read back); a switch given 0
+    or "false" was refused naming the value, not the option; sweep's optional valve could not
+    be left out; a missing trace was a bare FileNotFoundError (helper-28, issue 20)."""
+    checked = lvvactl.run("leg-10hz", loop="inprocess", check=True, out=tmp_path / "c")
+    assert checked.status == 0 and checked.traces == {} and "check" in checked.text
+    assert not (tmp_path / "c" / "trace.npz").exists()
+    for value in (0, "false"):
+        with pytest.raises(ConfigError, match="quick: .*a switch takes True or False"):
+            lvvactl.run("leg-10hz", loop="inprocess", quick=value, out=tmp_path)
+    assert lvvactl.sweep("tradeoff", check=True, out=tmp_path / "s").status == 0
+    with pytest.raises(ConfigError, match="nope.npz: cannot read a trace"):
+        lvvactl.load_traces(tmp_path / "nope.npz")

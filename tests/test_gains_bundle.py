@@ -20,7 +20,7 @@ import pytest
 import yaml
 
 from lvvactl.cli import main
-from lvvactl.hil.bundle import apply_bundles, load_bundle
+from lvvactl.hil.bundle import apply_bundles, entry_digest, load_bundle
 from lvvactl.hil.bus import multicast_on_loopback
 from lvvactl.hil.lockstep import run_over_bus
 from lvvactl.hil.scenario import load_scenario
@@ -152,7 +152,11 @@ def test_a_check_that_does_not_find_the_reports_figures_says_so_and_exits_1(bund
     """A report figure the runs do not give (here the bundle's lift p50 moved by 1 ms, as a
     tune on another emulator would have it): the check prints both and exits 1."""
     def later(b: dict) -> None:
-        b["valves"][VALVE]["spread"]["lift_time_p50_s"] += 1e-3
+        entry = b["valves"][VALVE]
+        entry["spread"]["lift_time_p50_s"] += 1e-3
+        # as that tune would have written it: its digest of its own figures (an edit that
+        # leaves the digest stale is said not proved, without a check: the test above)
+        entry["sha256"]["entry"] = entry_digest(entry)
 
     bad = _broken(bundle, tmp_path, lambda d: _set(d / "bundle.yaml", later))
     code = main(["sweep", "spread", VALVE, "--gains", str(bad), "--executor", "serial",
@@ -293,3 +297,40 @@ def test_plant_controller_and_sequencer_given_the_bundle_run_the_tuned_valve(bun
     want = run_over_bus(sc).traces
     got = load_traces(tmp_path / "t.npz")
     assert all(np.array_equal(got[k]["x"], want[k]["x"]) for k in want)
+
+
+@pytest.mark.parametrize("edit", ["gains", "nominal", "plant"])
+def test_a_bundle_edited_since_tune_wrote_it_is_said_not_proved(bundle, tmp_path, capsys,
+                                                                edit):
+    """An outside tester's edits ran silently as 'the valve tune proved': the velocity gain
+    doubled in the gains file, the nominal lift time in bundle.yaml, the plant's R after the
+    tune. Each file's sha256 (and the entry's own digest) is in bundle.yaml now: a run says
+    it is not the proved one, and sweep spread does not claim the report."""
+    copy = tmp_path / "b"
+    shutil.copytree(bundle, copy)
+    doc = yaml.safe_load((copy / "bundle.yaml").read_text())
+    entry = doc["valves"][VALVE]
+    if edit == "gains":
+        g = yaml.safe_load((copy / entry["gains"]).read_text())
+        g["vel_gain_A_s_per_m"]["value"] *= 2
+        (copy / entry["gains"]).write_text(yaml.safe_dump(g))
+    elif edit == "nominal":
+        entry["nominal"]["lift_time_s"] = 0.02
+        (copy / "bundle.yaml").write_text(yaml.safe_dump(doc))
+    else:
+        plant = yaml.safe_load(Path(entry["plant"]).read_text()) if Path(
+            entry["plant"]).is_file() else yaml.safe_load(
+                (Path(__file__).parent.parent / "plant" / f"{entry['plant']}.yaml").read_text())
+        plant["coils"][0]["resistance_ohm"] = 6.9
+        (copy / "mine.yaml").write_text(yaml.safe_dump(plant))
+        entry["plant"] = str(copy / "mine.yaml")
+        entry["sha256"]["plant"] = "0" * 64     # as tune had digested another file
+        (copy / "bundle.yaml").write_text(yaml.safe_dump(doc))
+    assert _main(["run", "leg-10hz", "--gains", str(copy), "--loop", "inprocess", "--quick",
+                  "--no-fit", "--no-figure", "--out", str(tmp_path / "r")]) == 0
+    err = capsys.readouterr().err
+    assert "this run is not the one its report proved" in err, err
+    assert _main(["sweep", "spread", VALVE, "--gains", str(copy), "--executor", "serial",
+                  "--out", str(tmp_path / "s")]) in (0, 1)
+    out = capsys.readouterr()
+    assert "not what" in out.out + out.err and "checking what" not in out.out + out.err

@@ -119,13 +119,29 @@ class RunResult(JobResult):
     traces: dict = field(default_factory=dict)
 
 
+def _switches(command: str) -> set[str]:
+    """The command's flags that take no value (argparse's store_true)."""
+    import argparse
+
+    from lvvactl.cli import build_parser
+
+    sub = next(a for a in build_parser()._actions if isinstance(a, argparse._SubParsersAction))
+    return {o for a in sub.choices[command]._actions for o in a.option_strings
+            if isinstance(a, argparse._StoreTrueAction)}
+
+
 def _argv(command: str, positional: Iterable[object], options: Mapping[str, object]
           ) -> list[str]:
     """The command line the options spell: name=value -> --name value, True -> --name,
-    False/None -> nothing, a list or tuple -> the flag repeated."""
-    argv = [command, *(str(p) for p in positional)]
+    False/None -> nothing, a list or tuple -> the flag repeated. A switch takes True or
+    False only (`quick=0` is refused naming `quick`, not taken as a stray word)."""
+    argv = [command, *(str(p) for p in positional if p is not None)]
+    switches = _switches(command)
     for name, value in options.items():
         flag = "--" + name.replace("_", "-")
+        if flag in switches and not isinstance(value, bool) and value is not None:
+            raise ConfigError(f"lvvactl {command}: {name}", f"{value!r}: a switch takes True "
+                              "or False")
         if value is None or value is False:
             continue
         if value is True:
@@ -164,6 +180,13 @@ def _out_dir(out: str | os.PathLike | None, job: str) -> Path:
     return Path(out) if out is not None else Path(tempfile.mkdtemp(prefix=f"lvvactl-{job}-"))
 
 
+def _checked(command: str, positional: list[object], where: Path, options: Mapping[str, object],
+             progress: bool) -> JobResult:
+    """``check=True``: every flag, file and the output folder checked, nothing run."""
+    status, _ = _invoke(_argv(command, positional, {**options, "out": where}), progress)
+    return JobResult({}, "checked; not run (check=True)", where, {}, status)
+
+
 def _job(command: str, positional: list[object], out: Path, options: dict, progress: bool,
          json_flag: bool = True) -> tuple[int, dict, str]:
     opts = {**options, "out": out, **({"json": True} if json_flag else {})}
@@ -200,6 +223,9 @@ def run(scenario: object = "leg-10hz", *, out: str | os.PathLike | None = None,
     path = getattr(scenario, "path", scenario)
     where = _out_dir(out, "run")
     options.setdefault("trace_format", "npz")
+    if options.get("check"):
+        return RunResult({}, "checked; not run (check=True)", where, {},
+                         _invoke(_argv("run", [path], {**options, "out": where}), progress)[0])
     status, doc, _ = _job("run", [path], where, dict(options), progress)
     text = (where / "report.txt").read_text()
     files = {Path(f).name: Path(f) for f in doc.get("files", [])}
@@ -218,6 +244,8 @@ def tune(valve: str, *, out: str | os.PathLike | None = None, progress: bool = F
     ``samples=200``, ``scenario="leg-10hz"``...). ``status`` is 1 when the design is not
     confirmed over the spread (the report says why)."""
     where = _out_dir(out, "tune")
+    if options.get("check"):
+        return _checked("tune", [valve], where, options, progress)
     status, doc, _ = _job("tune", [valve], where, dict(options), progress)
     text_file = where / "report.txt"
     files = {p.name: p for p in sorted(where.iterdir()) if p.is_file()}
@@ -236,6 +264,8 @@ def validate(record: str | os.PathLike, model: str | os.PathLike, *,
     written, ``report["unexplained"]`` what no effect explains, ``report["updated_model"]``
     the file written (or None)."""
     where = _out_dir(out, "validate")
+    if options.get("check"):
+        return _checked("validate", [record], where, {"model": model, **options}, progress)
     status, doc, _ = _job("validate", [record], where, {"model": model, **options}, progress)
     stem = where / f"{Path(record).stem}.validate"
     files = {k: Path(v) for k, v in (doc.get("files") or {}).items() if k != "report"}
@@ -243,12 +273,14 @@ def validate(record: str | os.PathLike, model: str | os.PathLike, *,
     return JobResult(doc, Path(f"{stem}.txt").read_text(), where, files, status)
 
 
-def sweep(kind: str, valve: str, *, out: str | os.PathLike | None = None,
+def sweep(kind: str, valve: str | None = None, *, out: str | os.PathLike | None = None,
           progress: bool = False, **options: object) -> JobResult:
-    """A batch of runs (``lvvactl sweep gains|spread|tradeoff VALVE``): ``vary=[...]`` for a
-    gains grid, ``samples=1000`` for the spread, ``gains=bundle_dir`` to check what a tune
-    proved."""
+    """A batch of runs (``lvvactl sweep gains|spread|tradeoff [VALVE]``): ``vary=[...]`` for
+    a gains grid, ``samples=1000`` for the spread, ``gains=bundle_dir`` to check what a tune
+    proved; no valve: the command's default (tradeoff: every valve)."""
     where = _out_dir(out, "sweep")
+    if options.get("check"):
+        return _checked("sweep", [kind, valve], where, options, progress)
     status, doc, printed = _job("sweep", [kind, valve], where, dict(options), progress)
     files = {p.name: p for p in sorted(where.iterdir()) if p.is_file()}
     text = next((p.read_text() for n, p in files.items() if n.endswith(".txt")), printed)

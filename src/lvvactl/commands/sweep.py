@@ -201,6 +201,9 @@ def run(args: argparse.Namespace) -> int:
         ran = (str(Path(sc.path).resolve()), str(scenario_file(mine.scenario).resolve()))
         heading = proved.not_proved(tuned, mine.report, args.samples, args.seed, spread_opts,
                                     ran)
+        if heading is None and mine.changed:   # edited since tune wrote it: not what it proved
+            heading = (f"not what {mine.report} proved: " + "; ".join(mine.changed)
+                       + " (the sweep runs the bundle as it is now)")
         if heading is None:
             check = proved.ProvedCheck(tuned, bases[args.valve], mine.report)
             c = check.limits  # the report's limits: the figure's lines and the csv's
