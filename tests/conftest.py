@@ -1,6 +1,12 @@
-"""Shared fixtures: small plants and scenarios built from the shipped parameter sets."""
+"""Shared fixtures: small plants and scenarios built from the shipped parameter sets; and the
+session's own network namespace at a desk."""
 
 from __future__ import annotations
+
+import os
+import subprocess
+import sys
+from pathlib import Path
 
 import pytest
 from hypothesis import settings
@@ -16,6 +22,41 @@ settings.register_profile("ci", derandomize=True, database=None, deadline=None,
                           print_blob=True)
 settings.register_profile("dev", deadline=None)
 settings.load_profile("ci" if IN_CI else "dev")
+
+
+NETNS = Path(__file__).resolve().parent.parent / "tools" / "netns-run.sh"
+
+
+def pytest_configure(config: pytest.Config) -> None:
+    """At a desk the README's one test command runs the cross-process tests too: where
+    multicast does not stay on this host, the session runs itself again inside a private
+    network namespace whose lo carries it (tools/netns-run.sh: root, or unprivileged user
+    namespaces), so the udp_multicast processes meet there (it skipped 44 of them: issue 20).
+    Not under CI (its stages choose their own), not twice, not with LVVA_NO_NETNS=1; where no
+    namespace can be made the tests that need one skip, saying so."""
+    if IN_CI or os.environ.get("LVVA_IN_NETNS") or os.environ.get("LVVA_NO_NETNS"):
+        return
+    from lvvactl.hil.bus import multicast_on_loopback
+
+    if multicast_on_loopback() or not NETNS.is_file():
+        return
+    probe = subprocess.run(["sh", str(NETNS), "true"], capture_output=True, text=True)
+    if probe.returncode != 0:
+        config._lvva_no_netns = probe.stderr.strip() or "unshare refused"  # type: ignore[attr-defined]
+        return
+    print("lvvactl tests: running inside a private network namespace (tools/netns-run.sh), "
+          "so the cross-process udp_multicast tests run too (LVVA_NO_NETNS=1: here instead)",
+          file=sys.stderr, flush=True)
+    env = {**os.environ, "LVVA_IN_NETNS": "1"}
+    os.execve("/bin/sh", ["sh", str(NETNS), sys.executable, "-m", "pytest",
+                          *config.invocation_params.args], env)
+
+
+def pytest_terminal_summary(terminalreporter, config: pytest.Config) -> None:  # noqa: ANN001
+    why = getattr(config, "_lvva_no_netns", None)
+    if why:
+        terminalreporter.write_line(f"lvvactl tests: no private network namespace here ({why}): "
+                                    "the cross-process udp_multicast tests skipped")
 
 
 @pytest.hookimpl(hookwrapper=True)
