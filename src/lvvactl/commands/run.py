@@ -154,6 +154,8 @@ def run(args: argparse.Namespace) -> int:
         (out / "report.txt").write_text(text + "\n")
         (out / "report.json").write_text(doc + "\n")
     files += [out / "report.txt", out / "report.json"]
+    if args.record is not None:
+        files.append(args.record)   # the bus log it recorded, said with the rest
     print(doc if args.json else text)
     _say("wrote: " + ", ".join(str(f) for f in files))
     return 0
