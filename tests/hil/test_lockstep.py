@@ -111,7 +111,13 @@ def test_lockstep_across_processes_on_udp_multicast(leg, tmp_path):
 
 @pytest.mark.skipif(not multicast_on_loopback(GROUP),
                     reason="multicast does not route via lo: run under tools/netns-run.sh")
-def test_a_cross_process_lockstep_run_past_the_sync_counters_wrap_stays_exact(tmp_path):
+@pytest.mark.parametrize(("seconds", "every"), [
+    (1.6, 1),
+    # past 65 536 ticks (21.8 s at 3 kHz: any 16-bit tick count's wrap; issue 23 asks for
+    # it), one sample in 15 (a 1 kHz trace: 98 MB whole)
+    pytest.param(22.0, 15, marks=pytest.mark.slow)])
+def test_a_cross_process_lockstep_run_past_the_sync_counters_wrap_stays_exact(tmp_path,
+                                                                              seconds, every):
     """The sequencer paces a lockstep plant in its own process with SYNC, its counter the
     tick over 16 mod 256: it wraps every 4096 ticks, 1.37 s at 3 kHz. An outside mutant that
     dropped the plant's unwrap survived (no test ran past 0.3 s) and killed such a run. 1.6 s
@@ -122,8 +128,8 @@ def test_a_cross_process_lockstep_run_past_the_sync_counters_wrap_stays_exact(tm
     from lvvactl.hil.scenario import scenario_file
 
     doc = yaml.safe_load(scenario_file("leg-10hz").read_text())
-    doc.update(name="leg-10hz-long", duration_s=1.6)
-    doc["sequence"]["cycles"] = 16
+    doc.update(name="leg-10hz-long", duration_s=seconds, record_every=every)
+    doc["sequence"]["cycles"] = round(seconds / doc["sequence"]["period_s"])
     path = tmp_path / "long.yaml"
     path.write_text(yaml.safe_dump(doc))
     sc = load_scenario(path)
@@ -132,14 +138,15 @@ def test_a_cross_process_lockstep_run_past_the_sync_counters_wrap_stays_exact(tm
     procs = [_spawn(["controller", "--bus", bus, "--scenario", str(path)], tmp_path),
              _spawn(["sequence", "--bus", bus, "--scenario", str(path)], tmp_path)]
     plant = _spawn(["plant", "--bus", bus, "--scenario", str(path), "--trace", "trace.npz",
-                    "--json"], tmp_path)
-    out, err = plant.communicate(timeout=300)
+                    "--record-every", str(every), "--json"], tmp_path)
+    out, err = plant.communicate(timeout=600)
     for p in procs:
         p.wait(timeout=30)
     assert plant.returncode == 0, err
     traces = load_traces(tmp_path / "trace.npz")
     assert _equal(run_scenario(sc), traces, PLANT)
-    assert traces["exhaust"]["x"][-3000:].max() > 5e-3  # still opening in the last second
+    last = int(15000 / every)   # the last second's samples
+    assert traces["exhaust"]["x"][-last:].max() > 5e-3  # still opening in the last second
 
 
 @pytest.mark.skipif(not multicast_on_loopback(GROUP),
