@@ -2,7 +2,7 @@
 functions included:
 
     base (errors <- schema, protocol) <- plant, controller <- harness <- tuning, identify
-    <- commands and the CLI
+    <- commands and the CLI <- the Python API (and the package's face, which re-exports it)
 
 Siblings on one floor do not import each other: the controller never sees the plant (they
 meet only through the protocol and the schema), and tuning and identification stay apart.
@@ -28,7 +28,11 @@ FLOORS = {
     "lvvactl.hil": 3,
     "lvvactl.tuning": 4, "lvvactl.identify": 4,
     "lvvactl.commands": 5, "lvvactl.cli": 5,
+    "lvvactl.api": 6,     # the CLI's jobs from Python: it drives the commands
 }
+# The package's face (src/lvvactl/__init__.py) re-exports the API, loading it when first used:
+# it stands on the API's floor (nothing below imports the bare package)
+FACE = {"lvvactl": "lvvactl.api"}
 
 
 def _module(path: Path) -> str:
@@ -43,6 +47,8 @@ def _module(path: Path) -> str:
 
 def _unit(module: str) -> str:
     """The layer unit a module belongs to: the longest key of FLOORS it lies under."""
+    if module in FACE:
+        return FACE[module]
     best = max((k for k in FLOORS if module == k or module.startswith(k + ".")), key=len)
     return best
 
@@ -86,7 +92,7 @@ def test_imports_run_down_the_layers_only():
             if not name.startswith("lvvactl"):
                 continue
             theirs = _unit(name)
-            if theirs == mine or theirs == "lvvactl":
+            if theirs == mine or name == "lvvactl":
                 continue
             if FLOORS[theirs] >= FLOORS[mine]:
                 bad.append(f"{p.relative_to(ROOT)}:{line} ({mine}, floor {FLOORS[mine]}) "
