@@ -92,8 +92,11 @@ class DriveMaster:
             self.drives[n] = drive
         ids = [frames.controller_node_id(n) for n in self.setups]
         self.rx_ids = frozenset({SDO_TX_BASE + i for i in ids} | {EMCY_BASE + i for i in ids})
-        self.own_ids = frozenset({SDO_RX_BASE + i for i in ids} |
-                                 {frames.frame_id(FK.CONTROLWORD, n) for n in self.setups})
+        # the default SDO channel's requests to each drive: ours, but any client may use the
+        # channel (CiA 301: a scanner, a tool beside the master), so another's is no forgery
+        self.sdo_request_ids = frozenset(SDO_RX_BASE + i for i in ids)
+        self.own_ids = self.sdo_request_ids | {frames.frame_id(FK.CONTROLWORD, n)
+                                               for n in self.setups}
         self.configured: dict[int, dict] = {}
         self.configuring = False  # SDO requests of ours may be open
         self.library_errors = 0  # what canopen raised on a checked frame (logged, not fatal)

@@ -170,6 +170,7 @@ class SequencerNode:
         self.master: DriveMaster | None = None  # the CANopen master side, once attached
         self.identity: MasterIdentity | None = None  # its SDO server, once served
         self._master_ids: frozenset[int] = frozenset()
+        self.sdo_other_client = 0  # requests of another SDO client on our drives' channels
         # lockstep with time off the bus (its own process): SYNC paces the plant
         self.paces = lockstep and clock is None
         self.syncs_sent = 0
@@ -189,7 +190,28 @@ class SequencerNode:
         self.master = DriveMaster(self.send, self.bus, setups)
         self.own = OwnFrames(self.bus, self.own.ids | self.master.own_ids)
         self.master.listen(self.gate, self.counters)
+        self.gate.listen(sorted(self.master.sdo_request_ids), None, self._take_sdo_request)
         return self.master
+
+    def _take_sdo_request(self, msg: can.Message) -> int:
+        """A request on one of the drives' SDO channels: ours handed back, or another
+        client's (python canopen's `scanner.search()` asks every node-id, 0x601-0x67F). The
+        channel is any client's to use (CiA 301), and what a drive answers another client
+        moves no valve and no tick: counted (`sdo_other_client`), said once, and the run goes
+        on. As a foreign frame on an id of ours it ended a lockstep run with ConflictError at
+        the first scan. While the master configures, a request of another client may disturb
+        its transfer: canopen's client then retries, or the configuration fails naming the
+        object (ConfigFailed)."""
+        if not self.own.foreign(msg):
+            self.counters.ignored += 1  # our own, handed back
+            return 0
+        self.counters.ignored += 1
+        self.sdo_other_client += 1
+        if self.sdo_other_client == 1:
+            log.warning("another SDO client on 0x%03X (a scanner?)%s: counted, the run goes on",
+                        msg.arbitration_id, " while the drives are configured"
+                        if self.master is not None and self.master.configuring else "")
+        return 0
 
     def serve_identity(self, producer: nmt.Producer) -> MasterIdentity:
         """Answer SDO requests to the sequencer's node-id (hil/master_identity.py): the node
@@ -391,6 +413,7 @@ class SequencerNode:
             out["syncs_sent"] = self.syncs_sent
         if self.master is not None:
             out["canopen"] = self.master.report()
+            out["sdo_other_client"] = self.sdo_other_client
         if self.identity is not None:
             out["identity"] = self.identity.report()
         return out

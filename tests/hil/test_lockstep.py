@@ -204,6 +204,44 @@ def test_a_sequencer_the_scheduler_holds_holds_the_lockstep_plant_and_the_run_st
     assert _equal(run_scenario(leg), load_traces(tmp_path / "trace.npz"), PLANT)
 
 
+@pytest.mark.skipif(not multicast_on_loopback(GROUP),
+                    reason="multicast does not route via lo: run under tools/netns-run.sh")
+def test_a_canopen_scanner_on_the_bus_of_a_lockstep_run_leaves_it_exact(leg, tmp_path):
+    """A third-party master scans the bus while a lockstep run goes on (python canopen's
+    `scanner.search()`: an upload request on 0x600+n for every node-id, so also on the
+    sequencer's own SDO channels to its drives, 0x611-0x614). The sequencer counts the other
+    client's requests (`sdo_other_client`), says so once, and the run goes on: the plant's
+    trace is the in-process loop's, as without the scan. Before: the first scan ended the
+    sequencer with ConflictError ("a frame on 0x611, which only the sequencer sends")."""
+    import canopen
+
+    bus = f"udp_multicast:{GROUP}"
+    ctrl = _spawn(["controller", "--bus", bus], tmp_path)
+    seq = _spawn(["sequence", "--bus", bus, "--json"], tmp_path)
+    plant = _spawn(["plant", "--bus", bus, "--trace", "trace.npz", "--json"], tmp_path)
+    scans = 0
+    with open_bus(bus) as raw:
+        net = canopen.Network(raw)
+        net.connect()
+        try:
+            while "running" not in (line := plant.stderr.readline()):
+                assert line, "the plant ended before it ran"
+            while plant.poll() is None and scans < 20:  # scan through the run
+                net.scanner.search()
+                scans += 1
+                time.sleep(0.05)
+        finally:
+            net.disconnect()
+    out, err = plant.communicate(timeout=300)
+    s_out, s_err = seq.communicate(timeout=30)
+    _, c_err = ctrl.communicate(timeout=30)
+    assert plant.returncode == 0 == seq.returncode == ctrl.returncode, (err, s_err, c_err)
+    assert scans >= 1
+    report = json.loads(s_out)
+    assert report["sdo_other_client"] >= 1, report  # counted, and the run went on
+    assert _equal(run_scenario(leg), load_traces(tmp_path / "trace.npz"), PLANT)
+
+
 @pytest.mark.vcan
 @pytest.mark.skipif(socketcan_problem("vcan0") is not None,
                     reason=f"{socketcan_problem('vcan0')} (tools/vcan-qemu.sh runs this in a VM)")
