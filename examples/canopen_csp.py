@@ -28,6 +28,7 @@ import can
 import canopen
 
 SW_TARGET_REACHED, SW_SETPOINT_ACK, SW_FAULT = 1 << 10, 1 << 12, 1 << 3
+REST = 5  # set-points on the seat before the rise
 
 
 def say(**fields) -> None:  # noqa: ANN003
@@ -44,7 +45,7 @@ def profile(lift: int, rise_s: float, hold_s: float, period_s: float) -> list[in
     """The set-points (counts) of one opening, one a period: rise, hold, close, a rest."""
     n_rise, n_hold = round(rise_s / period_s), round(hold_s / period_s)
     up = [round(lift * min_jerk(k / n_rise)) for k in range(1, n_rise + 1)]
-    return [0] * 5 + up + [lift] * n_hold + [lift - x for x in up] + [0] * 80
+    return [0] * REST + up + [lift] * n_hold + [lift - x for x in up] + [0] * 80
 
 
 class Tpdo4:
@@ -95,17 +96,21 @@ def pp_opening(node: canopen.RemoteNode, lift: int, rise_s: float, hold_s: float
 
 def csp_opening(net: canopen.Network, node: canopen.RemoteNode, rpdo: canopen.pdo.PdoMap,
                 tpdo: Tpdo4, points: list[int], period_s: float, lockstep: bool,
-                hold_from: int, hold_to: int) -> dict:
+                hold_from: int, hold_to: int, stall: tuple[int, float] | None = None) -> dict:
     node.sdo[0x6060].raw = 8
     rpdo["Controlword"].raw = 0x0F
     first = len(tpdo.samples)
     next_at = time.perf_counter()
     missed = 0
-    for x in points:
+    sent_at = []  # each SYNC's send time: how late the master's own clock was
+    for k, x in enumerate(points):
+        if stall is not None and k == stall[0]:
+            time.sleep(stall[1])  # --stall: late here, as a loaded machine makes a master
         rpdo["Target position"].raw = x
         rpdo.transmit()
         seen = tpdo.count
         net.sync.transmit()
+        sent_at.append(time.perf_counter())
         if lockstep:  # the drive answers each SYNC with TPDO4; then its period has run
             missed += not tpdo.wait_past(seen, 2.0)
         else:
@@ -122,7 +127,21 @@ def csp_opening(net: canopen.Network, node: canopen.RemoteNode, rpdo: canopen.pd
     return {"lift": max(hold) if hold else None, "lift_max": max(p for p, _ in got),
             "following_error_max": max(abs(e) for _, e in got), "samples": len(got),
             "missed_tpdo": missed, "end": got[-1][0] if got else None,
-            "trace": [p for p, _ in got]}
+            "trace": [p for p, _ in got], **sync_timing(sent_at, period_s, hold_from, hold_to)}
+
+
+def sync_timing(sent_at: list[float], period_s: float, hold_from: int, hold_to: int) -> dict:
+    """The master's own SYNC timing (its wall clock, at each send): the gaps between SYNCs,
+    how many came more than half a period late (a gap > 1.5 periods: the drive waited on its
+    set-point) or in a burst (a gap < 0.5 periods: a late master catching up), and the rise's
+    and the hold's lengths on that clock (as the drive was sent them)."""
+    gaps = [b - a for a, b in zip(sent_at, sent_at[1:], strict=False)]
+    return {"sync_gaps_us": [round(g * 1e6) for g in gaps],
+            "sync_gap_max_ms": round(max(gaps) * 1e3, 3) if gaps else None,
+            "sync_late": sum(g > 1.5 * period_s for g in gaps),
+            "sync_burst": sum(g < 0.5 * period_s for g in gaps),
+            "rise_ms": round((sent_at[hold_from] - sent_at[REST]) * 1e3, 3),
+            "hold_ms": round((sent_at[hold_to] - sent_at[hold_from]) * 1e3, 3)}
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -135,6 +154,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--rise-ms", type=float, default=20.0)
     p.add_argument("--hold-ms", type=float, default=20.0)
     p.add_argument("--period-ms", type=int, default=1, help="interpolation period (0x60C2)")
+    p.add_argument("--stall", type=lambda s: tuple(float(x) for x in s.split(":")),
+                   help="K:MS: sleep MS before the K-th set-point (a master late there)")
     p.add_argument("--lockstep", action="store_true",
                    help="wait for the drive's TPDO4 after each SYNC (a lockstep plant)")
     args = p.parse_args(argv)
@@ -186,9 +207,11 @@ def main(argv: list[str] | None = None) -> int:
         say(step="pp", **summary["pp"])
         points = profile(args.lift, rise, hold, period)
         n_rise = round(rise / period)
-        hold_from, hold_to = 5 + n_rise, 5 + n_rise + round(hold / period) - 1
+        hold_from, hold_to = REST + n_rise, REST + n_rise + round(hold / period) - 1
         summary["csp"] = csp_opening(net, node, rpdo, tpdo, points, period, args.lockstep,
-                                     hold_from, hold_to)
+                                     hold_from, hold_to,
+                                     None if args.stall is None else
+                                     (int(args.stall[0]), args.stall[1] / 1000))
         say(step="csp", **summary["csp"])
         lifts = summary["pp"]["lift"], summary["csp"]["lift"]
         summary["lift_ratio"] = lifts[1] / lifts[0] if lifts[0] and lifts[1] else None

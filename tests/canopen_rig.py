@@ -27,6 +27,11 @@ def served_controller(channel: str, scenario: str = "exhaust-1khz"
     node = assemble.controller_node(can.Bus(interface="virtual", channel=channel), setups,
                                     lockstep=False, own_process=True)
     node.watch = assemble.peer_watch(setups, 1.0)
+    # every compiled path loaded first, as the controller's process does: on a cold numba
+    # cache a fault the serving thread latched (a CSP jump, at a SYNC) compiled for seconds
+    # there while the test's own ticks ran on, and its check failed (2 runs of 2 after an
+    # edit of cascade.py)
+    node.warm_up()
     co = device.attach(node, enabled=False)
     producer = co.producer()
     producer.boot()

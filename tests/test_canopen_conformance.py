@@ -870,3 +870,130 @@ def test_csp_follows_the_set_points_within_the_limits_and_a_jump_is_a_following_
         refs.append(s[cascade.X_REF])
     steps = np.abs(np.diff(refs))
     assert refs[0] > 2.5e-3 and steps.max() < 3e-3 / (0.25 * len(refs)), steps.max()
+
+
+def _sync(bus: can.BusABC, x: int) -> None:
+    """The master's set-point `x` (counts) and its SYNC, no tick stepped."""
+    assert _sdo(bus, [0x23, 0x7A, 0x60, 0, *struct.pack("<l", x)])[0] == 0x60
+    bus.send(can.Message(arbitration_id=0x80, data=b"", is_extended_id=False))
+    time.sleep(0.003)
+
+
+def test_csp_a_late_set_point_is_extrapolated_one_period_and_a_burst_never_jumps(rig):
+    """The drive's clock times the interpolation from each SYNC's arrival, from where the
+    reference is (CiA 402 CSP as drives do it: a late set-point is extrapolated along the last
+    segment for at most one interpolation period, then held; never past 0x607D). Two SYNCs in
+    one period (a late master catching up) move the reference on from where it is, its speed
+    bounded (twice the proven mean speed), never a jump. Before: a late SYNC held the
+    reference at the last set-point at once (the valve braked, then lagged: the real-time CSP
+    test 2.4 % short in 2 of 6 runs) and a burst jumped it a whole set-point in no time."""
+    from lvvactl.controller import cascade
+
+    node, co, bus = rig
+    v = node.valves[2]
+    s = v.state[0]
+    _csp(bus)
+    assert _sdo(bus, [0x23, 0x7D, 0x60, 2, *struct.pack("<l", 3000)])[0] == 0x60
+    ref = lambda: round(s[cascade.X_REF] / v.consts.enc_res)  # noqa: E731
+    k = 0
+    for x in range(100, 1001, 100):  # 0.1 mm a period, the valve where its reference is
+        _sync(bus, x)
+        _run(node, v, range(k, k + 1), ref())
+        k += 1
+    refs = []
+    for j in range(k, k + 3):  # the next SYNC is late: three ticks without one
+        _run(node, v, range(j, j + 1), ref())
+        refs.append(ref())
+    k += 3
+    assert refs == [1000, 1100, 1100], refs  # the last segment on for one period, then held
+    _sync(bus, 1100)  # the late one: where the extrapolation is, the reference waits there
+    _run(node, v, range(k, k + 1), ref())
+    k += 1
+    assert ref() == 1100
+    _sync(bus, 1200)
+    _sync(bus, 1300)  # two in one period
+    refs = []
+    for j in range(k, k + 4):  # and the next one late again
+        _run(node, v, range(j, j + 1), ref())
+        refs.append(ref())
+    k += 4
+    # from where it is, not from 1200 at once; then on at the master's speed (0.1 mm a
+    # period), not the catch-up's twice that (which ran on past a hold's set-point)
+    assert refs == [1100, 1300, 1400, 1400], refs
+    # a late master's burst: set-points 0.5 mm apart, each followable, 2 mm ahead in all
+    for x in range(1800, 3301, 500):
+        _sync(bus, x)
+    refs = []
+    for j in range(k, k + 12):
+        _run(node, v, range(j, j + 1), ref())
+        refs.append(ref())
+    k += 12
+    step = 2 * v.move_speed_max / v.consts.enc_res * v.consts.dt  # counts a period, at most
+    assert max(np.diff([1400, *refs])) <= step + 1, refs
+    assert refs[-1] == 3000 and not v.flags, (refs, v.flags)  # clipped at 0x607D, no fault
+    for j in range(k, k + 3):  # late at the software limit: the extrapolation stops there
+        _run(node, v, range(j, j + 1), ref())
+        assert ref() == 3000
+
+
+def test_csp_in_lockstep_takes_one_sync_a_period_however_fast_the_master_sends():
+    """Lockstep, mode 8: each SYNC's set-point lands on its own period. The drive answers a
+    SYNC's TPDO4 at once, so a master that waits for it (examples/canopen_csp.py --lockstep)
+    sends faster than the plant and controller step; a SYNC that comes before the last one's
+    period has run waits for it (the plant waits for the drive's tick as the tick waits for
+    its SYNC). Before: three SYNCs before the next feedback all landed on one tick, the
+    reference jumped to the last but one and the next tick waited for a SYNC that had come
+    (a lockstep CSP run read the lift as -8 counts: the jumps tripped the following error
+    before the valve moved, EMCY 0x8611, 1 run of 2 on a loaded machine)."""
+    from lvvactl.controller import cascade
+    from lvvactl.hil import assemble
+    from lvvactl.hil.scenario import load_scenario
+
+    setups = assemble.setups_for(load_scenario("exhaust-1khz"))
+    bus = can.Bus(interface="virtual", channel="conf-csp-lockstep")
+    tester = can.Bus(interface="virtual", channel="conf-csp-lockstep")
+    try:
+        node = assemble.controller_node(bus, setups, lockstep=True, own_process=True)
+        co = device.attach(node, enabled=False)
+        producer = co.producer()
+        producer.boot()
+        producer.operational()
+        v = node.valves[2]
+        s = v.state[0]
+
+        def frame(can_id: int, data: bytes) -> None:
+            node.handle(can.Message(arbitration_id=can_id, data=data, is_extended_id=False))
+
+        def sdo(data: list[int]) -> None:
+            frame(0x600 + NID, bytes(data))
+            answer = _await(tester, 0x580 + NID, 0.5)
+            assert answer is not None and answer[0] == 0x60, answer
+
+        def feedback(k: int) -> None:
+            frame(*_fb(k, round(s[cascade.X_REF] / v.consts.enc_res)))
+
+        for k in range(3):
+            feedback(k)
+        for cw in (0x06, 0x07, 0x0F):
+            sdo([0x2B, 0x40, 0x60, 0, cw, 0, 0, 0])
+        sdo([0x2F, 0x60, 0x60, 0, 8, 0, 0, 0])
+        for x in (100, 200, 300):  # the master's next three, before the plant's next tick
+            sdo([0x23, 0x7A, 0x60, 0, *struct.pack("<l", x)])
+            frame(0x80, b"")
+        refs = []
+        for k in range(3, 7):
+            feedback(k)
+            refs.append((v.tick, round(s[cascade.X_REF] / v.consts.enc_res)))
+        # one set-point a tick (each the next period's); the fourth tick waits for a SYNC
+        assert refs == [(3, 0), (4, 100), (5, 200), (5, 200)], refs
+        assert co.devices[2].syncs_deferred == 2 and not v.flags
+        frame(0x80, b"")  # 0x607A is still 300: the held tick goes on
+        assert v.tick == 6 and round(s[cascade.X_REF] / v.consts.enc_res) == 300
+    finally:
+        tester.shutdown()
+        bus.shutdown()
+
+
+def _fb(k: int, counts: int) -> tuple[int, bytes]:
+    msg = frames.encode_feedback(2, k, counts, 0.0)
+    return msg.arbitration_id, bytes(msg.data)

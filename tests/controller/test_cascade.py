@@ -367,6 +367,8 @@ print(sorted(n for n in own if not getattr(cascade, n).signatures), len(own))
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
                          timeout=600, check=True).stdout.split("]")
     missing, count = out[0] + "]", int(out[1])
-    internal = {"_plan", "_close_from_here", "_latch", "_seated"}  # inlined into their callers
+    # inlined into their callers (_csp_reference since cascade.csp calls it too: the
+    # extrapolation of a late set-point starts the next segment where the reference is)
+    internal = {"_plan", "_close_from_here", "_latch", "_seated", "_csp_reference"}
     assert count >= 8
     assert set(eval(missing)) <= internal, missing  # noqa: S307 (our own printed list)

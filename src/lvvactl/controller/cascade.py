@@ -34,12 +34,12 @@ OPEN_ACTION, CLOSE_ACTION = int(TriggerAction.OPEN), int(TriggerAction.CLOSE)
 
 FLOAT_STATE = ("x_est", "x_prev", "v_est", "integ", "i2t", "tj_x0", "tj_x1", "tj_t0", "tj_t",
                "close_at", "close_rise", "x_ref", "v_ref", "a_ref", "follow", "i_cmd", "x_top",
-               "csp_a")
+               "csp_a", "csp_xe", "csp_ve", "csp_te")
 # csp: the reference is a master's set-point segment (cyclic synchronous position, CiA 402
 # mode 8: `csp`), not the trajectory generator's S-curve
 INT_STATE = ("mode", "flags", "tick", "fb_age", "primed", "csp")
 (X_EST, X_PREV, V_EST, INTEG, I2T, TJ_X0, TJ_X1, TJ_T0, TJ_T, CLOSE_AT, CLOSE_RISE, X_REF,
- V_REF, A_REF, FOLLOW, I_CMD, X_TOP, CSP_A) = range(len(FLOAT_STATE))
+ V_REF, A_REF, FOLLOW, I_CMD, X_TOP, CSP_A, CSP_XE, CSP_VE, CSP_TE) = range(len(FLOAT_STATE))
 MODE, FLAGS, TICK, FB_AGE, PRIMED, CSP = range(len(INT_STATE))
 # What the controller reports per tick beside the plant's trace (lockstep merges it in).
 RECORD = ("x_ref", "v_ref", "mode", "flags")
@@ -158,29 +158,53 @@ def trigger(s: np.ndarray, si: np.ndarray, c: CtrlConsts, action: int, lift: flo
 
 @njit(cache=True)
 def csp(s: np.ndarray, si: np.ndarray, c: CtrlConsts, x1: float, period: float,
-        accel: float) -> bool:
-    """A cyclic synchronous position set-point (CiA 402 mode 8), taken now: the reference
-    runs in a straight line from the last set-point (or, leaving the seat or a move of the
+        v_max: float, v_set: float, accel: float, lo: float, hi: float) -> bool:
+    """A cyclic synchronous position set-point (CiA 402 mode 8), taken now (the tick after its
+    SYNC came: the drive's own clock). The reference runs in a straight line from where it is
+    now (on the last segment, or its extrapolation; leaving the seat or a move of the
     generator's, from where the reference is) to `x1` over one interpolation `period`, at
-    its constant speed, with `accel` (the set-points' second difference) the acceleration
-    feed-forward, and holds there if the next one is late. The firmware's safety gates are
-    the caller's (controller/device.py: the limits, the jump a valve cannot follow); False
-    (and flagged) for a set-point outside the stroke or in FAULT."""
+    most at `v_max` (a segment further than that takes longer); `accel` (the set-points'
+    second difference: the master's own, not the reference's change of speed, which a
+    jittered SYNC makes a spike of: 4 A every other tick, the valve 0.8 mm past its lift in
+    real time) the acceleration feed-forward. If the next set-point is late the reference
+    goes on at the master's own speed (`v_set`: the last two set-points') for at most one
+    more period, never outside [`lo`, `hi`], then holds (`_csp_reference`); at the
+    reference's speed, a segment catching up on a burst ran on past the hold's set-point
+    (5474 counts for 5000, real time). From where the reference is, not from the last
+    set-point: a SYNC a master sent late, or two in one period (a late master catching up),
+    left the reference at a set-point it had not reached, and it jumped there.
+    The firmware's safety gates are the caller's (controller/device.py: the limits, the jump
+    a valve cannot follow); False (and flagged) for a set-point outside the stroke or in
+    FAULT."""
     if si[MODE] == FAULT:
         return False
-    if not (0.0 < x1 <= c.pos_limit) or period <= 0.0:
+    if not (0.0 < x1 <= c.pos_limit) or period <= 0.0 or v_max <= 0.0:
         si[FLAGS] |= faults.TRIGGER_REJECTED
         return False
+    t = si[TICK] * c.dt
     if si[MODE] == SEATED:
         s[X_REF] = max(s[X_EST], 0.0)
         s[INTEG] = 0.0
         s[X_TOP] = 0.0
-    following = si[CSP] == 1 and si[MODE] in (OPENING, OPEN)
-    s[TJ_X0] = s[TJ_X1] if following else s[X_REF]
+    if si[CSP] == 1 and si[MODE] in (OPENING, OPEN):
+        # a segment taken this same tick never ran: start where it did
+        x0 = s[TJ_X0] if t == s[TJ_T0] else _csp_reference(s, t)[0]
+    else:
+        x0 = s[X_REF]
+    duration = period
+    if abs(x1 - x0) > v_max * period * (1.0 + 1e-9):
+        duration = abs(x1 - x0) / v_max
+    s[TJ_X0] = x0
     s[TJ_X1] = x1
-    s[TJ_T0] = si[TICK] * c.dt
-    s[TJ_T] = period
+    s[TJ_T0] = t
+    s[TJ_T] = duration
     s[CSP_A] = accel
+    # where a late set-point's extrapolation ends: one period on, inside the limits, and
+    # never back (a set-point already outside them is not pulled in by the extrapolation)
+    s[CSP_VE] = v_set
+    s[CSP_XE] = max(min(x1 + v_set * period, max(hi, x1)), min(lo, x1))
+    # ... reached then (from the segment's start): until then the reference still moves
+    s[CSP_TE] = duration + (abs(s[CSP_XE] - x1) / abs(v_set) if v_set != 0.0 else 0.0)
     s[CLOSE_AT] = NEVER
     si[MODE] = OPENING
     si[CSP] = 1
@@ -189,10 +213,22 @@ def csp(s: np.ndarray, si: np.ndarray, c: CtrlConsts, x1: float, period: float,
 
 @njit(cache=True)
 def _csp_reference(s: np.ndarray, t: float) -> tuple[float, float, float]:
-    if t >= s[TJ_T0] + s[TJ_T]:
-        return s[TJ_X1], 0.0, 0.0
-    v = (s[TJ_X1] - s[TJ_X0]) / s[TJ_T]
-    return s[TJ_X0] + v * (t - s[TJ_T0]), v, s[CSP_A]
+    """The CSP reference at `t`: on its segment; past its end, extrapolated at the master's
+    speed CSP_VE (no acceleration) up to CSP_XE (one interpolation period at most); then
+    held."""
+    end = s[TJ_T0] + s[TJ_T]
+    if t < end:
+        # the velocity feed-forward is the master's speed (the set-points'), not the
+        # segment's: one catching up on a burst at twice it, fed forward, flung the valve
+        # 0.45 mm past its lift as the rise ended (1 real-time run in 10); the position loop
+        # takes the difference (on time, as in lockstep, the two are the same)
+        v = (s[TJ_X1] - s[TJ_X0]) / s[TJ_T]
+        return s[TJ_X0] + v * (t - s[TJ_T0]), s[CSP_VE], s[CSP_A]
+    if t <= s[TJ_T0] + s[CSP_TE] + 1e-9:  # up to its end it moves (a segment taken then
+        ve = s[CSP_VE]                      # starts at its speed, not at rest)
+        x = s[TJ_X1] + ve * (t - end)
+        return (min(x, s[CSP_XE]) if ve > 0.0 else max(x, s[CSP_XE])), ve, 0.0
+    return s[CSP_XE], 0.0, 0.0
 
 
 @njit(cache=True)

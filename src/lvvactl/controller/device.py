@@ -125,6 +125,11 @@ class Device:
         self.csp_last: tuple[float, float] | None = None
         self.csp_until: int | None = None
         self.csp_jumps = 0  # set-points refused as a following error (a jump too large)
+        # lockstep, mode 8: SYNCs that came before the period of the last one had run, each
+        # with its synchronous RPDO's data (or None) and 0x607A as they were then; taken one a
+        # period, each when its period starts (CanopenSide.after_step)
+        self.syncs_waiting: list[tuple[bytes | None, int]] = []
+        self.syncs_deferred = 0
         self.boot_at: float | None = None  # a boot-up was sent: PRE-OPERATIONAL at this time
         self.consumer_lost: set[int] = set()
         self.emcys = 0
@@ -461,7 +466,7 @@ class Device:
         self.csp_last = None
         self.csp_until = None
 
-    def csp_sync(self) -> None:
+    def csp_sync(self, target: int | None = None) -> None:
         """A SYNC in mode 8, operation enabled: the target 0x607A (the master's RPDO, actuated
         at this SYNC) is the set-point of the period that starts at the next tick. Through the
         gates of profile position: clipped to the software limits 0x607D; refused in a fault
@@ -471,8 +476,10 @@ class Device:
         402): latched, and the valve closed along the fault's slow profile, never driven at
         the jump. A set-point on the seat (within the seat band) is the landing: the firmware
         closes the valve itself from the reference, at most at the landing speed (a master's
-        profile or step into the seat does not slam it). Lockstep: the loop waits for the
-        next SYNC one period on (`csp_until`), so each set-point lands on its tick."""
+        profile or step into the seat does not slam it). The interpolation is timed by the
+        drive's clock from this SYNC's arrival, from where the reference is, and a late
+        set-point is extrapolated for at most a period (cascade.csp). Lockstep: the loop waits
+        for the next SYNC one period on (`csp_until`), so each set-point lands on its tick."""
         v, c, node = self.v, self.v.consts, self.side.node
         period = self.csp_ticks()
         if node.lockstep:
@@ -481,7 +488,7 @@ class Device:
             self.csp_stop() if not node.lockstep else setattr(self, "csp_last", None)
             return
         lo, hi = self.get(0x607D, 1), self.get(0x607D, 2)
-        x1 = min(max(self.get(0x607A), lo), hi) * c.enc_res
+        x1 = min(max(self.get(0x607A) if target is None else target, lo), hi) * c.enc_res
         s, si = v.state
         moving = v.mode in (cascade.OPENING, cascade.OPEN)
         if self.csp_last is not None and moving:
@@ -491,6 +498,9 @@ class Device:
                       else s[cascade.X_REF]), 0.0
         t_seg = period * c.dt
         speed = (x1 - x0) / t_seg
+        # the fastest a segment is followed (the gate's own bound on the master's set-points),
+        # for the reference catching up on two set-points in one period (cascade.csp)
+        v_max = min(2 * v.move_speed_max, c.follow_limit / t_seg)
         if abs(x1 - x0) > c.follow_limit or abs(speed) > 2 * v.move_speed_max:
             self.csp_jumps += 1
             self.csp_last = None
@@ -503,7 +513,11 @@ class Device:
                 node.queue_now(v, cascade.CLOSE_ACTION, 0.0,
                                min(max(rise, t_seg), c.fault_close_time))
             return
-        v.pending.append((v.tick + 1, CSP_ACTION, x1, t_seg, (speed - v0) / t_seg))
+        # a late set-point's extrapolation stays inside the software limits and off the seat
+        # (only a set-point on the seat lands the valve, and then slowly: above)
+        bounds = (v_max, speed, (speed - v0) / t_seg, max(lo * c.enc_res, c.seat_band),
+                  min(hi * c.enc_res, c.pos_limit))
+        v.pending.append((v.tick + 1, CSP_ACTION, x1, t_seg, bounds))
         v.pending.sort(key=lambda p: p[0])
         self.csp_last = (x1, speed)
 
@@ -894,26 +908,58 @@ class CanopenSide:
             return 0
         c.accepted += 1
         for dev in devices:
-            dev.syncs += 1
-            for comm in TPDO_COMMS:
-                ttype = dev.get(comm, 2)
-                if not dev.pdo_valid(comm) or ttype > 240:
-                    continue
-                frame = dev.tpdo(comm)
-                if ttype == 0 and dev.tpdo_last.get(comm) == bytes(frame.data):
-                    continue  # acyclic: only when it changed
-                if ttype and dev.syncs % ttype:
-                    continue
-                dev.tpdo_last[comm] = bytes(frame.data)
-                self.node.send(frame)
-            if dev.rpdo_sync is not None:
-                data, dev.rpdo_sync = dev.rpdo_sync, None
-                dev.take_rpdo(data)
-            if dev.mode == objects.MODE_CSP and dev.machine.enabled:
-                dev.csp_sync()
-                self.node.release(dev.v)  # lockstep: the tick that waited for this SYNC
+            if self._paced(dev) and (dev.syncs_waiting or dev.v.tick + 1 < dev.csp_until):
+                # lockstep, mode 8: the last SYNC's period has not run yet (a master that
+                # sends faster than the plant and controller step: its TPDO4 comes back at
+                # once). Taken when its period starts, with its own set-point: taken now,
+                # several landed on one tick, the reference jumped to the last and the valve
+                # tripped its following error (a lockstep CSP run that never opened, 1 of 2)
+                dev.syncs_waiting.append((dev.rpdo_sync, dev.get(0x607A)))
+                dev.rpdo_sync = None
+                dev.syncs_deferred += 1
+                continue
+            self._sync(dev, dev.rpdo_sync)
         self.serve_dirty()
         return 0
+
+    def _paced(self, dev: Device) -> bool:
+        """Lockstep, mode 8, operation enabled: one SYNC a period, the drive's clock."""
+        return self.node.lockstep and dev.mode == objects.MODE_CSP and dev.machine.enabled \
+            and dev.csp_until is not None
+
+    def _sync(self, dev: Device, data: bytes | None, target: int | None = None) -> None:
+        """One SYNC for `dev`: its synchronous TPDOs sampled and sent, the synchronous
+        RPDO's `data` actuated, mode 8's set-point (`target`: 0x607A as it was when a waiting
+        SYNC came, if no RPDO brought one) taken."""
+        dev.rpdo_sync = None
+        dev.syncs += 1
+        for comm in TPDO_COMMS:
+            ttype = dev.get(comm, 2)
+            if not dev.pdo_valid(comm) or ttype > 240:
+                continue
+            frame = dev.tpdo(comm)
+            if ttype == 0 and dev.tpdo_last.get(comm) == bytes(frame.data):
+                continue  # acyclic: only when it changed
+            if ttype and dev.syncs % ttype:
+                continue
+            dev.tpdo_last[comm] = bytes(frame.data)
+            self.node.send(frame)
+        if data is not None:
+            dev.take_rpdo(data)
+            target = None
+        if dev.mode == objects.MODE_CSP and dev.machine.enabled:
+            dev.csp_sync(target)
+            self.node.release(dev.v)  # lockstep: the tick that waited for this SYNC
+
+    def _take_waiting(self, dev: Device) -> None:
+        """A SYNC that waited for its period (lockstep, mode 8): taken when the period starts;
+        out of mode 8 (or no longer enabled) all at once, as SYNCs are."""
+        paced = self._paced(dev)
+        while dev.syncs_waiting and (not paced or dev.v.tick + 1 >= dev.csp_until):
+            data, target = dev.syncs_waiting.pop(0)
+            self._sync(dev, data, target)
+            if paced:
+                break  # one a period
 
     def holds(self, v: ValveController) -> bool:
         """Lockstep, mode 8: the valve's next tick waits for the SYNC that brings its
@@ -985,6 +1031,8 @@ class CanopenSide:
                 dev.sdo_open_at = None
         self.network.serve(now)
         for dev in self.devices.values():  # a tick held for a SYNC that no longer comes
+            if dev.syncs_waiting and not self._paced(dev):
+                self._take_waiting(dev)  # out of mode 8: the waiting SYNCs are plain ones
             if dev.v.held is not None and not self.holds(dev.v):
                 dev.csp_stop()
                 self.node.release(dev.v)
@@ -1027,6 +1075,8 @@ class CanopenSide:
         if sw != dev.sw_sent and self.nmt_state(dev) is NmtState.OPERATIONAL:
             dev.sw_sent = sw
             self._tpdos(dev, time.perf_counter())
+        if dev.syncs_waiting:
+            self._take_waiting(dev)  # its period starts with the next tick
 
     def _consumers(self, now: float) -> None:
         """0x1016: a peer heard and then silent beyond its consumer time latches

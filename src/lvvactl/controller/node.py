@@ -86,7 +86,7 @@ DRIVE_OFF = int(frames.DriveStatus.FAULT | frames.DriveStatus.TIMEOUT_DISABLED)
 TIMEOUT_OFF = int(frames.DriveStatus.TIMEOUT_DISABLED)
 RESET_TICKS = 20  # a reset request stays in force this long: the drive's answer takes a tick
 RESET_ACTION = -1  # a queued fault reset, beside the triggers' OPEN and CLOSE
-CSP_ACTION = -2  # a queued cyclic synchronous set-point (lift, period, acceleration)
+CSP_ACTION = -2  # a queued cyclic synchronous set-point (lift, period, cascade.csp's bounds)
 RT_HOLD_TICKS = 2  # real time: a trigger naming a tick this close ahead waits for it
 # real time: a trigger naming a tick this recent takes effect at the next tick, counted late;
 # one older than this window is refused once its master is seen stamping (see _due)
@@ -259,8 +259,13 @@ class ControllerNode:
             cascade.trigger(*s, v.consts, OPEN_ACTION, 0.5 * v.consts.pos_limit, 0.01, 0.0)
             cascade.step(*s, v.consts, 0, True)
             cascade.trigger(*s, v.consts, CLOSE_ACTION, 0.0, 0.01, 0.0)
-            cascade.csp(*s, v.consts, 0.5 * v.consts.pos_limit, v.consts.dt, 0.0)
+            cascade.csp(*s, v.consts, 0.5 * v.consts.pos_limit, v.consts.dt, 1.0, 0.1, 0.0,
+                        0.0, 1.0)
             cascade.step(*s, v.consts, 0, True)
+            cascade.csp(*s, v.consts, 0.5 * v.consts.pos_limit, v.consts.dt, 1.0, 0.1, 0.0,
+                        0.0, 1.0)
+            cascade.step(*s, v.consts, 0, True)
+            cascade.step(*s, v.consts, 0, True)  # the extrapolation's path
             cascade.step(*s, v.consts, 0, False)
             cascade.latch_fault(*s, v.consts, faults.DRIVE_FAULT)
             cascade.follow_drive(*s, v.consts, 0)
@@ -503,7 +508,7 @@ class ControllerNode:
             if action == RESET_ACTION:
                 v.reset_ticks = RESET_TICKS
             elif action == CSP_ACTION:
-                if not cascade.csp(*v.state, v.consts, lift, rise, hold):
+                if not cascade.csp(*v.state, v.consts, lift, rise, *hold):
                     v.refused_triggers += 1
             elif not cascade.trigger(*v.state, v.consts, action, lift, rise, hold):
                 v.refused_triggers += 1
