@@ -268,7 +268,7 @@ def test_a_canopen_master_drives_csp_in_lockstep(tmp_path, multicast):
     sends faster than they step). Before: mode 8 refused (0x06090030); then one run in two on
     a loaded machine read the lift as -8 counts (set-points bunched on a tick, a following
     error before the valve moved). Measured: the hold's lift 4995 counts against PP's 5000
-    (0.1 %), the trace alike in 10 of 10 runs."""
+    (0.1 %), the trace alike in every run (20 with this timing, 5 of them its final form)."""
     summary, ctrl = run_master(tmp_path, f"udp_multicast:{GROUP}", "udp_multicast", GROUP,
                                realtime=False, script=CSP,
                                extra=("--lockstep", "--hold-ms", "40"))
