@@ -38,7 +38,9 @@ itself:
 - **the way back**: while tripped the drive reports itself faulted and disabled by timeout
   (feedback status bits), so the controller latches DRIVE_FAULT; a command with fault reset
   hands the valve back only once the safe close has landed on the seat, and only to a
-  command that holds it there (seat-ward or none).
+  command that holds it there (seat-ward or none); after a command conflict, only once no
+  conflict has come for CONFLICT_HOLD_S (a stranger raced the loop again after each
+  hand-back and pumped the valve to its stop).
 
 The watchdog is in real time only: in lockstep the plant waits for every command.
 """
@@ -69,6 +71,13 @@ APPROACH_MARGIN_M = 0.5e-3  # distance kept from the seat or the stop when braki
 # a valve closing slower than this lands as a normal close does (0.01-0.02 m/s): no hurry
 APPROACH_SPEED_M_PER_S = cascade.LANDING_SPEED_M_PER_S
 GUARD_RATE_HZ = 3000.0  # the drive's own position loop: Copley's 3 kHz (controller/exhaust.yaml)
+# after a command conflict (a second sender on the command id) the valve is handed back only
+# once no conflict has been seen for this long, whatever resets come: a stranger racing the
+# loop raced it again after each hand-back and pumped the valve open 16 times in 2 s, to
+# 9.49 mm against its 9.5 mm stop (outside conformance tester, helper-27). Assumed: half a
+# second, five LEG cycles, far past any tick's race, short enough that a stranger gone costs
+# the LEG a few openings
+CONFLICT_HOLD_S = 0.5
 
 
 @dataclass
@@ -89,6 +98,9 @@ class DriveGuard:
     handbacks: int = 0
     refused_resets: int = 0  # fault resets that came before the safe close had landed
     refused_opening: int = 0  # fault resets that came with an opening current
+    refused_conflict: int = 0  # fault resets within CONFLICT_HOLD_S of a command conflict
+    conflict_hold_ticks: int = 0  # CONFLICT_HOLD_S in control periods (0: no hold)
+    last_conflict_tick: int = -(1 << 62)
     lift_at_trip_m: float = 0.0
     lift_max_since_trip_m: float = 0.0
     state: tuple[np.ndarray, np.ndarray] = field(default_factory=cascade.ctrl_state)
@@ -108,7 +120,12 @@ class DriveGuard:
         loop = consts._replace(dt=loop_dt, vel_alpha=lowpass_alpha(setup.gains.vel_filter_hz,
                                                                    loop_dt))
         return cls(consts, max(1, round(watchdog_s / dt)), brake,
-                   plant.mechanics.stop_position_m, loop, periods)
+                   plant.mechanics.stop_position_m, loop, periods,
+                   conflict_hold_ticks=max(1, round(CONFLICT_HOLD_S / dt)))
+
+    def saw_conflict(self, tick: int) -> None:
+        """A second, different command for a tick, or one stamped ahead: another sender."""
+        self.last_conflict_tick = tick
 
     def at_rest_on_seat(self, counts: int, counts_prev: int, command_A: float) -> bool:
         """Seated, still and pressed down (or not pushed up) no harder than the continuous
@@ -193,15 +210,19 @@ class DriveGuard:
         return (si[cascade.TICK] * c.dt >= s[cascade.TJ_T0] + s[cascade.TJ_T]
                 and s[cascade.X_EST] <= c.seat_band)
 
-    def reset(self, command_A: float) -> bool:
+    def reset(self, command_A: float, tick: int | None = None) -> bool:
         """A command with fault reset: the valve is handed back once seated (True), and only
         to a command that holds it there (seat-ward or none): a loop that asks for an opening
         current with its reset has not seen that the drive closed the valve (its state is
-        from before), and taking it would lift the seated valve and drop it."""
+        from before), and taking it would lift the seated valve and drop it. Not within
+        CONFLICT_HOLD_S of a command conflict (`tick`: the control period it came in)."""
         if not self.tripped:
             return True
         if not self.landed():
             self.refused_resets += 1
+            return False
+        if tick is not None and tick - self.last_conflict_tick < self.conflict_hold_ticks:
+            self.refused_conflict += 1
             return False
         if command_A > 0.0:
             self.refused_opening += 1
@@ -215,4 +236,5 @@ class DriveGuard:
                 "first_trips": [{"tick": t, "reason": r} for t, r in self.trips],
                 "handbacks": self.handbacks, "resets_before_landing": self.refused_resets,
                 "resets_with_opening_current": self.refused_opening,
+                "resets_after_conflict": self.refused_conflict,
                 "tripped": self.tripped, "watchdog_ticks": self.watchdog_ticks}

@@ -295,6 +295,7 @@ class PlantNode:
             # answer before that feedback went out). Counted and dropped
             c.reject("conflict")
             d.command_conflicts += 1
+            d.guard.saw_conflict(self.tick)
             return 0
         back = (self.tick - int(seq)) % MOD  # 0: answers the feedback just published
         if back == 0 and d.command_tick != self.tick:
@@ -315,6 +316,7 @@ class PlantNode:
                 raise ConflictError(f"tick {d.command_tick}: two different commands for "
                                     f"node {node}: another sender on 0x{fid:03X}")
             d.command_conflicts += 1
+            d.guard.saw_conflict(self.tick)   # no hand-back while a stranger is about
             if not d.guard.tripped:
                 d.command = d.command_before
                 d.trip(self.tick, "conflict")
@@ -359,7 +361,7 @@ class PlantNode:
         d.last_fresh_tick = self.tick  # the controller is alive
         if fault_reset:
             # hands the valve back only once the safe close has landed, to a seat-ward command
-            d.guard.reset(d.command)
+            d.guard.reset(d.command, self.tick)
 
     def waiting_for(self) -> list[int]:
         """Drives whose command for the current tick has not arrived."""

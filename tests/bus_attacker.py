@@ -109,6 +109,13 @@ def attack(kind: str, bus: can.BusABC, sock: socket.socket, seconds: float) -> d
         for _ in range(8):
             sock.sendto(msgpack.packb(fields, use_bin_type=True), (GROUP, PORT))
             sent += 1
+    elif kind == "race_command":  # +15 A on the command id, answering each feedback first
+        while time.monotonic() < t_end:
+            m = bus.recv(0.1)
+            if m is not None and m.arbitration_id == FEEDBACK and len(m.data) == 8:
+                # seq 16 | current 16 (mA, signed) | enable 1 | fault reset 1 (5 bytes)
+                word = _feedback_seq(m.data) | 15000 << 16 | 1 << 32
+                send(COMMAND, word.to_bytes(5, "little"))
     elif kind == "trigger_burst":  # 20 old triggers for valve 2 at once (a recording)
         for k in range(20):
             seq, lift, rise, hold = (k * 37) % 256, 6000, 1600, 2400  # µm, 10 µs, 10 µs
@@ -122,7 +129,7 @@ def attack(kind: str, bus: can.BusABC, sock: socket.socket, seconds: float) -> d
 
 KINDS = ["none", "short_sdo", "short_emcy", "every_id_length", "forged_stopped",
          "forged_stopped_peers", "nmt_stop", "nmt_reset", "replay", "replay_jump", "spoof_ahead",
-         "int_data", "trigger_burst", "sequencer_stop_2s"]
+         "int_data", "trigger_burst", "race_command", "sequencer_stop_2s"]
 
 
 FIFO = {"controller": 60, "plant": 50, "sequence": 40}  # as tests/support.py RT_PRIORITY
@@ -182,6 +189,7 @@ def run_leg(kind: str, python: str, cwd: Path, realtime: bool, duration: float =
         if name == "plant" and report:
             out["lift_max_mm"] = round(1e3 * max(report["lift_max_m"].values()), 3)
             out["openings"] = sum(report["openings"].values())
+            out["drive_guard"] = report.get("drive_guard")
         if report.get("counters"):
             c = report["counters"]
             out["nodes"][name]["counted"] = c["received"] == c["accepted"] + c["ignored"] + \

@@ -95,3 +95,20 @@ def test_realtime_replayed_feedback_never_re_anchors_the_clock(tmp_path):
     assert nodes["controller"]["counters"]["stale"] >= 100
     assert nodes["sequence"]["counters"]["stale"] >= 100
     assert nodes["sequence"]["sent"] <= LEG_OPENINGS and out["openings"] <= LEG_OPENINGS
+
+
+@pytest.mark.slow
+def test_realtime_a_stranger_racing_the_commands_never_pumps_the_valve_open(tmp_path):
+    """+15 A on the drive's command id for 1 s, each feedback answered before the controller
+    does (a conformance tester's attack): the drive took the valve at the first conflict,
+    handed it back at the controller's next fault reset, was raced again, 16 times in 2 s,
+    and the valve reached 9.49 mm of its 9.5 mm stop. Now no hand-back while conflicts come
+    (drive_guard.CONFLICT_HOLD_S): the valve stays below its commanded lift and the LEG comes
+    back once the stranger is gone."""
+    out = _leg(tmp_path, "race_command", realtime=True, duration=4.0)
+    assert out["attack"]["sent"] > 100, out["attack"]
+    g = out["drive_guard"]["exhaust"]
+    assert out["nodes"]["plant"]["conflict"] > 100
+    assert g["by_reason"]["conflict"] >= 1 and g["resets_after_conflict"] >= 1, g
+    assert out["lift_max_mm"] < 6.24 + 0.5, out   # the commanded lift, no pumping
+    assert g["handbacks"] >= 1 and not g["tripped"], g   # the way back, once it is gone

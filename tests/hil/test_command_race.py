@@ -14,6 +14,7 @@ import pytest
 from bus_rig import Rig
 
 from lvvactl.controller import cascade
+from lvvactl.hil.drive_guard import CONFLICT_HOLD_S
 from lvvactl.plant import model
 from lvvactl.protocol import frames
 from lvvactl.protocol.fastcodec import layout
@@ -62,8 +63,19 @@ def test_a_stranger_racing_the_controller_gets_the_valve_closed_not_its_current(
                 + 0.5e-3
             if when == "opening":  # the landing's velocity, as the plant caught it
                 assert abs(d.state[0][model.SEAT_V]) <= 0.05, d.state[0][model.SEAT_V]
-        # the way back: the stranger gone, a fault reset once landed, the next trigger
+        # a fault reset while the stranger is about (landed, the controller resetting, as a
+        # LEG's does): refused, the stranger raced the loop again after each hand-back and
+        # pumped the valve to its stop (9.49 mm of 9.5, outside tester helper-27)
         rig.tick(80)
+        _raced(rig, 15.0, 30)
+        with pytest.raises(AssertionError, match="would not reset"):
+            rig.reset_faults()   # 0.2 s of resets: each refused, the stranger 0.2 s ago
+        for d in drives:
+            g = d.guard.report()
+            assert g["tripped"] and g["handbacks"] == 0 and g["resets_after_conflict"] >= 1, g
+            assert d.state[0][0] <= d.setup.ctrl_consts.seat_band, d.state[0][0]
+        # the way back: the stranger gone for CONFLICT_HOLD_S, a fault reset, the next trigger
+        rig.tick(round(CONFLICT_HOLD_S * 3000) + 10)
         rig.reset_faults()
         for d in drives:
             assert not d.guard.tripped and d.guard.handbacks == 1
