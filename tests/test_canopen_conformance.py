@@ -132,6 +132,23 @@ def test_a_block_upload_is_refused_unless_the_client_allows_the_switch(rig):
     assert _abort(_sdo(bus, [0xA4, 0x08, 0x10, 0, 0x7F, 10, 0, 0])) == BAD_COMMAND  # 20 > 10
 
 
+def test_what_a_third_conformance_tester_found(rig):
+    """CiA 301 (helper-27): 0x1014 COB-ID EMCY is mandatory where EMCY is produced (it
+    answered 0x06020000 while EMCY went out on 0x80 + node-id); a block upload with block size
+    0 is aborted 0x05040002 'invalid block size' (it was answered with a plain upload); a
+    BOOLEAN takes 0 or 1 (2 was taken, 0x06090030 now)."""
+    _, _, bus = rig
+    assert _value(_upload(bus, 0x1014, 0)) == 0x80 + NID
+    assert _abort(_sdo(bus, [0x23, 0x14, 0x10, 0, 0x81, 0, 0, 0])) == 0x06010002  # read-only
+    assert _abort(_sdo(bus, [0xA4, 0x00, 0x10, 0, 0x00, 4, 0, 0])) == 0x05040002
+    assert _abort(_sdo(bus, [0xA4, 0x00, 0x10, 0, 0x80, 4, 0, 0])) == 0x05040002  # 128
+    booleans = [(o.index, o.sub) for o in objects.flat().values() if o.dtype == objects.BOOLEAN
+                and o.access == "rw"]
+    assert booleans, "no writable BOOLEAN to try"
+    index, sub = booleans[0]
+    assert _abort(_sdo(bus, [0x2F, index & 0xFF, index >> 8, sub, 2, 0, 0, 0])) == 0x06090030
+
+
 def test_a_refused_heartbeat_time_changes_nothing(rig):
     """Before: 0x1017 = 600 (past its EDS HighLimit, 500) was refused with 0x06090031 and
     still read 100, but the heartbeat went out every 600 ms from then on (canopen's own NMT

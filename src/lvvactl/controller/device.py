@@ -61,6 +61,7 @@ TOO_HIGH, TOO_LOW, READ_ONLY, DEVICE_STATE = 0x06090031, 0x06090032, 0x06010002,
 PARAM_INVALID = 0x06090030  # CiA 301: value range of parameter exceeded (the loop, jointly)
 BAD_LENGTH = 0x06070010  # data type does not match, length of service parameter does not
 BAD_COMMAND = 0x05040001  # client/server command specifier not valid or unknown
+BAD_BLOCK_SIZE = 0x05040002  # invalid block size (block mode only)
 NO_SUB = 0x06090011  # sub-index does not exist
 MAX_BELOW_MIN = 0x06090036  # maximum value is less than minimum value
 INCOMPATIBLE = 0x06040043  # general parameter incompatibility reason
@@ -832,7 +833,12 @@ class CanopenSide:
                 and var.fixed_size and len(var) // 8 < 4:
             n = len(var) // 8
             data = bytes([0x23 | (4 - n) << 2]) + data[1:]
+        if ccs == DOWNLOAD_CCS and data[0] & 0x02 and var is not None \
+                and var.data_type == canopen.objectdictionary.BOOLEAN and data[4] > 1:
+            return PARAM_INVALID, data   # CiA 301: a BOOLEAN is 0 or 1 (2 was taken: conformance)
         if ccs == BLOCK_UPLOAD_CCS:
+            if data[0] & 0x03 == 0 and not 0 < data[4] < 128:
+                return BAD_BLOCK_SIZE, data   # an initiate's blksize: 1-127 (CiA 301)
             pst = data[5]
             try:  # the object's size now (a string's is its text's)
                 size = len(dev.local.get_data(index, sub, check_readable=True))

@@ -283,6 +283,10 @@ def dictionary() -> list[Obj | Rec]:
                  f"ERROR_HISTORY, {ERROR_HISTORY}); only 0 may be written, which clears it")),
         _var(0x1008, "Manufacturer device name", VISIBLE_STRING, "const",
              "ACJ-055-18 (lvvactl)"),
+        # CiA 301 mandatory where EMCY is produced: its COB-ID (0x80 + node-id, valid; the
+        # firmware's EMCY is always on, so read-only). Absent, a conformance tester's read
+        # got 0x06020000 while EMCY went out on 0x92
+        _var(0x1014, "COB-ID EMCY", UNSIGNED32, "ro", "$NODEID+0x80"),
         # the sequencer's heartbeat, and a free entry; not the drive's: the plant is no
         # CANopen node (its liveness frame is off the heartbeat ids), the firmware watches it
         # itself (controller/device.py)
