@@ -74,3 +74,41 @@ def test_a_number_is_ascii_digits_as_people_type_them(text):
     with pytest.raises(argparse.ArgumentTypeError, match="is not a number"):
         R.DURATION.parse(text)
     assert R.DURATION.parse("+1.5e0") == 1.5
+
+
+def test_new_rigs_datasheet_ranges_are_the_plant_files_bounds():
+    """new-rig's numbers are typed in ranges.py (--help loads no numba): each must be the
+    bound of the file key it sets, ends and openness alike (a Range built from the schema)."""
+    import dataclasses
+
+    from lvvactl.controller.gains import ControllerGains
+    from lvvactl.plant.coil import CoilBranch
+    from lvvactl.plant.drive import Drive
+    from lvvactl.plant.effects import ExtraForces
+    from lvvactl.plant.encoder import Encoder
+    from lvvactl.plant.gas import GasLoad
+    from lvvactl.plant.mechanics import Mechanics
+    from lvvactl.plant.params import PlantParams
+
+    fields = {"resistance": (CoilBranch, "resistance_ohm"),
+              "inductance": (CoilBranch, "inductance_H"),
+              "force_constant": (CoilBranch, "force_constant_N_per_A"),
+              "back_emf": (CoilBranch, "force_constant_N_per_A"),
+              "mass": (Mechanics, "moving_mass_kg"), "stroke": (Mechanics, "stop_position_m"),
+              "supply": (Drive, "supply_V"), "current_limit": (Drive, "current_limit_A"),
+              "continuous_current": (ControllerGains, "continuous_current_A"),
+              "encoder": (Encoder, "resolution_m"), "valve_area": (PlantParams, "valve_area_m2"),
+              "pressure": (GasLoad, "pressure_difference_Pa"),
+              "control_rate": (ControllerGains, "control_rate_hz"),
+              "spring": (ExtraForces, "spring_N_per_m"), "preload": (ExtraForces, "constant_N")}
+    for flag, (cls, name) in fields.items():
+        r = R.NEW_RIG[flag]
+        m = next(f for f in dataclasses.fields(cls) if f.name == name).metadata
+        lo, hi, _ = bounds_of(cls, name)
+        if flag == "spring":   # a return spring: from 0, the file's upper end
+            lo = 0.0
+        else:
+            assert r.lo_open == (m.get("ge") is None and m.get("gt") is not None), flag
+        assert (r.lo, r.hi) == (lo, hi), (flag, (r.lo, r.hi), (lo, hi))
+        assert r.hi_open == (m.get("le") is None and m.get("lt") is not None), flag
+    assert set(R.NEW_RIG) == {*fields, "rise_time", "lift"}

@@ -67,55 +67,10 @@ PEAK_SHARE = 0.5       # of the peak force the trigger plans with: the rest for 
 # its intake at 41 %)
 
 
-def _range(cls: type, name: str, unit: str, lo_min: float | None = None) -> ranges.Range:
-    """The flag's range: the plant file's own bound for the key it sets, open where the
-    file's is (`lo_min`: a tighter lower end for a datasheet value, with the file's upper)."""
-    import dataclasses
-
-    from lvvactl.schema import bounds_of
-
-    lo, hi, source = bounds_of(cls, name)
-    m = next(f for f in dataclasses.fields(cls) if f.name == name).metadata
-    lo_open = m.get("ge") is None and m.get("gt") is not None
-    if lo_min is not None:
-        lo, lo_open = lo_min, False
-    return ranges.Range(lo if lo is not None else -math.inf, hi if hi is not None else math.inf,
-                        unit, source or "the plant file's bound", lo_open=lo_open,
-                        hi_open=m.get("le") is None and m.get("lt") is not None)
-
-
 def _flag_ranges() -> dict[str, ranges.Range]:
-    from lvvactl.controller.gains import ControllerGains
-    from lvvactl.plant.coil import CoilBranch
-    from lvvactl.plant.drive import Drive
-    from lvvactl.plant.effects import ExtraForces
-    from lvvactl.plant.encoder import Encoder
-    from lvvactl.plant.gas import GasLoad
-    from lvvactl.plant.mechanics import Mechanics
-    from lvvactl.plant.params import PlantParams
-
-    kf = _range(CoilBranch, "force_constant_N_per_A", "N/A")
-    r = {
-        "resistance": _range(CoilBranch, "resistance_ohm", "ohm"),
-        "inductance": _range(CoilBranch, "inductance_H", "H"),
-        "force_constant": kf, "back_emf": ranges.Range(kf.lo, kf.hi, "V s/m", kf.source),
-        "mass": _range(Mechanics, "moving_mass_kg", "kg"),
-        "stroke": _range(Mechanics, "stop_position_m", "m"),
-        "supply": _range(Drive, "supply_V", "V"),
-        "current_limit": _range(Drive, "current_limit_A", "A"),
-        "continuous_current": _range(ControllerGains, "continuous_current_A", "A"),
-        "encoder": _range(Encoder, "resolution_m", "m"),
-        "valve_area": _range(PlantParams, "valve_area_m2", "m2"),
-        "pressure": _range(GasLoad, "pressure_difference_Pa", "Pa"),
-        "control_rate": _range(ControllerGains, "control_rate_hz", "Hz"),
-        "spring": _range(ExtraForces, "spring_N_per_m", "N/m", lo_min=0.0),  # a return spring
-        "preload": _range(ExtraForces, "constant_N", "N"),
-        "rise_time": ranges.Range(1e-3, 0.3, "s", "1 ms to what a trigger frame carries "
-                                  "(0.327 s)"),
-    }
-    r["lift"] = ranges.Range(1e-5, r["stroke"].hi, "m", "10 um to the longest stroke; the "
-                             "rig's own position limit is checked with its gains")
-    return r
+    """Each datasheet flag's range: the plant file's own bound for the key it sets (typed in
+    commands/ranges.py, held equal to the schema by tests/test_flag_ranges.py)."""
+    return dict(ranges.NEW_RIG)
 
 
 def register(sub: argparse._SubParsersAction) -> None:

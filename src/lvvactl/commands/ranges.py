@@ -208,3 +208,34 @@ SCALE = Range(1e-12, 1e12, "", "|factor| from 1e-12 to 1e12 (a column in pA or T
 NOISE = Range(0.0, 1e9, "SI", "a channel's RMS noise in its SI unit: above 0 (no noise would make "
               "every residual significant), 1e9 past any channel's full scale (10 kbar)",
               lo_open=True)
+
+# `lvvactl new-rig`'s datasheet: each number within the plant (or gains) file's own bound for
+# the key it sets, typed here so that `--help` loads no numba (tests/test_flag_ranges.py holds
+# each equal to the schema field named beside it, ends and openness)
+_FILE = "the plant file's bound ({}: `lvvactl new-rig` writes it there)"
+NEW_RIG = {
+    "resistance": Range(0.05, 200.0, "ohm", _FILE.format("plant.coil.CoilBranch.resistance_ohm")),
+    "inductance": Range(1e-5, 0.1, "H", _FILE.format("plant.coil.CoilBranch.inductance_H")),
+    "force_constant": Range(0.5, 500.0, "N/A",
+                            _FILE.format("plant.coil.CoilBranch.force_constant_N_per_A")),
+    "back_emf": Range(0.5, 500.0, "V s/m", "as the force constant (kb = kf in SI)"),
+    "mass": Range(1e-3, 10.0, "kg", _FILE.format("plant.mechanics.Mechanics.moving_mass_kg")),
+    "stroke": Range(5e-4, 0.05, "m", _FILE.format("plant.mechanics.Mechanics.stop_position_m"),
+                    hi_open=True),
+    "supply": Range(5.0, 100.0, "V", _FILE.format("plant.drive.Drive.supply_V")),
+    "current_limit": Range(0.1, 20.0, "A", _FILE.format("plant.drive.Drive.current_limit_A")),
+    "continuous_current": Range(0.1, 100.0, "A", _FILE.format(
+        "controller.gains.ControllerGains.continuous_current_A") + "; at most the peak"),
+    "encoder": Range(1e-9, 1e-4, "m", _FILE.format("plant.encoder.Encoder.resolution_m")),
+    "valve_area": Range(1e-6, 0.01, "m2", _FILE.format("plant.params.PlantParams.valve_area_m2"),
+                        hi_open=True),
+    "pressure": Range(1e3, 2e6, "Pa", _FILE.format("plant.gas.GasLoad.pressure_difference_Pa")),
+    "control_rate": Range(100.0, 20000.0, "Hz", _FILE.format(
+        "controller.gains.ControllerGains.control_rate_hz")),
+    "spring": Range(0.0, 1e6, "N/m", _FILE.format("plant.effects.ExtraForces.spring_N_per_m")
+                    + "; a return spring, not negative"),
+    "preload": Range(-1e3, 1e3, "N", _FILE.format("plant.effects.ExtraForces.constant_N")),
+    "rise_time": Range(1e-3, 0.3, "s", "1 ms to what a trigger frame carries (0.327 s)"),
+    "lift": Range(1e-5, 0.05, "m", "10 um to the longest stroke; the rig's own position limit "
+                  "is checked with its gains"),
+}
