@@ -329,9 +329,9 @@ class SequencerNode:
     def _conflict(self, what: str) -> int:
         """A clock frame the plant cannot have sent: lockstep cannot go on; real time counts
         it and does not take it."""
+        self.counters.reject("conflict")   # counted also where it ends the run
         if self.lockstep:
             raise ConflictError(what)
-        self.counters.reject("conflict")
         if self.counters.conflict <= CONFLICTS_LOGGED:
             log.warning("%s (counted, not taken)", what)
         return 0

@@ -820,6 +820,8 @@ class CanopenSide:
         object's own; canopen took four bytes and the length check refused them); a block
         upload, which canopen may answer as a plain upload only where the client allows the
         switch (its threshold at least the object's size; CiA 301), a block download."""
+        if ccs == BLOCK_DOWNLOAD_CCS:   # not served (CiA 301: command not valid); answered
+            return BAD_COMMAND, data    # here, not by canopen, which logs it as its error
         od = dev.local.object_dictionary
         obj = od.get(index) if hasattr(od, "get") else None
         if isinstance(obj, canopen.objectdictionary.ODVariable) and sub != 0:

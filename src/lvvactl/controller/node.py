@@ -415,12 +415,18 @@ class ControllerNode:
     def release(self, v: ValveController) -> int:
         """Step on the feedback `holds` kept waiting (if any); returns commands sent."""
         msg, v.held = v.held, None
-        return 0 if msg is None else self._on_feedback(v, msg)
+        if msg is None:
+            return 0
+        self.counters.accepted -= 1   # held as accepted; now judged for what it is
+        return self._on_feedback(v, msg)
 
     def _on_feedback(self, v: ValveController, msg: can.Message) -> int:
         if self.co is not None and (v.held is not None or self.co.holds(v)):
             if v.held is None:
                 v.held = msg  # lockstep, CSP: its tick waits for the master's SYNC
+                # counted meanwhile (received == accepted + ignored + rejected at every
+                # frame: the exhaustive sweep caught one held and in no count)
+                self.counters.accepted += 1
             else:
                 self.counters.ignored += 1  # one tick waits; the plant sends no other
             return 0
@@ -490,9 +496,9 @@ class ControllerNode:
         """A feedback frame the plant cannot have sent: lockstep cannot go on; real time
         counts it and faults the valve (the feedback cannot be trusted: closed along the
         fault's profile and held seated until a reset)."""
+        self.counters.reject("conflict")   # counted also where it ends the run
         if self.lockstep:
             raise ConflictError(what)
-        self.counters.reject("conflict")
         v.conflicts += 1
         if v.conflicts <= CONFLICTS_LOGGED:
             log.warning("%s (counted; the valve faulted)", what)
