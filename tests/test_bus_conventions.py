@@ -134,3 +134,20 @@ def test_three_processes_meet_on_the_bus_python_cans_conventions_name(tmp_path):
     summary = json.loads(out)
     assert summary["ticks"] == 100
     assert ctrl.returncode == 0 and seq.returncode == 0, (ctrl.stderr.read(), seq.stderr.read())
+
+
+def test_a_channel_the_configuration_does_not_name_is_said_to_be_ours(monkeypatch, capsys):
+    """CAN_INTERFACE=socketcan alone was reported as 'socketcan:vcan0 from python-can's
+    configuration', though vcan0 was lvvactl's default (outside tester, issue 20)."""
+    from lvvactl.cli import main
+
+    for k in ("CAN_CHANNEL", "CAN_BITRATE", "CAN_CONFIG"):
+        monkeypatch.delenv(k, raising=False)
+    monkeypatch.setenv("HOME", "/nonexistent")   # no ~/.canrc
+    monkeypatch.setenv("CAN_INTERFACE", "socketcan")
+    assert main(["plant", "--check"]) == 0
+    assert "vcan0: lvvactl's default, the configuration names none" in capsys.readouterr().err
+    monkeypatch.setenv("CAN_CHANNEL", "vcan1")
+    assert main(["plant", "--check"]) == 0
+    err = capsys.readouterr().err
+    assert "socketcan:vcan1 from python-can's configuration" in err and "default" not in err

@@ -79,9 +79,22 @@ def resolve_bus(args: argparse.Namespace, command: str) -> Any:
                                      {**bus.options, **extra})
             said = f" ({', '.join(dropped)} left out: {bus.interface} takes none)" if dropped \
                 else ""
+            if not channel and not _config_names_channel():
+                said += f" (its channel {bus.channel}: lvvactl's default, the configuration " \
+                    "names none)"
             say(f"lvvactl {command}: bus {bus} from python-can's configuration{said}")
     args.bus = bus
     return bus
+
+
+def _config_names_channel() -> bool:
+    """Whether python-can's configuration gives a channel itself (not our default)."""
+    import can
+
+    try:
+        return can.util.load_config().get("channel") is not None
+    except Exception:  # noqa: BLE001 (from_python_can_config has said what is wrong)
+        return False
 
 
 def say_if_virtual(args: argparse.Namespace, command: str) -> None:
