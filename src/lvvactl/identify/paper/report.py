@@ -128,11 +128,17 @@ def figure(doc: dict, path: Path) -> Path:
         k = np.arange(len(figs))
         before = [f["before"] / f["paper"] for f in figs]
         after = [f["after"] / f["paper"] if f["after"] is not None else np.nan for f in figs]
-        tol = [(f["tolerance_pct"] or 10) / 100 for f in figs]
+        bound = np.array([bool(f.get("upper_bound")) for f in figs])
+        tol = np.array([(f["tolerance_pct"] or 10) / 100 for f in figs])
         ax.bar(k - 0.2, before, 0.4, label="emulated, the paper's model", color="0.6")
         best = textwrap.fill(f"with the best explanation: {d['best_text']}", 48)
         ax.bar(k + 0.2, after, 0.4, label=best, color="tab:blue")
-        ax.errorbar(k, np.ones(len(k)), yerr=tol, fmt="k_", capsize=4, label="paper ± target")
+        if (~bound).any():
+            ax.errorbar(k[~bound], np.ones(int((~bound).sum())), yerr=tol[~bound], fmt="k_",
+                        capsize=4, label="paper ± target")
+        if bound.any():   # a bound is a ceiling, not a value with a tolerance (issue 20)
+            ax.scatter(k[bound], np.ones(int(bound.sum())), marker="v", s=60, color="k",
+                       zorder=3, label="paper's upper bound (anything below meets it)")
         ax.set_xticks(k, [f["figure"].replace(" @ ", "\n@ ") for f in figs], rotation=60,
                       ha="right", fontsize=7)
         ax.set_ylabel("emulated / paper")
