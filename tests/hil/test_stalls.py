@@ -174,3 +174,24 @@ def test_a_clean_run_and_a_run_of_the_loops_own_doing_are_not_measured_again():
 def test_a_voluntary_switch_in_an_answer_that_still_came_in_time_costs_nothing():
     quick = _own([[4.0, 4.00008, 4e-5, 1]])  # 0.08 ms, one switch (once in 60 000 clean)
     assert attribute(RT, [], 0, HELD, DT, 0.01, quick)["late"]["own"] == 0
+
+
+def test_the_bounds_catch_a_bug_the_loops_own_time_does_not_see():
+    """A stall outside the timed answer stretch (an outside tester's hooks, issue 23: 4 ms
+    spun every 300 cycles in the controller's loop between answers, 1.00 % late; the plant
+    spinning 4 ms every 300 ticks, 0.31 % missed and 0.63 % late) has nothing of the loops'
+    own doing: only the bounds catch it. Raised to 2.5 % they let both through, and the rest
+    of the suite passed (a surviving mutant): held here, at the stated figures."""
+    from lvvactl.hil.stalls import LATE_PCT_MAX, MISSED_PCT_MAX, judged
+
+    def run(late: int, missed: int) -> dict:
+        return {"ticks": 3500, "late": {"unexplained": late, "own": 0},
+                "missed": {"unexplained": missed, "own": 0},
+                "faults": {"unexplained": 0, "own": 0, "all": 0}}
+
+    assert LATE_PCT_MAX <= 0.5 and MISSED_PCT_MAX <= 0.3   # below each bug's rate
+    loop_spin = judged(run(late=35, missed=0))             # 1.00 % late
+    plant_spin = judged(run(late=22, missed=11))           # 0.63 % late, 0.31 % missed
+    assert any(m.startswith("late 1.00 %") for m in loop_spin), loop_spin
+    assert any(m.startswith("missed 0.31 %") for m in plant_spin), plant_spin
+    assert judged(run(late=3, missed=1)) == []             # a clean run's 0.09 %, 0.03 %
