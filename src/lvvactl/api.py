@@ -48,6 +48,7 @@ lvvactl.errors.ConfigError: lvvactl run: argument --step: ...
 from __future__ import annotations
 
 import contextlib
+import functools
 import io
 import json
 import os
@@ -119,13 +120,18 @@ class RunResult(JobResult):
     traces: dict = field(default_factory=dict)
 
 
+@functools.lru_cache(maxsize=1)
+def _parser() -> Any:  # noqa: ANN401 - the CLI's argparse parser, built once (50 ms a build)
+    from lvvactl.cli import build_parser
+
+    return build_parser()
+
+
 def _switches(command: str) -> set[str]:
     """The command's flags that take no value (argparse's store_true)."""
     import argparse
 
-    from lvvactl.cli import build_parser
-
-    sub = next(a for a in build_parser()._actions if isinstance(a, argparse._SubParsersAction))
+    sub = next(a for a in _parser()._actions if isinstance(a, argparse._SubParsersAction))
     return {o for a in sub.choices[command]._actions for o in a.option_strings
             if isinstance(a, argparse._StoreTrueAction)}
 
@@ -156,12 +162,10 @@ def _argv(command: str, positional: Iterable[object], options: Mapping[str, obje
 
 def _invoke(argv: list[str], progress: bool) -> tuple[int, str]:
     """Parse and run one command in this process; (status, what it printed on stdout)."""
-    from lvvactl.cli import build_parser
-
     err = io.StringIO()
     with contextlib.redirect_stderr(err):
         try:
-            args = build_parser().parse_args(argv)
+            args = _parser().parse_args(argv)
         except SystemExit as exc:   # argparse's error: its one line, as a ConfigError
             line = err.getvalue().strip().splitlines()
             raise ConfigError(f"lvvactl {argv[0]}", (line[-1] if line else str(exc.code))

@@ -379,10 +379,7 @@ class Vetoes:
                         f"whole record, {th_out[sl][j]:.4g} ± {sd_out[sl][j]:.2g} without "
                         f"{where} ({z[j]:.1f} σ, > {crit:.2f}; {100 * size:.2g} % of the drive)")
                     self.say(f"{key} {rejected[key]}")
-        gone = [t for t in kept if t.cand.key in rejected]
-        if not gone:
-            return vetted
-        return self.run_from([t for t in kept if t not in gone], rejected)
+        return self._without_rejected(vetted, rejected)
 
     def dominant(self, vetted: Vetted, unexplained: list[dict],
                  rms: Callable[[list, np.ndarray], dict[str, float]]) -> Vetted:
@@ -421,10 +418,15 @@ class Vetoes:
                     f"{100 * limit:g} %): they may stand in for the effect the library "
                     f"lacks")
                 self.say(f"{t.cand.key} {rejected[t.cand.key]}")
-        gone = [t for t in kept if t.cand.key in rejected]
-        if not gone:
+        return self._without_rejected(vetted, rejected)
+
+    def _without_rejected(self, vetted: Vetted, rejected: dict[str, str]) -> Vetted:
+        """`vetted` as it is if no kept term was rejected, else the vetoes run again on the
+        rest (a term's partners refitted without it)."""
+        kept = vetted.kept
+        if not any(t.cand.key in rejected for t in kept):
             return vetted
-        return self.run_from([t for t in kept if t not in gone], rejected)
+        return self.run_from([t for t in kept if t.cand.key not in rejected], rejected)
 
     def run_from(self, kept: list, rejected: dict[str, str]) -> Vetted:
         sel = Selection(self.fit([]), kept, [], [], {}, "", self.fit(kept) if kept else
