@@ -207,6 +207,12 @@ class RealtimeReport:
     span_s: list[float] = field(default_factory=lambda: [0.0, 0.0])  # the clock's start, end
     # the plant loop's own time: its work in each tick, beside the wall time (own_time.py)
     work: WorkLog = field(default_factory=lambda: WorkLog(float("inf")))
+    gaps: WorkLog = field(default_factory=lambda: WorkLog(float("inf")))  # between waits
+    # commands no loop sends: a second one for a tick already answered (the same again, or
+    # another), or one for a feedback not yet sent. With no stranger on the bus they are the
+    # controller's (an outside tester's controller stamping every 600th command with the
+    # tick before: 6 late commands that no one's time explained, under the bounds)
+    wrong_commands: int = 0
 
     def as_dict(self) -> dict:
         return {"ticks": self.ticks, "command_latency": self.latency.summary(),
@@ -217,7 +223,8 @@ class RealtimeReport:
                 "late_pct": 100.0 * self.late_commands / max(self.ticks, 1),
                 "stalls": self.stalls, "stalls_s": self.stalls_s,
                 "missed_at": self.missed_at, "late_at": self.late_at, "span_s": self.span_s,
-                "own_time": self.work.as_dict()}
+                "own_time": self.work.as_dict(), "own_gaps": self.gaps.as_dict(),
+                "wrong_commands": self.wrong_commands}
 
 
 def run_plant(node: PlantNode, n_ticks: int, dt: float, lockstep: bool, stop: Stop,
@@ -231,6 +238,9 @@ def run_plant(node: PlantNode, n_ticks: int, dt: float, lockstep: bool, stop: St
     run = NodeRun(report=None if lockstep else RealtimeReport())
     if run.report is not None:
         run.report.work = WorkLog(PLANT_WORK_SLOW * dt)
+        # and every stretch between its waits, the wait for a command included: a stall while
+        # it waits for the controller made the command late and the plant's own ticks clean
+        run.report.gaps = node.rx.time_gaps(PLANT_WORK_SLOW * dt)
     assert node.watch is not None
     node.watch.timeout_s = peer_timeout_s
     ready = compiled.signatures()  # warmed up (the command's build): what is loaded now
@@ -248,6 +258,12 @@ def run_plant(node: PlantNode, n_ticks: int, dt: float, lockstep: bool, stop: St
     producer.operational()
     if started is not None:
         started()
+    if run.report is not None:
+        # what the peers sent while this node started (their boot-up, heartbeats, a
+        # sequencer's first triggers) is read now, not at the first tick: read there, it
+        # held tick 0 for 0.7-1.9 ms of the plant's own CPU (measured, two helpers running),
+        # and the loop's own timing rightly called its late command the plant's
+        node.poll(0.0)
     t0 = time.perf_counter() + 0.01
     if run.report is not None:
         run.report.span_s = [t0, t0]
@@ -277,6 +293,8 @@ def run_plant(node: PlantNode, n_ticks: int, dt: float, lockstep: bool, stop: St
         leave_realtime()
         if run.report is not None:
             run.report.span_s[1] = time.perf_counter()
+            run.report.wrong_commands = sum(d.command_conflicts + d.command_repeats
+                                            for d in node.drives.values())
     run.peer_restarts = node.watch.restarts
     run.compiled_after_ready = compiled.compiled_since(ready)
     return run
@@ -330,8 +348,9 @@ def _wait_while(node: PlantNode, producer: nmt.Producer, peer_timeout_s: float,
 
 def _realtime_tick(node: PlantNode, deadline: float, dt: float, report: RealtimeReport,
                    producer: nmt.Producer, spin_s: float, answer_spin_s: float) -> float:
+    node.rx.wait_begins()  # the wait for the deadline is no work of the loop's
     late = wait_until(deadline, spin_s)
-    woke = stamp()
+    woke = node.rx.wait_ends()
     report.lateness.add(late)
     if late > 0.5 * dt:
         report.missed_deadlines += 1
@@ -344,6 +363,8 @@ def _realtime_tick(node: PlantNode, deadline: float, dt: float, report: Realtime
     node.poll(0.0)
     node.publish()
     report.work.add(woke)  # its own work from its wake-up to the feedback out
+    if node.bug is not None:  # TEST ONLY (controller/deliberate_bug.py): while it waits
+        node.bug.strike()
     t_pub = time.perf_counter()
     end = deadline + 0.9 * dt
     while node.waiting_for():

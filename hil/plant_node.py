@@ -31,6 +31,7 @@ import can
 import numpy as np
 
 from lvvactl.controller import cascade
+from lvvactl.controller.deliberate_bug import PLANT_ENV, AnswerBug
 from lvvactl.errors import FaultError
 from lvvactl.hil.drive_guard import COMMAND_WATCHDOG_S, DriveGuard
 from lvvactl.hil.inprocess import advance_tick
@@ -76,6 +77,7 @@ class HostedDrive:
     command_data: bytes = b""  # that command's payload (a repeat must be identical)
     command_before: float = 0.0  # the command in force before it (a conflict undoes it)
     command_conflicts: int = 0  # real time: second, different commands for a tick (tripped)
+    command_repeats: int = 0  # the same command again for a tick it already answered
     last_fresh_tick: int = -1
     counts: int = 0
     counts_prev: int = 0  # the tick before's: the guard's first velocity
@@ -198,6 +200,8 @@ class PlantNode:
         self.sync_block: int | None = None  # the sequencer's last SYNC, unwrapped (lockstep)
         self.paced_waits = 0  # ticks the plant waited for the sequencer's SYNC
         self.paced_wait_s = 0.0
+        # TEST ONLY (controller/deliberate_bug.py): a stall while it waits for a command
+        self.bug = AnswerBug.from_env(PLANT_ENV)
 
     def paced_until(self) -> int | None:
         """The last tick the sequencer's pace lets the plant publish, or None (no SYNC has
@@ -304,6 +308,7 @@ class PlantNode:
         if back == (self.tick - d.command_tick) % MOD and d.command_tick >= 0:
             if bytes(msg.data) == d.command_data:  # the same command again: a duplicate
                 c.repeated += 1
+                d.command_repeats += 1
                 return 0
             # a second, different command for the tick: another sender on the bus (a
             # controller without feedback sends none, so its own cannot differ). Which one is

@@ -78,12 +78,15 @@ class OwnTime:
     """The loops' own account of a real-time run: the controller's answers (spans
     [arrival, send, own CPU, voluntary switches], those of half a period or more or that
     blocked), the feedback it stepped on and did not answer (arrival times, and how many in
-    all), and the plant's stretches of work (the same spans)."""
+    all), the plant's stretches of work (the same spans), and both loops' stretches between
+    two waits (`gaps`, the same spans: the work outside any answer or tick, where a stall
+    still makes a command late)."""
 
     def __init__(self, answers: Sequence[Sequence[float]], unanswered_at: Sequence[float],
-                 unanswered: int, plant_work: Sequence[Sequence[float]], dt: float) -> None:
+                 unanswered: int, plant_work: Sequence[Sequence[float]], dt: float,
+                 gaps: Sequence[Sequence[float]] = ()) -> None:
         self.budget_s = OWN_CPU_PERIODS * dt
-        own = [(a, e) for a, e, cpu, vol in [*answers, *plant_work]
+        own = [(a, e) for a, e, cpu, vol in [*answers, *plant_work, *gaps]
                if own_use(e - a, cpu, int(vol), self.budget_s)]
         own += [(a, a) for a in unanswered_at]
         self.spans = np.array(sorted(own), float).reshape(-1, 2)
@@ -92,9 +95,13 @@ class OwnTime:
     @classmethod
     def of_reports(cls, plant: dict, controller: dict, dt: float) -> OwnTime:
         """From the plant's and the controller's --json reports."""
-        ct = controller["own_time"]
+        ct, rt = controller["own_time"], plant["realtime"]
+        # the stretches between the loops' waits (every report of a real-time run has them;
+        # a hand-made one in a test may not)
+        gaps = [*(ct.get("gaps") or {}).get("spans", []),
+                *(rt.get("own_gaps") or {}).get("spans", [])]
         return cls(ct["answers"]["spans"], ct["unanswered_at"], ct["unanswered"],
-                   plant["realtime"]["own_time"]["spans"], dt)
+                   rt["own_time"]["spans"], dt, gaps)
 
     def between(self, t_from: float, t_to: float) -> bool:
         """Whether a stretch of the loops' own doing overlaps [t_from, t_to]."""
@@ -132,6 +139,9 @@ def attribute(realtime: dict, fault_at: Sequence[float], counted_faults: int,
                      "unexplained": counted[kind] - excused}
     if own is not None:  # a feedback not answered, of those the report could not time
         out["late"]["own"] += own.untimed
+        # and a command no loop sends (hil/node_loops.py RealtimeReport.wrong_commands): the
+        # command the tick wanted did not come, whatever the clocks say
+        out["late"]["own"] += realtime.get("wrong_commands", 0)
     out["ticks"] = max(realtime["ticks"], 1)
     out["chance"] = chance(s, *realtime["span_s"], dt, dt)
     out["fault_chance"] = chance(s, *realtime["span_s"], 2 * feedback_timeout_s, 0.0)

@@ -68,17 +68,18 @@ def wait_for_line(p: subprocess.Popen, text: str, seconds: float = 300.0) -> Non
 
 
 def leg_run(tmp_path: Path, name: str, rt: list[str], duration: float,
-         sequencer: list[str] | None, started=None, controller_env: dict | None = None
-         ) -> dict:
+         sequencer: list[str] | None, started=None, controller_env: dict | None = None,
+         plant_env: dict | None = None) -> dict:
     """One real-time run: controller (its environment `controller_env`), (sequencer), plant
-    with its trace; their reports."""
+    (`plant_env`) with its trace; their reports."""
     args = ["--bus", BUS, "--scenario", SCENARIO, *rt, "--json"]
     monitor = StallMonitor()
     ctrl = lvvactl("controller", *args, cwd=tmp_path, env=controller_env)
     seq = lvvactl("sequence", *args, *sequencer, cwd=tmp_path) if sequencer is not None \
         else None
     plant = lvvactl("plant", *args, "--duration", str(duration), "--trace", f"{name}.npz",
-                     "--record-every", "3", *([] if seq else ["--no-sequencer"]), cwd=tmp_path)
+                     "--record-every", "3", *([] if seq else ["--no-sequencer"]), cwd=tmp_path,
+                     env=plant_env)
     wait_for_line(plant, "running")
     monitor.start()  # from the run's start: the nodes' own start-up is no stall
     if started is not None:

@@ -66,14 +66,16 @@ def test_a_frame_counts_its_own_time_from_the_last_wait_that_could_have_ended_wi
 
 @pytest.mark.parametrize("spec, kind, every, amount", [
     ("sleep:300:0.004", "sleep", 300, 0.004), ("spin:300:0.004", "spin", 300, 0.004),
-    ("drop:200", "drop", 200, 0.0), ("write:1500:1000", "write", 1500, 1000.0)])
+    ("drop:200", "drop", 200, 0.0), ("write:1500:1000", "write", 1500, 1000.0),
+    ("prevseq:600", "prevseq", 600, 0.0), ("spin:300:0.004:between", "spin", 300, 0.004)])
 def test_the_deliberate_bug_reads_its_variant(monkeypatch, spec, kind, every, amount):
     monkeypatch.setenv(ENV, spec)
     bug = AnswerBug.from_env()
     assert bug is not None and (bug.kind, bug.every, bug.amount) == (kind, every, amount)
 
 
-@pytest.mark.parametrize("spec", ["sleep:300", "drop", "nap:3:1", "drop:0", "drop:x"])
+@pytest.mark.parametrize("spec", ["sleep:300", "drop", "nap:3:1", "drop:0", "drop:x",
+                                  "spin:3:0.1:waiting", "drop:3:between", "spin:3:0.1:x:y"])
 def test_a_malformed_bug_is_an_error_not_a_clean_controller(monkeypatch, spec):
     monkeypatch.setenv(ENV, spec)
     with pytest.raises(ValueError):
@@ -91,3 +93,55 @@ def test_no_bug_without_the_variable_and_the_bug_strikes_every_nth_answer(monkey
     bug = AnswerBug.from_env()
     assert bug is not None and bug.before_answer() and bug.before_answer()
     assert bug.strikes == 1 and __import__("os").fstat(bug._fd).st_size == 100000
+
+
+def test_a_stretch_whose_switches_are_not_known_cannot_be_excused():
+    """voluntary < 0: the count is not known (a frame older than every call kept): no excuse
+    rests on a wait that is not known (a mutant reading only > 0 survived: helper-30)."""
+    assert own_use(2e-3, 0.0, -1, 0.9e-3)
+    assert not own_use(0.5e-3, 0.0, -1, 0.9e-3)  # in time: nothing to excuse
+
+
+def test_the_receiver_logs_the_work_between_its_waits_and_not_the_waits():
+    """A 3 ms spin between two reads is a stretch of 3 ms of the loop's own CPU; a 3 ms
+    sleep bracketed as a wait (the plant's sleep until its deadline) is none."""
+    import can
+
+    from lvvactl.protocol.counters import FrameCounters
+    from lvvactl.protocol.receive import Receiver
+
+    with can.Bus(interface="virtual", channel="gaps-test") as bus:
+        rx = Receiver(bus, FrameCounters())
+        gaps = rx.time_gaps(1e-3)
+        rx.recv(0)
+        end = time.perf_counter() + 0.003
+        while time.perf_counter() < end:
+            pass
+        rx.recv(0)
+        assert gaps.count == 1 and gaps.slow == 1 and gaps.spans[0][2] >= 0.0025
+        rx.wait_begins()
+        time.sleep(0.003)
+        rx.wait_ends()
+        rx.recv(0)
+        assert gaps.count == 3 and gaps.slow == 1  # two short stretches, the sleep in none
+        rx.recv(0)
+        time.sleep(0.003)  # a sleep of the loop's own (no wait it said it was in)
+        rx.recv(0)
+        assert gaps.slow == 2 and gaps.spans[1][3] >= 1
+        assert own_use(gaps.spans[1][1] - gaps.spans[1][0], gaps.spans[1][2],
+                       int(gaps.spans[1][3]), 0.9e-3)
+
+
+def test_the_plant_bug_strikes_only_while_it_waits_and_prevseq_shifts_one_answer(monkeypatch):
+    from lvvactl.controller.deliberate_bug import PLANT_ENV
+    monkeypatch.setenv(PLANT_ENV, "spin:300:0.004")
+    bug = AnswerBug.from_env(PLANT_ENV)
+    assert bug is not None and bug.where == "waiting"
+    monkeypatch.setenv(PLANT_ENV, "spin:300:0.004:between")
+    with pytest.raises(ValueError):
+        AnswerBug.from_env(PLANT_ENV)
+    monkeypatch.setenv(ENV, "prevseq:3")
+    bug = AnswerBug.from_env()
+    assert bug is not None
+    assert [bug.seq_shift() for _ in range(6)] == [0, 0, -1] * 2
+    assert bug.before_answer()  # never drops

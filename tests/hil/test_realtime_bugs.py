@@ -19,7 +19,7 @@ import os
 import pytest
 from rt_rig import judgement, leg_run, multicast, realtime_args  # the real-time tests' rig
 
-from lvvactl.controller.deliberate_bug import ENV
+from lvvactl.controller.deliberate_bug import ENV, PLANT_ENV
 from lvvactl.hil.stalls import judged, retry_allowed
 
 # 3.5 s at 1 kHz: the write (every 1500 answers) strikes twice, the others 11-17 times
@@ -29,6 +29,22 @@ BUGS = {
     "spin": "spin:300:0.004",  # the same, busy in user space
     "drop": "drop:200",  # one answer in 200 not sent
     "write": "write:1500:20000000",  # a blocking 20 MB os.write every 1500 cycles
+    # outside every answer's stretch, between an answer and the next read: before the
+    # loops timed all their work between waits these passed (outside tester helper-30: a
+    # 4 ms spin every 300 cycles made 1.00 % late with nothing of the loop's own; an 8 MB
+    # write every 700 passed 2 of 2)
+    # on time but stamped with the tick before's number every 600th: the plant counts a
+    # second command for a tick it already had (RealtimeReport.wrong_commands)
+    "prevseq": "prevseq:600",
+    "spin-between": "spin:300:0.004:between",
+    "write-between": "write:700:8000000:between",
+}
+# the plant stalled while it waits for the command: its ticks' own stretches stayed clean,
+# so the late commands were nobody's and the faults the machine's (helper-30: a 3 ms sleep
+# every 500 ticks passed; a 20 MB write every 300 was measured again as spoiled)
+PLANT_BUGS = {
+    "spin-waiting": "spin:300:0.004:waiting",
+    "write-waiting": "write:300:20000000:waiting",
 }
 
 
@@ -42,26 +58,44 @@ def rt() -> list[str]:
     return realtime_args()
 
 
-def _leg(tmp_path, rt: list[str], bug: str | None) -> dict:
+def _env(var: str, bug: str | None) -> dict:
     env = dict(os.environ)
     env.pop(ENV, None)
+    env.pop(PLANT_ENV, None)
     if bug is not None:
-        env[ENV] = bug
-    return leg_run(tmp_path, "bug", rt, RUN_S, ["--repeat"], controller_env=env)
+        env[var] = bug
+    return env
+
+
+def _leg(tmp_path, rt: list[str], bug: str | None, plant_bug: str | None = None) -> dict:
+    return leg_run(tmp_path, "bug", rt, RUN_S, ["--repeat"], controller_env=_env(ENV, bug),
+                   plant_env=_env(PLANT_ENV, plant_bug))
+
+
+def _fails_with_no_retry(u: dict, what: str, rep: dict) -> None:
+    missed = judged(u)
+    assert any("own doing" in m for m in missed), (what, u, rep["stall"]["max_s"])
+    assert u["late"]["own"] > 0, u
+    # and the run is never measured again in the hope of a clean one
+    assert not retry_allowed(u) and not retry_allowed(u, comparable=False)
 
 
 @pytest.mark.slow
 @pytest.mark.parametrize("kind", sorted(BUGS))
 def test_a_controller_late_of_its_own_doing_fails_the_judgement(tmp_path, rt, kind):
     rep = _leg(tmp_path, rt, BUGS[kind])
-    u = judgement(rep)
-    missed = judged(u)
-    assert any("own doing" in m for m in missed), (kind, u, rep["stall"]["max_s"])
-    assert u["late"]["own"] > 0, u
-    # and the run is never measured again in the hope of a clean one
-    assert not retry_allowed(u) and not retry_allowed(u, comparable=False)
+    _fails_with_no_retry(judgement(rep), kind, rep)
     if kind == "drop":  # the controller's own account names what it did not answer
         assert rep["controller"]["own_time"]["unanswered"] > 0
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("kind", sorted(PLANT_BUGS))
+def test_a_plant_stalled_of_its_own_doing_while_it_waits_fails_the_judgement(tmp_path, rt,
+                                                                              kind):
+    rep = _leg(tmp_path, rt, None, PLANT_BUGS[kind])
+    _fails_with_no_retry(judgement(rep), kind, rep)
+    assert rep["plant"]["realtime"]["own_gaps"]["slow"] > 0
 
 
 @pytest.mark.slow

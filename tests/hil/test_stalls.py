@@ -112,6 +112,52 @@ def test_the_budget_is_a_share_of_the_period_and_exactly_it_is_still_clear():
     assert attribute(RT, [], 0, HELD, DT, 0.01, over)["late"]["own"] == 1
 
 
+def test_a_stretch_that_used_a_whole_period_of_its_own_cpu_is_the_loops():
+    """An answer is due 0.9 periods after the plant's deadline: a stretch whose own CPU alone
+    was a full period could not have come in time, whatever the budget's margin (a budget
+    raised to 1.5 periods survived every other test: outside tester helper-30)."""
+    got = attribute(RT, [], 0, HELD, DT, 0.01, _own([[4.0, 4.0011, 1.0 * DT, 0]]))
+    assert got["late"]["own"] == 1
+
+
+def test_a_late_command_is_excused_only_by_a_stall_within_a_period_of_it():
+    """Its feedback went out at the deadline and its answer was due 0.9 periods after: a
+    stall two periods away held neither (a window of three periods survived: helper-30)."""
+    rt = {**RT, "late_at": [4.0], "late_commands": 1}
+    for at, excused in ((4.0 - 2.2 * DT, False), (4.0 + 2.0 * DT, False), (4.0 + 0.5 * DT, True)):
+        got = attribute(rt, [], 0, [(at, 0.0002)], DT, 0.01, _own())
+        assert got["late"]["unexplained"] == (0 if excused else 1), at
+
+
+def test_a_command_no_loop_sends_is_the_loops_whatever_the_clocks_say():
+    """A second command for a tick already answered, or one for a feedback not yet sent: the
+    tick's own command did not come (the plant's `wrong_commands`)."""
+    got = attribute({**RT, "wrong_commands": 2}, [], 0, HELD, DT, 0.01, _own())
+    assert got["late"]["own"] == 2 and not retry_allowed(got)
+    assert any("own doing" in m for m in judged(got))
+
+
+def test_a_fault_no_stall_explains_fails_the_run():
+    got = attribute(RT, [9.0], 1, HELD, DT, 0.01, _own())  # no probe held near 9.0 s
+    assert got["faults"] == {"all": 1, "own": 0, "unexplained": 1}
+    assert "1 fault(s) latched not the machine's" in judged(got)
+
+
+def test_stretches_between_the_loops_waits_are_read_from_both_reports():
+    """The work outside every answer and tick (between an answer and the next read, while
+    the plant waits for a command): a 4 ms spin there is the loop's (issue 23)."""
+    spin = [[3.9995, 4.0035, 0.004, 0]]
+    empty = {"spans": []}
+    ctrl = {"own_time": {"answers": empty, "unanswered_at": [], "unanswered": 0,
+                         "gaps": {"spans": spin}}}
+    plant = {"realtime": {"own_time": empty, "own_gaps": empty}}
+    for c, p in ((ctrl, plant),
+                 ({"own_time": {**ctrl["own_time"], "gaps": empty}},
+                  {"realtime": {"own_time": empty, "own_gaps": {"spans": spin}}})):
+        got = attribute(RT, [], 0, HELD, DT, 0.01, OwnTime.of_reports(p, c, DT))
+        assert got["late"]["own"] == 1
+
+
 def test_a_fault_is_judged_by_the_same_rule_over_its_window():
     # a 3 ms write 12 ms before the fault at 8.0 s: within two feedback timeouts (20 ms)
     got = attribute(RT, FAULTS, 2, HELD, DT, 0.01, _own([[7.988, 7.991, 0.003, 0]]))
@@ -177,11 +223,12 @@ def test_a_voluntary_switch_in_an_answer_that_still_came_in_time_costs_nothing()
 
 
 def test_the_bounds_catch_a_bug_the_loops_own_time_does_not_see():
-    """A stall outside the timed answer stretch (an outside tester's hooks, issue 23: 4 ms
-    spun every 300 cycles in the controller's loop between answers, 1.00 % late; the plant
-    spinning 4 ms every 300 ticks, 0.31 % missed and 0.63 % late) has nothing of the loops'
-    own doing: only the bounds catch it. Raised to 2.5 % they let both through, and the rest
-    of the suite passed (a surviving mutant): held here, at the stated figures."""
+    """A bug the loops' own time does not see (a stall outside every timed stretch: before
+    the stretches between waits were timed, an outside tester's 4 ms spun every 300 cycles
+    in the controller's loop between answers made 1.00 % late; the plant spinning 4 ms every
+    300 ticks, 0.31 % missed and 0.63 % late; both are the loops' own now) is left to the
+    bounds. Raised to 2.5 % they let both through, and the rest of the suite passed (a
+    surviving mutant): held here, at the stated figures."""
     from lvvactl.hil.stalls import LATE_PCT_MAX, MISSED_PCT_MAX, judged
 
     def run(late: int, missed: int) -> dict:

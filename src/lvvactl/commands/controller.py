@@ -81,6 +81,7 @@ def run(args: argparse.Namespace) -> int:
                 "resets": {n: v.resets for n, v in node.valves.items()},
                 # its answers on its own clock (real time; lvvactl.own_time, hil/stalls.py)
                 "own_time": {"answers": node.answers.as_dict() if node.answers else None,
+                             "gaps": node.rx.gaps.as_dict() if node.rx.gaps else None,
                              "unanswered": node.unanswered,
                              "unanswered_at": node.unanswered_at,
                              "commands_sent": node.commands_sent},

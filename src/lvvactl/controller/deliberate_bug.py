@@ -1,5 +1,5 @@
-"""TEST ONLY: a deliberate firmware bug in the controller's answer path, so that the
-real-time tests can be seen to fail on a controller that is late of its own doing
+"""TEST ONLY: a deliberate firmware bug in the controller's loop (or the plant's), so that the
+real-time tests can be seen to fail on a loop that is late of its own doing
 (tests/hil/test_realtime_bugs.py). Never set it outside a test.
 
 `LVVACTL_TEST_CONTROLLER_BUG` (read once, when the controller node is built) names one:
@@ -8,10 +8,22 @@ real-time tests can be seen to fail on a controller that is late of its own doin
   blocks of its own accord);
 - `spin:N:S`   every N-th answer busy-waits S seconds first (the loop's own user CPU);
 - `drop:N`     every N-th answer is not sent at all;
+- `prevseq:N`  every N-th answer goes out on time stamped with the tick before's sequence
+  number (an outside tester's: 6 late commands in 3500 that no one's time explained);
 - `write:N:B`  every N-th answer first writes B bytes to a scratch file with one blocking
   os.write (a system call that holds the CPU: ≈ 2-4 ms for 20 MB here, and on this
   PREEMPT_NONE kernel it also holds an idle probe's wake-up on the same CPU, which is how the
   old judgement excused it as the machine's).
+
+A fourth field says where it strikes (default `answer`, as above):
+
+- `between` (controller): after an answer went out, before the loop reads again: outside
+  every answer's own stretch, so only the loop's timing of all its work between reads
+  (`Receiver.gaps`) sees it (issue 23: a 4 ms spin there every 300 cycles was never the
+  loop's; an 8 MB write every 700 passed);
+- `waiting` (the plant, `LVVACTL_TEST_PLANT_BUG`): after the feedback went out, while the
+  plant waits for the command (a stall there made the commands late and its own ticks
+  clean, and the faults it caused were called the machine's).
 
 Unset or empty: no bug, and no cost beyond one attribute test per answer.
 """
@@ -24,7 +36,10 @@ import time
 from dataclasses import dataclass, field
 
 ENV = "LVVACTL_TEST_CONTROLLER_BUG"
-KINDS = ("sleep", "spin", "drop", "write")
+PLANT_ENV = "LVVACTL_TEST_PLANT_BUG"
+KINDS = ("sleep", "spin", "drop", "write", "prevseq")
+UNTIMED = ("drop", "prevseq")  # the kinds with no amount, which strike in the answer only
+WHERE = {ENV: ("answer", "between"), PLANT_ENV: ("waiting",)}  # the first: the default
 
 
 @dataclass
@@ -32,25 +47,31 @@ class AnswerBug:
     kind: str
     every: int
     amount: float = 0.0  # seconds (sleep, spin) or bytes (write)
+    where: str = "answer"
     answers: int = 0
     strikes: int = 0
     _fd: int = -1
     _buf: bytes = field(default=b"", repr=False)
 
     @classmethod
-    def from_env(cls) -> AnswerBug | None:
-        """The bug `LVVACTL_TEST_CONTROLLER_BUG` names, or None. A malformed value is an
-        error at once: a test that meant a bug and got none would pass for the wrong
-        reason."""
-        spec = os.environ.get(ENV, "").strip()
+    def from_env(cls, env: str = ENV) -> AnswerBug | None:
+        """The bug the variable `env` names, or None. A malformed value is an error at once:
+        a test that meant a bug and got none would pass for the wrong reason."""
+        spec = os.environ.get(env, "").strip()
         if not spec:
             return None
         parts = spec.split(":")
-        if parts[0] not in KINDS or len(parts) != (2 if parts[0] == "drop" else 3):
-            raise ValueError(f"{ENV}={spec!r}: want sleep:N:S, spin:N:S, drop:N or write:N:B")
-        bug = cls(parts[0], int(parts[1]), float(parts[2]) if len(parts) > 2 else 0.0)
+        wheres = WHERE[env]
+        n = 2 if parts[0] in UNTIMED else 3
+        where = parts[n] if len(parts) == n + 1 else wheres[0]
+        if (parts[0] not in KINDS or len(parts) not in (n, n + 1) or where not in wheres
+                or parts[0] in UNTIMED and where != "answer"):
+            raise ValueError(f"{env}={spec!r}: want sleep:N:S, spin:N:S, drop:N, prevseq:N "
+                             f"or write:N:B, then where: one of {', '.join(wheres)} (drop, "
+                             "prevseq: answer only)")
+        bug = cls(parts[0], int(parts[1]), float(parts[2]) if n > 2 else 0.0, where=where)
         if bug.every < 1:
-            raise ValueError(f"{ENV}={spec!r}: N must be at least 1")
+            raise ValueError(f"{env}={spec!r}: N must be at least 1")
         if bug.kind == "write":  # allocated now, not in the answer: the stall is the write
             bug._buf = bytes(int(bug.amount))
             fd, path = tempfile.mkstemp(prefix="lvvactl-bug-")
@@ -59,7 +80,30 @@ class AnswerBug:
         return bug
 
     def before_answer(self) -> bool:
-        """Run the bug if this answer is one it strikes; False: the answer is dropped."""
+        """In the answer (`where` answer): run the bug if this answer is one it strikes;
+        False: the answer is dropped."""
+        if self.where != "answer" or self.kind == "prevseq":
+            return True
+        return self.strike()
+
+    def seq_shift(self) -> int:
+        """The shift of this answer's sequence number (`prevseq`: -1 on the answers it
+        strikes, else 0)."""
+        if self.kind != "prevseq":
+            return 0
+        self.answers += 1
+        if self.answers % self.every:
+            return 0
+        self.strikes += 1
+        return -1
+
+    def after_answer(self) -> None:
+        """After an answer went out (`where` between): run the bug if it strikes this one."""
+        if self.where == "between":
+            self.strike()
+
+    def strike(self) -> bool:
+        """Count one occasion; every `every`-th, the bug: False if it drops what it struck."""
         self.answers += 1
         if self.answers % self.every:
             return True

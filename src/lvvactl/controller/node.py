@@ -215,9 +215,13 @@ class ControllerNode:
         """Time every answer on its own clock from now (real time: the judgement of its late
         answers rests on it, hil/stalls.py). An answer whose feedback-to-command stretch took
         half a period or more is kept: an answer is due 0.9 periods after the plant's
-        deadline, so every late one is among them."""
+        deadline, so every late one is among them. So is every stretch of the loop's work
+        between two reads (`Receiver.gaps`): a stall there, between answers, makes the next
+        answer late without being in its stretch."""
         self.rx.calls = CallRing()
-        self.answers = WorkLog(0.5 * min(v.consts.dt for v in self.valves.values()))
+        dt = min(v.consts.dt for v in self.valves.values())
+        self.answers = WorkLog(0.5 * dt)
+        self.rx.time_gaps(0.5 * dt)  # and all the loop's work between its reads
 
     def attach_canopen(self, side: CanopenSide) -> CanopenSide:
         """Serve `side`'s CANopen frames from this node's loop (`device.attach` builds it)."""
@@ -490,6 +494,8 @@ class ControllerNode:
                 self.unanswered_at.append(arrival)
         else:
             self.answers.add((arrival, woke[1], since[2]), stamp())
+            if self.bug is not None:  # TEST ONLY: a bug outside the answer's stretch
+                self.bug.after_answer()
         return n
 
     def _conflict(self, v: ValveController, what: str) -> int:
@@ -521,7 +527,8 @@ class ControllerNode:
         i_cmd, drive_reset, latched = self._cascade_period(v, counts, fresh)
         v.keep()
         i_cmd = min(max(i_cmd, self._i_range[0]), self._i_range[1])
-        self._send_command(layout(FK.COMMAND, v.node).pack(seq % TICK_MOD, i_cmd, 1,
+        out_seq = seq if self.bug is None else seq + self.bug.seq_shift()  # TEST ONLY
+        self._send_command(layout(FK.COMMAND, v.node).pack(out_seq % TICK_MOD, i_cmd, 1,
                                                            drive_reset))
         # real time: a fault is told at once, not up to status_every ticks later (a fault
         # latched in a run's last ticks went unreported); lockstep keeps the in-process

@@ -35,7 +35,7 @@ from dataclasses import dataclass
 import can
 
 from lvvactl.errors import FaultError
-from lvvactl.own_time import CallRing, stamp
+from lvvactl.own_time import CallRing, WorkLog, stamp
 from lvvactl.protocol.counters import FrameCounters, kind_problem
 
 # interfaces whose receive stamp is the arrival on the wall clock (time.time()): the virtual
@@ -68,14 +68,43 @@ class Receiver:
         # a loop that times its own answers (the controller) keeps its calls here: where a
         # frame's own time starts (lvvactl.own_time)
         self.calls: CallRing | None = None
+        # a loop that times all its work (real time: the controller and the plant) keeps
+        # here every stretch between two waits: whatever it did outside a wait, anywhere in
+        # its loop, is its own (a stall between answers, or while it waits for a command,
+        # was invisible to the answer's and the tick's stretches: issue 23)
+        self.gaps: WorkLog | None = None
+        self._resumed: tuple[float, float, int] | None = None
 
     def recv(self, timeout: float | None = 0.0) -> can.Message | None:
-        if self.calls is None:
+        if self.calls is None and self.gaps is None:
             return self._recv(timeout)
-        called = time.perf_counter()
+        called = self.wait_begins()
         msg = self._recv(timeout)
-        self.calls.add(called, stamp())
+        returned = self.wait_ends()
+        if self.calls is not None:
+            self.calls.add(called[0], returned)
         return msg
+
+    def wait_begins(self) -> tuple[float, float, int]:
+        """A wait of the loop's starts now (a read, or a sleep until a deadline): the stretch
+        of work since the last wait ended is logged in `gaps`. Returns the stamp."""
+        now = stamp()
+        if self.gaps is not None and self._resumed is not None:
+            self.gaps.add(self._resumed, now)
+        self._resumed = None
+        return now
+
+    def wait_ends(self) -> tuple[float, float, int]:
+        """The loop's wait is over: its work starts again now. Returns the stamp."""
+        self._resumed = stamp()
+        return self._resumed
+
+    def time_gaps(self, slow_s: float) -> WorkLog:
+        """Log every stretch between waits from the next wait on (those of `slow_s` or
+        more, or that blocked, kept with their spans)."""
+        self.gaps = WorkLog(slow_s)
+        self._resumed = None
+        return self.gaps
 
     def _recv(self, timeout: float | None) -> can.Message | None:
         deadline = None if timeout is None else time.monotonic() + timeout
