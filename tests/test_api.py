@@ -19,9 +19,10 @@ import lvvactl
 from lvvactl import api
 from lvvactl.errors import ConfigError
 from lvvactl.hil import scenario, synth
+from lvvactl.tuning import spread
 
 
-@pytest.mark.parametrize("module", [api, scenario], ids=["api", "scenario"])
+@pytest.mark.parametrize("module", [api, scenario, spread], ids=["api", "scenario", "spread"])
 def test_the_docstring_examples_run(module) -> None:  # noqa: ANN001
     res = doctest.testmod(module, optionflags=doctest.ELLIPSIS | doctest.NORMALIZE_WHITESPACE)
     assert res.attempted > 0 and res.failed == 0, res

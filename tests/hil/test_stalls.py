@@ -242,3 +242,42 @@ def test_the_bounds_catch_a_bug_the_loops_own_time_does_not_see():
     assert any(m.startswith("late 1.00 %") for m in loop_spin), loop_spin
     assert any(m.startswith("missed 0.31 %") for m in plant_spin), plant_spin
     assert judged(run(late=3, missed=1)) == []             # a clean run's 0.09 %, 0.03 %
+
+
+def test_chance_counts_a_stall_inside_another_once_and_an_empty_span_as_none():
+    """The union of the widened stalls, each moment once: a stall held inside a longer one
+    adds nothing; a run of no length (or one whose end is before its start) has no share
+    (mutants of the union and of the guard survived the sample: tools/mutate.py)."""
+    from lvvactl.hil.stalls import PROBE_SLEEP_S
+    nested = [(1.0, 0.010), (1.002, 0.001)]
+    alone = [(1.0, 0.010)]
+    assert chance(nested, 0.0, 2.0, 0.0, 0.0) == chance(alone, 0.0, 2.0, 0.0, 0.0)
+    assert chance(alone, 0.0, 2.0, 0.0, 0.0) == pytest.approx((0.010 + PROBE_SLEEP_S) / 2)
+    for t_from, t_to in ((1.0, 1.0), (2.0, 0.0)):
+        assert chance(alone, t_from, t_to, 0.001, 0.001) == 0.0
+
+
+def test_a_missed_deadline_is_excused_only_by_a_stall_up_to_its_own_lateness():
+    """Its window runs from a period before the deadline to the moment the plant woke
+    (deadline + its lateness): a stall 10 ms later held nothing of it."""
+    rt = {**RT, "missed_at": [(6.0, 0.0008)], "missed_deadlines": 1}
+    near = attribute(rt, [], 0, [(6.0005, 0.0002)], DT, 0.01, _own())
+    far = attribute(rt, [], 0, [(6.010, 0.0002)], DT, 0.01, _own())
+    assert near["missed"]["unexplained"] == 0 and far["missed"]["unexplained"] == 1
+
+
+def test_a_stretch_of_the_loops_own_ending_where_a_window_starts_still_counts():
+    own = _own([[3.0, 4.0 - DT, 0.002, 0]])  # ends exactly as the late command's window opens
+    assert attribute(RT, [], 0, HELD, DT, 0.01, own)["late"]["own"] == 1
+
+
+def test_the_shares_printed_are_percent_of_the_ticks_judged():
+    def run(late: int, missed: int, ticks: int = 3500) -> dict:
+        return {"ticks": ticks, "late": {"unexplained": late, "own": 0},
+                "missed": {"unexplained": missed, "own": 0},
+                "faults": {"unexplained": 0, "own": 0, "all": 0}}
+
+    got = " ".join(judged(run(late=35, missed=35)))
+    assert "missed 1.00 %" in got and "late 1.00 %" in got, got
+    assert attribute({**RT, "ticks": 1}, [], 0, [], DT, 0.01)["ticks"] == 1
+    assert attribute({**RT, "ticks": 0}, [], 0, [], DT, 0.01)["ticks"] == 1

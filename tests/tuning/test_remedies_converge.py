@@ -36,8 +36,11 @@ def _reason(line: str) -> str:
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("argv", [["intake", "--velocity-bw", "80"]],
-                         ids=["intake-velocity-bw-80"])  # issue 22's case
+@pytest.mark.parametrize("argv", [["intake", "--velocity-bw", "80"], ["intake"]],
+                         # issue 22's case, and the intake at its defaults (refused on its
+                         # second draw by a hair: 792/800, needs 797; both ways out measured
+                         # to confirm, 1995/2000 and, at 0.98, 1977/2000)
+                         ids=["intake-velocity-bw-80", "intake-default"])
 def test_every_remedy_followed_is_accepted_or_refused_anew(argv, tmp_path, capsys):
     code, line = _tune(argv, tmp_path / "asked", capsys)
     assert code == 2 and line.startswith("lvvactl tune: spread: no gains hold"), line

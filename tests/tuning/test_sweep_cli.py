@@ -68,3 +68,20 @@ def test_bad_spread_options_are_one_line(run_cli, tmp_path, capsys, argv, words)
                     str(tmp_path)])
     err = capsys.readouterr().err.strip().splitlines()
     assert code == 2 and words in err[-1]
+
+
+def test_a_spread_sweep_without_json_prints_a_table_of_its_summary(run_cli, tmp_path, capsys):
+    """Without --json the spread prints a table to read (it printed the JSON either way:
+    issue 20), its figures those of summary.json: the median lift time in ms."""
+    code = run_cli(["sweep", "spread", "exhaust", "--samples", "6", "--executor", "serial",
+                    "--out", str(tmp_path), "--no-figure"])
+    assert code == 0
+    out = capsys.readouterr().out
+    with pytest.raises(json.JSONDecodeError):
+        json.loads(out)
+    summary = json.loads((tmp_path / "summary.json").read_text())
+    row = next(line for line in out.splitlines() if line.startswith("lift time"))
+    p5, p50, p95 = (float(v) for v in row.split()[-3:])
+    assert p50 == pytest.approx(1e3 * summary["lift_time_s"]["p50"], rel=1e-3)
+    assert p5 <= p50 <= p95
+    assert out.startswith("6 plants of the spread")

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import argparse
-import json
 import math
 import os
 import sys
@@ -150,7 +149,6 @@ def run(args: argparse.Namespace) -> int:
     from lvvactl.plant.params import load_plant
     from lvvactl.tuning import executors, proved, spread, tradeoff
     from lvvactl.tuning.batch import base_from_scenario, check_cases
-    from lvvactl.tuning.report import clean
     from lvvactl.tuning.search import Constraints
 
     sc = load_scenario(args.scenario)
@@ -256,7 +254,7 @@ def run(args: argparse.Namespace) -> int:
             figures = runner(bases[valves[0]], cases)
             table = spread.rows(columns, figures, c)
             summary = spread.summary(table)
-            text = json.dumps(clean(summary), indent=1)
+            text = spread.summary_text(summary)
         wall = time.perf_counter() - t0  # the work alone: start and shutdown apart
     code = 0
     if check is not None:  # read as the report read its draws: margins, limits, points

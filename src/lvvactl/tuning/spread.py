@@ -305,3 +305,33 @@ def summary(table: list[dict]) -> dict:
             broken[b] = broken.get(b, 0) + 1
     out["broken_by"] = broken
     return out
+
+
+# how `summary_text` shows each figure: (label, unit, factor from SI)
+SHOWN = {"lift_time_s": ("lift time", "ms", 1e3), "energy_cycle_J": ("energy a cycle", "J", 1.0),
+         "peak_current_A": ("peak current", "A", 1.0), "peak_voltage_V": ("peak voltage", "V", 1.0),
+         "seating_velocity_m_per_s": ("seating velocity", "m/s", 1.0),
+         "overshoot_m": ("overshoot", "µm", 1e6)}
+
+
+def summary_text(s: dict) -> str:
+    """`summary` as a table to read (`--json` prints the summary itself).
+
+    >>> print(summary_text({"runs": 2, "feasible_share": 0.5, "lift_time_s": {"p5": 0.0112,
+    ...     "p50": 0.0118, "p95": 0.012}, "broken_by": {"seating velocity": 1}}))
+    2 plants of the spread, 50.0 % meet every limit
+    figure           unit       p5     p50     p95
+    lift time        ms       11.2    11.8      12
+    broken by: seating velocity 1
+    """
+    lines = [f"{s['runs']} plants of the spread, {100 * s['feasible_share']:.1f} % meet every "
+             "limit", f"{'figure':<16} {'unit':<5} {'p5':>7} {'p50':>7} {'p95':>7}"]
+    for key, (label, unit, k) in SHOWN.items():
+        q = s.get(key)
+        if q is not None:
+            lines.append(f"{label:<16} {unit:<5} " + " ".join(f"{k * q[p]:7.4g}"
+                                                               for p in ("p5", "p50", "p95")))
+    broken = s.get("broken_by") or {}
+    if broken:
+        lines.append("broken by: " + ", ".join(f"{b} {n}" for b, n in broken.items()))
+    return "\n".join(lines)
