@@ -89,6 +89,30 @@ def test_the_rig_runs_and_its_valve_lifts_to_the_trigger(rig: Path, tmp_path: Pa
     assert doc["valves"]["myvalve"]["seating_velocity_m_per_s"]["emulated"] < 0.05
 
 
+@pytest.mark.parametrize("flags", [["--control-rate", "1000"], ["--mass", "2"]],
+                         ids=["1kHz", "2kg"])
+def test_a_slower_loop_or_a_heavier_valve_gets_gains_and_an_opening_it_can_run(
+        tmp_path: Path, capsys, flags) -> None:  # noqa: ANN001
+    """A 1 kHz loop (the drive's rate across processes) and a 2 kg valve: both were refused
+    with the derived gains (the user had to tune first: issue 20). The derived velocity loop
+    is a tenth of the rate with its filter below the Nyquist rate, and the rise at least two
+    of its periods; the measured lift reaches the trigger's and the valve seats gently."""
+    out = tmp_path / "rig"
+    assert main(["new-rig", "v", *DATASHEET, *flags, "--out", str(out)]) == 0
+    capsys.readouterr()
+    gains = yaml.safe_load((out / "v-gains.yaml").read_text())
+    rate = gains["control_rate_hz"]["value"]
+    assert gains["vel_filter_hz"]["value"] < rate / 2
+    assert main(["run", str(out / "v-scenario.yaml"), "--loop", "inprocess", "--quick",
+                 "--no-fit", "--no-figure", "--out", str(tmp_path / "run"), "--json"]) == 0
+    doc = json.loads(capsys.readouterr().out)
+    lift = yaml.safe_load((out / "v-scenario.yaml").read_text())["sequence"]["events"][0][
+        "lift_m"]
+    x = load_traces(tmp_path / "run" / "trace.npz")["v"]["x"]
+    assert x.max() == pytest.approx(lift, rel=0.02) and x[-1] < 5e-5
+    assert doc["valves"]["v"]["seating_velocity_m_per_s"]["emulated"] < 0.05
+
+
 @pytest.mark.parametrize(("flags", "says"), [
     (["--mass", "-1"], "--mass"),
     (["--stroke", "0.2"], "--stroke"),
@@ -96,11 +120,15 @@ def test_the_rig_runs_and_its_valve_lifts_to_the_trigger(rig: Path, tmp_path: Pa
     (["--preload", "1500"], "--preload"),          # the file's own +-1 kN
     # rigs that load but cannot run their own opening (outside tester: both were written
     # and ran with exit 0, seating at 0.22 and 1.22 m/s, the second past its stop)
+    # (the first with the 2.8 ms rise derived then; the rise now derived, at least two
+    # periods of the velocity loop, 13.4 ms, runs it)
     (["--resistance", "1.5", "--inductance", "1.5e-4", "--force-constant", "3", "--mass",
-      "0.02", "--stroke", "5e-4"], "seats at 0.2"),
+      "0.02", "--stroke", "5e-4", "--rise-time", "0.0028"], "seats at 0.2"),
     (["--resistance", "20", "--inductance", "0.08", "--force-constant", "30"], "--supply"),
-    # the derived gains refused by the firmware's judge: the flags they come from named
-    (["--control-rate", "1000"], "--control-rate"),
+    # the derived gains refused by the firmware's judge: the flags they come from named (a
+    # 50 Hz velocity loop cannot follow the judge's standard 16 ms opening; 1 kHz, refused
+    # before its velocity filter was held below the Nyquist rate, runs: below)
+    (["--control-rate", "500"], "--control-rate"),
     (["--encoder", "1e-4", "--stroke", "1e-3"], "--encoder"),
     (["--pressure", "1e5"], "--valve-area"),
     (["--current-limit", "25"], "--current-limit"),

@@ -53,14 +53,22 @@ FLAGS = {
     "lift": ("sequence.events[0].lift_m", "m", "the scenario's opening (default: 0.75 of "
              "the position limit, 0.3 mm short of the stop)"),
     "rise_time": ("sequence.events[0].rise_time_s", "s", "the opening's rise (default: 2.5 x "
-                  "the minimum at half the peak force)"),
+                  "the minimum at half the peak force, and at least two periods of the "
+                  "velocity loop)"),
     "control_rate": ("control_rate_hz", "Hz", "position/velocity loop rate (default: 3000, "
                      "a Copley drive's)"),
 }
 
 PAPER = "the paper's exhaust valve (plant/exhaust.yaml)"
 D = "derived: "        # a value worked out from the others (the formula follows)
-VEL_BW_HZ = 150.0      # the shipped gains' velocity loop; a tenth... a twentieth of 3 kHz
+VEL_BW_HZ = 150.0      # the shipped gains' velocity loop, at most a tenth of the rate (3 kHz: 150 Hz,
+#                        the shipped 1 kHz gains: 100 Hz)
+NYQUIST_SHARE = 0.45  # a velocity filter just below half the control rate
+# the opening's rise is at least this many periods of the velocity loop: at 1 kHz (a 100 Hz
+# loop) the force-derived 14.3 ms of a paper-like rig seated at 0.28 m/s, 20 ms at 0.02
+# (measured, new-rig --control-rate 1000 --rise-time); at 3 kHz (150 Hz: 13.3 ms) the
+# force-derived rise of the paper-like rig (14.3 ms) stays the longer, unchanged
+RISE_VEL_CYCLES = 2.0
 CURRENT_BW_HZ = 1000.0  # the shipped current loops' bandwidth (pole-zero cancellation)
 PEAK_SHARE = 0.5       # of the peak force the trigger plans with: the rest for gas, friction,
 # the spring and the loop's own corrections (the paper's exhaust opening peaks at 7 % of it,
@@ -119,7 +127,7 @@ def plan(args: argparse.Namespace) -> dict[str, dict]:
     supply = args.supply if args.supply is not None else 60.0
     rate = args.control_rate if args.control_rate is not None else 3000.0
     wc = 2 * math.pi * CURRENT_BW_HZ
-    wv = 2 * math.pi * min(VEL_BW_HZ, rate / 20.0)
+    wv = 2 * math.pi * min(VEL_BW_HZ, rate / 10.0)
     res = args.encoder if args.encoder is not None else 1e-6
     k_seat = 2.0e6
     c_seat = 0.4 * 2.0 * math.sqrt(k_seat * m)
@@ -197,7 +205,9 @@ def plan(args: argparse.Namespace) -> dict[str, dict]:
                                         "source": D + "PI zero at a quarter of the bandwidth"},
         "vel_ff": {"value": 1.0, "assumed": "full velocity feed-forward"},
         "acc_ff_A_s2_per_m": {"value": round(m / kf, 8), "source": D + "m/kf"},
-        "vel_filter_hz": {"value": 1000.0, "assumed": "as the shipped gains"},
+        "vel_filter_hz": {"value": round(min(1000.0, NYQUIST_SHARE * rate), 3), "source": D +
+                          "the shipped gains' 1 kHz, at most 0.45 of the control rate (just "
+                          "below its Nyquist rate, as the shipped 1 kHz gains' 450 Hz)"},
         "current_limit_A": {"value": float(i_pk), "source": D + "the drive's current limit "
                             "(the plant file's drive.current_limit_A)"},
         "continuous_current_A": _value(args, "continuous_current", cont,
@@ -218,8 +228,10 @@ def plan(args: argparse.Namespace) -> dict[str, dict]:
     }
     lift = args.lift if args.lift is not None else round(0.75 * pos_limit, 6)
     a_max = PEAK_SHARE * kf * i_pk / m
+    rise_force = 2.5 * 2.0 * math.sqrt(lift / a_max)
+    rise_loop = RISE_VEL_CYCLES * 2 * math.pi / wv  # the velocity loop must follow it
     rise = args.rise_time if args.rise_time is not None else \
-        max(2e-3, math.ceil(2.5 * 2.0 * math.sqrt(lift / a_max) * 1e4) / 1e4)
+        max(2e-3, math.ceil(max(rise_force, rise_loop) * 1e4) / 1e4)
     hold = max(0.01, rise)
     period = max(0.1, math.ceil(3.0 * (2 * rise + hold) * 100) / 100)
     valve: dict = {"name": name, "node": 1, "plant": f"{name}.yaml", "gains": f"{name}-gains.yaml"}
@@ -234,9 +246,11 @@ def plan(args: argparse.Namespace) -> dict[str, dict]:
             "lift": ("datasheet (lvvactl new-rig --lift)" if args.lift is not None else
                      "derived: 0.75 of the gains' position limit"),
             "rise": ("datasheet (lvvactl new-rig --rise-time)" if args.rise_time is not None
-                     else f"derived: rise {rise * 1e3:g} ms = 2.5 x the minimum time at "
-                     f"{PEAK_SHARE:g} of the peak force (2 sqrt(lift m / (kf I "
-                     f"{PEAK_SHARE:g})))"),
+                     else f"derived: rise {rise * 1e3:g} ms = the longer of 2.5 x the "
+                     f"minimum time at {PEAK_SHARE:g} of the peak force (2 sqrt(lift m / (kf "
+                     f"I {PEAK_SHARE:g})): {rise_force * 1e3:.3g} ms) and {RISE_VEL_CYCLES:g}"
+                     f" periods of the {wv / 2 / math.pi:g} Hz velocity loop "
+                     f"({rise_loop * 1e3:.3g} ms)"),
             "timing": "derived: open at 10 ms; hold as long as the rise (at least 10 ms); a "
                       "period of at least 3 x (2 rise + hold) and 100 ms; three cycles, the "
                       "bench averaging cycles 2 and 3"},
