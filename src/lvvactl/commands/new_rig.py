@@ -61,8 +61,9 @@ FLAGS = {
 
 PAPER = "the paper's exhaust valve (plant/exhaust.yaml)"
 D = "derived: "        # a value worked out from the others (the formula follows)
-VEL_BW_HZ = 150.0      # the shipped gains' velocity loop, at most a tenth of the rate (3 kHz: 150 Hz,
-#                        the shipped 1 kHz gains: 100 Hz)
+# the shipped gains' velocity loop, at most a tenth of the rate (3 kHz: 150 Hz; the shipped
+# 1 kHz gains: 100 Hz)
+VEL_BW_HZ = 150.0
 NYQUIST_SHARE = 0.45  # a velocity filter just below half the control rate
 # the opening's rise is at least this many periods of the velocity loop: at 1 kHz (a 100 Hz
 # loop) the force-derived 14.3 ms of a paper-like rig seated at 0.28 m/s, 20 ms at 0.02
