@@ -1,4 +1,5 @@
-"""A process fit for real time: the scheduler's real-time class, locked memory, no collector.
+"""A process fit for real time: the scheduler's real-time class, memory locked as touched, no
+collector.
 
 Measured on this project's 2-core VM with two CPU-bound processes beside it (load ≈ 3): a
 0.7 ms sleep wakes a median 89 µs late, p99 223 µs, max 11.5 ms under the default scheduler
@@ -20,7 +21,7 @@ import os
 
 from lvvactl.errors import ConfigError
 
-MCL_CURRENT, MCL_FUTURE = 1, 2
+MCL_CURRENT, MCL_FUTURE, MCL_ONFAULT = 1, 2, 4
 
 
 def enter_realtime(priority: int) -> list[str]:
@@ -28,10 +29,16 @@ def enter_realtime(priority: int) -> list[str]:
     cyclic collector off (the loops allocate no cycles; reference counting frees all).
     Returns what was done; ConfigError when the scheduler refuses (root or CAP_SYS_NICE)."""
     done = []
-    # lock memory first, at normal priority: faulting in a few hundred MB under SCHED_FIFO
-    # holds a CPU from every lower-priority real-time task for a good part of a second
+    # lock memory first, at normal priority. Locked as it is touched (MCL_ONFAULT, Linux
+    # 4.4): what the node touched by now (its warm-up ran the loop's paths) stays resident,
+    # nothing it never touches is brought in. Locking every mapping at once made a plant
+    # node 532 MB resident (llvmlite's whole library, OpenBLAS's thread buffers: a plant
+    # touches 126-180 MB) and, under SCHED_FIFO, held a CPU from every lower-priority
+    # real-time task for a good part of a second while it faulted them in (issue 24)
     libc = ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6", use_errno=True)
-    if libc.mlockall(MCL_CURRENT | MCL_FUTURE) == 0:
+    if libc.mlockall(MCL_CURRENT | MCL_FUTURE | MCL_ONFAULT) == 0:
+        done.append("memory locked as touched")
+    elif libc.mlockall(MCL_CURRENT | MCL_FUTURE) == 0:  # a kernel before MCL_ONFAULT
         done.append("memory locked")
     else:
         done.append(f"memory not locked ({os.strerror(ctypes.get_errno())})")

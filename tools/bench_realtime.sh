@@ -3,6 +3,8 @@
 # every 100 ms for the whole run (the LEG 10 Hz sequence, repeated by the sequencer).
 #   tools/bench_realtime.sh [SECONDS] [SCENARIO]   (default 60 exhaust-1khz; 600 for the memory
 #                                                   check; exhaust-3khz for the drive's rate)
+# First the transport alone (tools/bench_transport.py: two processes echoing one frame at the
+# loops' rate and priority), the floor the loops' latency is printed against as a ratio.
 # Runs controller (--spin unless LVVA_SPIN=), sequencer (--repeat) and plant as three processes
 # inside a private namespace (tools/netns-run.sh) and prints the plant's report: command
 # latency, missed deadlines, late/lost frames, stalls, faults and resets, openings against
@@ -26,11 +28,18 @@ if [ -n "${LVVA_RT:-}" ]; then
     rt_s="--rt-priority $((LVVA_RT - 10))"; probe="--fifo $((LVVA_RT + 20))"  # above them all
 fi
 work=$(mktemp -d)
+# the transport alone first (tools/bench_transport.py), at the loops' rate and priority: the
+# floor their command latency is printed against
+rate=$("$python" -c "from lvvactl.hil import assemble; from lvvactl.hil.scenario import load_scenario; print(round(1 / assemble.setups_for(load_scenario('$scenario'))[0].ctrl_consts.dt))")
+floor_s=$("$python" -c "print(min(10.0, float('$seconds')))")
+rt_t=""; [ -n "${LVVA_RT:-}" ] && rt_t="--rt-priority $LVVA_RT"
 load_before=$(cut -d' ' -f1-3 /proc/loadavg)
 hogs=${LVVA_HOG:-0}
 cat > "$work/run.sh" <<SH
 B=udp_multicast:239.74.163.2
 S=$scenario
+"$python" "$here/bench_transport.py" --seconds $floor_s --rate $rate $rt_t > transport.out 2>transport.err || { cat transport.err >&2; exit 1; }
+tail -1 transport.out > transport.json
 hog_pids=""; i=0
 while [ \$i -lt $hogs ]; do "$python" -c "while True: pass" & hog_pids="\$hog_pids \$!"; i=\$((i+1)); done
 probe_pids=""  # started first; counting from the run's start (SIGUSR1): start-ups are no stall
@@ -78,6 +87,12 @@ print(f"{sys.argv[3]}: {p['simulated_s']:.0f} s at {hz} Hz, {rt['ticks']} ticks;
       f"{sys.argv[4]} CPU hog(s); load average {sys.argv[1]} before, {sys.argv[2]} after")
 print(f"command latency: median {lat['median_s']*1e6:.0f} us, p99 {lat['p99_s']*1e6:.0f} us, "
       f"max {lat['max_s']*1e6:.0f} us (goal p99 <= 300 us)")
+t = json.load(open("transport.json"))  # the same namespace, rate and priority, just before
+floor = {"median": t["rtt_median_s"], "p99": t["rtt_p99_s"]}
+ratio = {k: lat[f"{k}_s"] / v for k, v in floor.items()}
+print(f"transport alone (tools/bench_transport.py, {t['seconds']:g} s before the run): round "
+      f"trip median {floor['median']*1e6:.0f} us, p99 {floor['p99']*1e6:.0f} us; the loops' "
+      f"latency over it: median {ratio['median']:.2f}x, p99 {ratio['p99']:.2f}x (goal p99 <= 1.5x)")
 print(f"missed deadlines {rt['missed_deadlines']} ({rt['missed_pct']:.3f} %, goal <= 0.5 %), "
       f"late commands {rt['late_commands']} ({rt['late_pct']:.3f} %), stalls {rt['stalls']} "
       f"({rt['stalls_s']*1e3:.1f} ms in all)")
@@ -108,6 +123,9 @@ print(json.dumps({"scenario": sys.argv[3], "seconds": p["simulated_s"], "rate_hz
                   "load_before": sys.argv[1], "load_after": sys.argv[2],
                   "latency_median_s": lat["median_s"], "latency_p99_s": lat["p99_s"],
                   "latency_max_s": lat["max_s"], "missed_pct": rt["missed_pct"],
+                  "transport_rtt_median_s": floor["median"], "transport_rtt_p99_s": floor["p99"],
+                  "latency_over_transport_median": ratio["median"],
+                  "latency_over_transport_p99": ratio["p99"],
                   "late_commands": rt["late_commands"], "late_pct": rt["late_pct"],
                   "stalls": rt["stalls"], "stalls_s": rt["stalls_s"],
                   "lost_plant": p["counters"]["lost"], "lost_controller": c["counters"]["lost"],
