@@ -110,4 +110,8 @@ def test_the_same_run_without_the_bug_passes(tmp_path, rt):
         u = judgement(rep)
     for node in ("plant", "controller", "sequencer"):  # a cold cache cannot reach the loop
         assert rep[node]["compiled_after_ready"] == [], node
+    # memory locked as it is touched: a plant holds what it uses (176.8 MB measured; 532.7
+    # when every mapping was locked at once, issue 24), flat over the run
+    p = rep["plant"]
+    assert p["rss_start_MB"] < 300 and abs(p["rss_end_MB"] - p["rss_start_MB"]) < 10, p
     assert judged(u) == [], (u, rep["stall"]["max_s"])
