@@ -44,6 +44,7 @@ from types import FrameType, TracebackType
 from typing import Any
 
 import can
+from can.interfaces.virtual import VirtualBus
 
 from lvvactl.errors import ConfigError, FaultError
 from lvvactl.hil.bus import bus_socket, enlarge_receive_buffer, open_bus
@@ -364,7 +365,7 @@ class Recorder:
                 return None, "unknown: this kernel gives no socket drop count (SO_MEMINFO)"
             return dropped, "kernel receive queue full (the socket's drop counter)"
         queue = getattr(self.bus, "queue", None)
-        if type(self.bus).__name__ == "VirtualBus" and queue is not None:
+        if isinstance(self.bus, VirtualBus) and queue is not None:
             if queue.maxsize == 0:
                 return 0, "none: python-can's virtual bus queue is unbounded"
             return None, ("unknown: with rx_queue_size a full virtual queue fails the "

@@ -237,3 +237,39 @@ def test_vcan0_two_buses_send_and_receive() -> None:
 @pytest.mark.skipif(VCAN_PROBLEM is not None, reason=str(VCAN_PROBLEM))
 def test_vcan0_exchange_between_processes() -> None:
     _exchange("socketcan:vcan0", 100)
+
+
+def test_the_virtual_bus_hands_each_listener_the_frame_python_cans_own_would():
+    """`CopyingVirtualBus` copies field by field instead of deepcopy (issue 24: deepcopy was
+    a fifth of a lockstep tick): every field python-can's own virtual bus delivers is the
+    same, each listener gets its own data (a change to one reaches no other, nor the
+    sender's), and a sender does not hear itself unless asked."""
+    import can
+    from can.interfaces.virtual import VirtualBus
+
+    from lvvactl.hil.bus import CopyingVirtualBus, open_bus
+
+    fields = ("arbitration_id", "is_extended_id", "is_remote_frame", "is_error_frame", "dlc",
+              "data", "is_fd", "is_rx", "bitrate_switch", "error_state_indicator", "channel")
+    frames = [can.Message(arbitration_id=0x512, data=bytes(range(8)), is_extended_id=False),
+              can.Message(arbitration_id=0x1ABCDE, data=b"\x01", is_extended_id=True),
+              can.Message(arbitration_id=0x7FF, is_remote_frame=True, dlc=3,
+                          is_extended_id=False),
+              can.Message(arbitration_id=0x123, data=bytes(64), is_fd=True,
+                          bitrate_switch=True, error_state_indicator=True,
+                          is_extended_id=False)]
+    got = {}
+    for name, make in (("python-can", lambda ch: VirtualBus(channel=ch)),
+                       ("ours", lambda ch: open_bus(f"virtual:{ch}"))):
+        ch = f"copy-test-{name}"
+        with make(ch) as tx, make(ch) as a, make(ch) as b:
+            assert isinstance(a, CopyingVirtualBus) == (name == "ours")
+            for m in frames:
+                tx.send(m)
+            ra, rb = [a.recv(1) for _ in frames], [b.recv(1) for _ in frames]
+            assert tx.recv(0) is None
+            ra[0].data[0] = 0xFF   # one listener's copy is its own
+            assert rb[0].data[0] == 0 and frames[0].data[0] == 0
+            got[name] = [{f: getattr(m, f) for f in fields if f != "channel"} for m in rb]
+            assert all(m.channel == ch for m in rb)
+    assert got["ours"] == got["python-can"]
