@@ -114,8 +114,8 @@ def test_the_receiver_logs_the_work_between_its_waits_and_not_the_waits():
         rx = Receiver(bus, FrameCounters())
         gaps = rx.time_gaps(1e-3)
         rx.recv(0)
-        end = time.perf_counter() + 0.003
-        while time.perf_counter() < end:
+        end = time.thread_time() + 0.003  # 3 ms of the thread's own CPU, however long
+        while time.thread_time() < end:
             pass
         rx.recv(0)
         assert gaps.count == 1 and gaps.slow == 1 and gaps.spans[0][2] >= 0.0025
@@ -145,3 +145,43 @@ def test_the_plant_bug_strikes_only_while_it_waits_and_prevseq_shifts_one_answer
     assert bug is not None
     assert [bug.seq_shift() for _ in range(6)] == [0, 0, -1] * 2
     assert bug.before_answer()  # never drops
+
+
+def test_a_stretch_is_charged_the_cpu_it_used_between_its_stamps():
+    """From stamps that do not start at zero: the CPU used is the difference (a sum survived
+    a mutation run: every earlier stamp here began at 0)."""
+    log = WorkLog(slow_s=0.001)
+    log.add((5.0, 10.0, 3), (5.004, 10.0035, 3))
+    assert log.spans[0][2] == pytest.approx(0.0035) and log.cpu_max_s == pytest.approx(0.0035)
+    assert log.voluntary == 0
+
+
+def test_the_cpu_distribution_has_upper_bin_edges_a_last_bin_and_nothing_when_empty():
+    assert WorkLog(0.001).cpu_quantile(0.99) == 0.0  # no stretch: no CPU
+    log = WorkLog(slow_s=1.0)
+    for k in range(1, 101):  # 10, 20, ... 1000 µs: one stretch each, in the middle of a bin
+        log.add((0.0, 0.0, 0), (0.002, (k - 0.5) * 1e-5, 0))
+    assert log.cpu_quantile(0.5) == pytest.approx(5e-4)  # the 50th: bin 49, its upper edge
+    d = log.as_dict()
+    assert d["cpu_p99_s"] == pytest.approx(9.9e-4) and d["cpu_p9999_s"] == pytest.approx(
+        log.cpu_max_s)
+    log.add((0.0, 0.0, 0), (0.05, 0.025, 0))  # past the histogram's 20 ms: its last bin
+    assert log.cpu_max_s == pytest.approx(0.025) and sum(log.cpu_hist) == 101
+    assert log.cpu_quantile(1.0) == pytest.approx(0.025)
+
+
+def test_a_work_log_keeps_its_first_spans_only(monkeypatch):
+    monkeypatch.setattr(own_time, "SPANS_KEPT", 3)
+    log = WorkLog(slow_s=0.001)
+    for k in range(5):
+        log.add((float(k), 0.0, 0), (k + 0.002, 0.0001, 0))
+    assert [s[0] for s in log.spans] == [0.0, 1.0, 2.0] and log.slow == 5
+
+
+def test_a_call_begun_as_the_frame_arrived_is_the_wait_it_ended():
+    """And a frame older than every call kept counts its CPU from the oldest return."""
+    ring = CallRing()
+    ring.add(1.0, _returned(1.0004, 5))
+    assert ring.since(1.0)[1] == pytest.approx(10.004)  # begun at the arrival itself
+    assert ring.since(0.5) == (0.5, pytest.approx(10.004), 4)  # older than every call
+    assert not own_use(0.0009, 0.0, 1, 0.0009)  # took exactly the budget: still clear

@@ -75,12 +75,14 @@ class WorkLog:
                 self.spans.append([start[0], e[0], cpu, vol])
 
     def cpu_quantile(self, q: float) -> float:
-        """The q-quantile of the stretches' own CPU [s] (to a 10 µs bin, upper edge)."""
+        """The q-quantile of the stretches' own CPU [s] (to a 10 µs bin, upper edge; in the
+        last bin, open above 20 ms, the largest seen)."""
         target, seen = q * self.count, 0
         for k, n in enumerate(self.cpu_hist):
             seen += n
             if seen >= target and seen:
-                return min((k + 1) * CPU_BIN_S, self.cpu_max_s)
+                return self.cpu_max_s if k == CPU_BINS else min((k + 1) * CPU_BIN_S,
+                                                                self.cpu_max_s)
         return 0.0
 
     def as_dict(self) -> dict:
