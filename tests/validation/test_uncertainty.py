@@ -78,3 +78,77 @@ def test_the_reported_sigma_is_the_larger_of_both(validated) -> None:
     u = res.uncertainty
     assert np.allclose(res.selection.final.sigma, np.maximum(u["jackknife"], u["hac"]))
     assert u["hac_lags"] >= 1
+
+
+SEEDS = 20
+EFFECT, KEY, TRUTH = "constant", "constant", -3.0     # a constant force of -3 N
+
+
+def _disturbed(tmp_path, kind: str, seed: int):
+    """The emulator's record of a constant force (−3 N) with, on the current channel, either AR(1)
+    noise (ρ = 0.995 at 15 kHz: a 13 ms correlation, 10 mA) or an effect the library does not
+    have: a slow wander the wiring picks up, 8 mA at a frequency (0.5-2 Hz) and phase drawn per
+    seed, so that what it does to the estimate differs from record to record as noise does."""
+    from scipy.signal import lfilter
+
+    d = synth.make_record(EFFECT, 2.0, 300 + seed)
+    rng = np.random.default_rng(700 + seed)
+    n = d["t"].size
+    if kind == "ar1":
+        rho, sd = 0.995, 0.01
+        e = lfilter([sd * np.sqrt(1 - rho**2)], [1.0, -rho], rng.normal(size=n + 3000))[3000:]
+        d["i"] = d["i"] + e
+    else:
+        f, ph = rng.uniform(0.5, 2.0), rng.uniform(0.0, 2 * np.pi)
+        d["i"] = d["i"] + 0.008 * np.sin(2 * np.pi * f * d["t"] + ph)
+    return synth.write_csv(tmp_path / f"{kind}_{seed}.csv", d)
+
+
+@pytest.mark.parametrize("kind", ["ar1", "unmodelled"])
+def test_printed_sigma_covers_the_truth_under_coloured_noise_and_a_missing_effect(
+        tmp_path, kind) -> None:
+    """Over 20 records (noise seeds) the truth (−3 N) lies within 2σ of the estimate in at
+    least 80 % of them with the ± the report prints (for a right σ 95 %; 80 % allows the
+    binomial spread of 20 draws, P(≤ 15 of 20 | 0.95) = 0.3 %, and the emulator's own small
+    bias); with the figure that takes the samples as independent (White's, what a
+    least-squares σ from the residual gives) the same bar fails (45 % and 60 % of the 20 when
+    written): the samples a correlated residual leaves are worth far fewer."""
+    z_printed, z_independent = [], []
+    for seed in range(SEEDS):
+        res = validate(_disturbed(tmp_path, kind, seed), "exhaust",
+                       opts=Options(out_dir=None, simulate=False))
+        keys = [t.cand.key for t in res.selection.chosen]
+        assert KEY in keys, keys
+        k = sum(len(t.cand.params) for t in res.selection.chosen[: keys.index(KEY)])
+        err = res.selection.final.theta[k] - TRUTH
+        z_printed.append(abs(err) / res.selection.final.sigma[k])
+        z_independent.append(abs(err) / res.uncertainty["independent"][k])
+    covered = np.mean(np.array(z_printed) <= 2.0)
+    naive = np.mean(np.array(z_independent) <= 2.0)
+    print(f"{kind}: printed ± covers {covered:.0%}, independent-sample σ {naive:.0%}")
+    assert covered >= 0.8, z_printed
+    assert naive < 0.8, z_independent     # the same bar fails with the white-noise figure
+
+
+def test_sigma_holds_for_columns_of_any_unit() -> None:
+    """A column a million times smaller in its units than the other (an eddy current's M²/R²
+    beside a viscous term): the figure the report prints is fitted on scaled columns and covers
+    the truth as for any column; Newey-West on the raw columns (fitting.hac_fit, what the ±
+    were before) has its whisper of ridge erase the small one, estimate and σ with it (the
+    outside bench's viscous + Coulomb record had a σ of 4e-7 for a viscous 4.17 ± 0.76)."""
+    from lvvactl.identify.selection.uncertainty import robust
+
+    rng = np.random.default_rng(3)
+    n = 2000
+    slow = np.convolve(rng.normal(size=n + 49), np.ones(50) / 50, "valid")
+    A = np.column_stack([1e-6 * slow / slow.std(), rng.normal(size=n)])
+    truth = np.array([2e6, 0.5])
+    cover_new = cover_old = 0
+    for _ in range(200):
+        y = A @ truth + _ar1(rng, n, 0.9)
+        r = robust([A], [y])
+        th_old, sd_old, _ = hac_fit([A], [y])
+        cover_new += abs(r["theta"][0] - truth[0]) < 2.0 * r["sigma"][0]
+        cover_old += abs(th_old[0] - truth[0]) < 2.0 * sd_old[0]
+    assert cover_new / 200 >= 0.9
+    assert cover_old / 200 < 0.1

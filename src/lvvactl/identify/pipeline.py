@@ -156,6 +156,9 @@ def validate(record: str | Path, model_path: str | Path, columns: ColumnMap | No
     apply_vetoes(sel, vetted)
     unc = honest(engine, selector._join(sel.chosen), sel.final)
     sel.final.sigma = unc["sigma"]
+    for st in sel.steps:        # every ± the report gives, the stages' too
+        if st.fit is not sel.final and st.members:
+            st.fit.sigma = honest(engine, selector._join(st.members), st.fit)["sigma"]
     lap("vetoes")
     res = Result(rec, mpath, view, params, a, sel, cands, timings=timings, folds=opts.folds)
     res.vetoes = {"applied": vetted.applied, "rejected": vetted.rejected,
@@ -164,7 +167,10 @@ def validate(record: str | Path, model_path: str | Path, columns: ColumnMap | No
     res.stages = outcomes.stages(res, engine)
     res.scales = outcomes.scale_report(terms, engine, sel, status)
     res.uncertainty = {"jackknife": unc["jackknife"].tolist(), "hac": unc["hac"].tolist(),
-                       "hac_lags": unc["lags"]}
+                       "newey_west": unc["newey_west"].tolist(),
+                       "stationary": unc["stationary"].tolist(),
+                       "independent": unc["independent"].tolist(), "hac_lags": unc["lags"],
+                       "samples": unc["n"], "n_eff": unc["n_eff"].tolist()}
     if a2 is not None:
         res.holdout = outcomes.holdout(res, a2, holdout)
         res.holdout["consistency"] = between_records(sel.chosen, sel.final.theta,

@@ -9,6 +9,7 @@ import numpy as np
 from lvvactl.identify.diagnosis.report_text import to_text
 from lvvactl.identify.diagnosis.result import Result
 from lvvactl.identify.selection.trials import split_theta
+from lvvactl.identify.selection.uncertainty import METHOD
 
 __all__ = ["summary", "to_json", "to_text"]
 
@@ -39,6 +40,8 @@ def _effects(res: Result) -> list[dict]:
     force_only = "voltage" not in res.analysis.y
     jack = split_theta(sel.chosen, np.asarray(res.uncertainty.get("jackknife", sd_all(sel))))
     hac = split_theta(sel.chosen, np.asarray(res.uncertainty.get("hac", sd_all(sel))))
+    n_eff = split_theta(sel.chosen, np.asarray(res.uncertainty.get("n_eff", np.full(
+        sd_all(sel).size, np.nan))))
     out = []
     for t in sel.chosen:
         k = t.cand.key
@@ -46,11 +49,15 @@ def _effects(res: Result) -> list[dict]:
         item = {"key": k, "title": t.cand.title, "meaning": t.cand.physical,
                 # None: it came in through the best-subset search, not a forward step
                 "explains_held_out": _num(step.score, 4) if step is not None else None,
-                # σ: the larger of the jackknife's and Newey-West's (both given)
+                # σ: the largest of the jackknife's and the two residual-autocovariance
+                # estimates (sigma_hac: the larger of those two); the effective independent
+                # samples behind it (selection/uncertainty.py)
                 "params": [{"name": n, "unit": u, "value": _num(v), "sigma": _num(s, 3),
-                            "sigma_jackknife": _num(j, 3), "sigma_hac": _num(h, 3)}
-                           for (n, u), v, s, j, h in zip(t.cand.params, th[k], sd[k], jack[k],
-                                                         hac[k], strict=True)]}
+                            "sigma_jackknife": _num(j, 3), "sigma_hac": _num(h, 3),
+                            "effective_samples": _num(e, 3)}
+                           for (n, u), v, s, j, h, e in zip(t.cand.params, th[k], sd[k],
+                                                            jack[k], hac[k], n_eff[k],
+                                                            strict=True)]}
         if t.cand.nonlinear is not None:
             item["nonlinear"] = {"name": t.cand.nonlinear.name, "unit": t.cand.nonlinear.unit,
                                  "value": _num(t.nl), "sigma": _num(t.nl_sigma, 3)}
@@ -70,6 +77,20 @@ def _effects(res: Result) -> list[dict]:
             item["not_written"] = out_
         out.append(item)
     return out
+
+
+def _uncertainty(res: Result) -> dict:
+    """How every ± was made, and how many independent samples the record is worth for it."""
+    u = res.uncertainty
+    n_eff = [v for v in u.get("n_eff", []) if np.isfinite(v)]
+    return {"sigma": METHOD, "hac_lags": u.get("hac_lags"),
+            "lags_from": "the longer of Andrews' AR(1) plug-in bandwidth on the parameters' "
+                         "influence series and twice the residual's correlation reach",
+            "samples": u.get("samples"),
+            "effective_samples": _num(min(n_eff), 3) if n_eff else None,
+            "covers": "a residual that is correlated or uneven, and an effect the model lacks "
+                      "that varies along the record; not a misfit the fit absorbs alike in "
+                      "every segment (only another record, --holdout, can show that)"}
 
 
 def sd_all(sel) -> np.ndarray:  # noqa: ANN001
@@ -118,9 +139,7 @@ def summary(res: Result, files: dict[str, str] | None = None) -> dict:
         "holdout": None,
         "updated_model": str(res.updated_path) if res.updated_path else None,
         "files": files or {},
-        "uncertainty": {"hac_lags": res.uncertainty.get("hac_lags"),
-                        "sigma": "the larger of the jackknife over held-out segments and "
-                                 "Newey-West (the residual's correlation allowed for)"},
+        "uncertainty": _uncertainty(res),
         "timings_s": {k: _num(v, 3) for k, v in res.timings.items()},
     }
     if res.holdout is not None:

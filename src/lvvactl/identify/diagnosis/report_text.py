@@ -116,9 +116,12 @@ def _effects(doc: dict) -> list[str]:
             lines.append(f"      not written: {e['not_written']}")
     if doc["effects"]:
         lines.append(f"  search stopped: {doc['stop_reason']}")
-        lags = (doc.get("uncertainty") or {}).get("hac_lags")
-        lines.append("  ± is the larger of the jackknife over held-out segments and "
-                     f"Newey-West ({lags} lags: the residual's correlation allowed for)")
+        u = doc.get("uncertainty") or {}
+        eff = u.get("effective_samples")
+        worth = (f"; the record is worth {eff:.0f} independent samples of its "
+                 f"{u.get('samples')} for the least certain parameter" if eff else "")
+        lines.append(f"  ± is {u.get('sigma')} ({u.get('hac_lags')} lags{worth}); it does "
+                     "not cover a misfit the fit absorbs alike all along the record")
     comp = doc.get("competition") or {}
     if comp:
         lines.append(f"  searched: {comp['searched_subsets']} explanations (subsets of "
