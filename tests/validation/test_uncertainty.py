@@ -152,3 +152,16 @@ def test_sigma_holds_for_columns_of_any_unit() -> None:
         cover_old += abs(th_old[0] - truth[0]) < 2.0 * sd_old[0]
     assert cover_new / 200 >= 0.9
     assert cover_old / 200 < 0.1
+
+
+def test_lag_sums_through_the_fft_are_the_direct_ones() -> None:
+    """The Bartlett sums over every lag at once (FFT) equal the lag-by-lag products."""
+    from lvvactl.identify.selection.uncertainty import _lagged
+
+    rng = np.random.default_rng(5)
+    u, v, w = rng.normal(size=(400, 3)), rng.normal(size=(400, 3)), rng.uniform(size=30)
+    S = w[0] * (u.T @ v)
+    for k in range(1, 30):
+        G = u[k:].T @ v[:-k]
+        S += w[k] * (G + G.T)
+    assert np.allclose(_lagged(u, v, w), S, rtol=1e-10, atol=1e-10)

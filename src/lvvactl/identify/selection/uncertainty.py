@@ -61,13 +61,20 @@ def andrews_lags(psi: np.ndarray) -> int:
     return int(min(max(np.ceil(1.1447 * (alpha * n) ** (1.0 / 3.0)), 1), max(n // 4, 1)))
 
 
-def _bartlett(u: np.ndarray, v: np.ndarray, lags: int) -> np.ndarray:
-    """Σ_k w_k (u[k:]ᵀv[:-k] + its transpose), w_k = 1 − k/(L+1), k = 0..L (k = 0 once)."""
-    S = u.T @ v
-    for k in range(1, min(lags, u.shape[0] - 1) + 1):
-        G = u[k:].T @ v[:-k]
-        S = S + (1.0 - k / (lags + 1.0)) * (G + G.T)
-    return S
+def _lagged(u: np.ndarray, v: np.ndarray, weights: np.ndarray) -> np.ndarray:
+    """Σ_k weights[k]·(u[k:]ᵀv[:n−k] + its transpose for k ≥ 1), k = 0..len(weights)−1: every
+    lag's cross-products at once through the FFT (p² transforms of 2n points, whatever the
+    number of lags: a long record with a long correlation reach stays in milliseconds)."""
+    n = u.shape[0]
+    m = 1 << int(np.ceil(np.log2(max(2 * n, 2))))
+    U, V = np.fft.rfft(u, m, axis=0), np.fft.rfft(v, m, axis=0)
+    C = np.fft.irfft(U[:, :, None] * np.conj(V[:, None, :]), m, axis=0)[: weights.size]
+    S = np.tensordot(weights, C, axes=1)
+    return S + (S - weights[0] * C[0]).T
+
+
+def _bartlett(lags: int) -> np.ndarray:
+    return 1.0 - np.arange(lags + 1) / (lags + 1.0)
 
 
 def robust(A: list[np.ndarray], z: list[np.ndarray], jackknife: np.ndarray | None = None
@@ -91,15 +98,14 @@ def robust(A: list[np.ndarray], z: list[np.ndarray], jackknife: np.ndarray | Non
     def var(S: np.ndarray) -> np.ndarray:
         return np.maximum(np.diag(Hi @ S @ Hi), 0.0) * dof
 
+    w = _bartlett(min(lags, n - 1))
     white = var(g.T @ g)
-    nw = np.maximum(var(_bartlett(g, g, lags)), white)
+    nw = np.maximum(var(_lagged(g, g, w)), white)
     M = np.zeros((p, p))
     for a, r in zip(As, res, strict=True):
-        gam = [float(r[k:] @ r[: n - k]) / n for k in range(min(lags, n - 1) + 1)]
-        M += gam[0] * (a.T @ a)
-        for k in range(1, len(gam)):
-            G = a[k:].T @ a[:-k]
-            M += (1.0 - k / (lags + 1.0)) * gam[k] * (G + G.T)
+        spec = np.abs(np.fft.rfft(r, 1 << int(np.ceil(np.log2(2 * n))))) ** 2
+        gam = np.fft.irfft(spec)[: w.size] / n           # the residual's autocovariance
+        M += _lagged(a, a, w * gam)
     stationary = var(M)
     parts = {"newey_west": np.sqrt(nw) / scale, "stationary": np.sqrt(stationary) / scale,
              "independent": np.sqrt(white) / scale}
