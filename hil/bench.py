@@ -232,6 +232,16 @@ def load_fit(path: Path, sc: Scenario) -> dict:
             "unexplained": d["unexplained"], "n_figures": d["n_figures"],
             "outside_under_best": d.get("outside_target_under_best", {}),
             "figures": {f["figure"]: f["after"] for f in d["figures"]}}
+    # the loops and the profile tuned together for the paper's figures, margins kept (the
+    # profile search's, issue 22 item 7): the bench's "tuned" column
+    for valve, t in (doc.get("profile_search") or {}).items():
+        tuned = t.get("tuned_for_paper") or {}
+        if not tuned.get("found") or valve not in out["valves"]:
+            continue
+        if tuned["meets"]:  # a column only of a design that meets the paper
+            out["valves"][valve]["tuned"] = tuned["figures"]
+        else:  # what the nearest design misses by, said in a line
+            out["valves"][valve]["tuned_misses_pct"] = tuned["misses_pct"]
     return out
 
 

@@ -18,10 +18,13 @@ def _fmt(value: float, scale: float) -> str:
 def format_text(report: BenchReport, header: str = "") -> str:
     lines = [header] if header else []
     fitted = _fitted(report)
+    tuned = _fitted(report, "tuned")
     head = f"{'valve':8} {'figure':26} {'paper':>9} {'emulated':>9} {'diff':>8}  "
     # the verdict judges the paper's model (the emulated column), not the fitted explanation
-    lines.append(head + (f"{'best fit':>9} {'diff':>8}  target (of emulated)" if fitted
-                         else "target"))
+    # nor the design tuned for the paper's figures
+    lines.append(head + (f"{'best fit':>9} {'diff':>8}  " if fitted else "")
+                 + (f"{'tuned':>9} {'diff':>8}  " if tuned else "")
+                 + ("target (of emulated)" if fitted or tuned else "target"))
     for r in report.rows:
         scale, unit, _, name = DISPLAY[r.figure]
         label = f"{name} [{unit}]"
@@ -34,10 +37,11 @@ def format_text(report: BenchReport, header: str = "") -> str:
             target = f"±{r.tolerance_pct:g}% " + ("ok" if r.within else "MISS")
         note = f"  ({r.note})" if r.note else ""
         col = ""
-        if fitted:
-            f = fitted.get(r.valve, {}).get(r.figure)
-            col = (f"{_fmt(f, scale):>9} {100 * (f / r.paper - 1):>+7.1f}%  " if f is not None
-                   else f"{'':>9} {'':>8}  ")
+        for extra in (fitted, tuned):
+            if extra:
+                f = extra.get(r.valve, {}).get(r.figure)
+                col += (f"{_fmt(f, scale):>9} {100 * (f / r.paper - 1):>+7.1f}%  "
+                        if f is not None else f"{'':>9} {'':>8}  ")
         lines.append(f"{r.valve:8} {label:26} {_fmt(r.paper, scale):>9} "
                      f"{_fmt(r.emulated, scale):>9} {diff:>8}  {col}{target}{note}")
     if report.sweep:
@@ -64,11 +68,14 @@ def format_text(report: BenchReport, header: str = "") -> str:
     return "\n".join(lines)
 
 
-def _fitted(report: BenchReport) -> dict[str, dict[str, float | None]]:
-    """{valve: {figure: value with the best explanation}} when a fresh fit is at hand."""
+def _fitted(report: BenchReport, column: str = "best") -> dict[str, dict[str, float | None]]:
+    """{valve: {figure: value}} when a fresh fit is at hand: with the best explanation
+    (`best`), or of the design tuned for the paper's figures (`tuned`)."""
     fit = report.fit
     if not fit or fit.get("status") != "fresh":
         return {}
+    if column == "tuned":
+        return {v: d["tuned"] for v, d in fit["valves"].items() if d.get("tuned")}
     return {v: d["figures"] for v, d in fit["valves"].items() if d["after"] is not None}
 
 
@@ -96,6 +103,16 @@ def fit_lines(fit: dict) -> list[str]:
         un = d["unexplained"]
         out.append("  unexplained by any candidate: " + (", ".join(
             f"{k} (least miss {v:.1f}x its target)" for k, v in un.items()) if un else "none"))
+    for valve, d in fit["valves"].items():
+        if d.get("tuned_misses_pct"):
+            out.append(f"{valve}: no design of its loops and opening profile found that meets "
+                       "the paper with every margin kept; the nearest misses by " + ", ".join(
+                           f"{k} {v:+.1f} %" for k, v in d["tuned_misses_pct"].items()))
+    if any(d.get("tuned") for d in fit["valves"].values()):
+        out.append("'tuned' column: the paper's model with its loops and opening profile tuned "
+                   "together for the paper's figures, every loop break keeping PM >= 45 deg and "
+                   "GM >= 6 dB (lvvactl fit-paper's profile search; the gains and profile in "
+                   "its report.json)")
     return out
 
 

@@ -116,6 +116,37 @@ def test_the_fit_explanation_shows_only_when_fresh(leg, traces, tmp_path):
     assert stale.fit["status"] == "stale" and "best fit" not in format_text(stale)
 
 
+def test_the_design_tuned_for_the_paper_shows_as_its_own_column(leg, traces, tmp_path):
+    """fit-paper's profile search with the loops (issue 22, item 7) writes the design it
+    tuned for the paper's figures; the bench shows it as a 'tuned' column beside the paper's
+    model (which the verdict still judges): the exhaust's peak current within 15 % of the
+    paper's 1.11 A in that column, and the column's figure is the one the report wrote."""
+    path = tmp_path / "fit-paper" / "report.json"
+    r = subprocess.run([sys.executable, "-m", "lvvactl.cli", "fit-paper", "--effects",
+                        "viscous", "--no-pairs", "--no-figure", "--out", str(path.parent)],
+                       capture_output=True, text=True, timeout=600)
+    assert r.returncode == 0, r.stderr
+    tuned = json.loads(path.read_text())["profile_search"]["exhaust"]["tuned_for_paper"]
+    assert tuned["found"] and tuned["meets"]
+    assert all(v["every_break_meets"] for v in tuned["margins_by_delay"].values())
+    text = format_text(run_bench(leg, traces, extras=False, fit_path=path))
+    head = next(line for line in text.splitlines() if line.startswith("valve"))
+    assert "tuned" in head
+    row = next(line for line in text.splitlines()
+               if line.startswith("exhaust") and "peak current" in line)
+    assert f"{tuned['figures']['peak_current_A']:.3g}" in row
+    assert abs(tuned["figures"]["peak_current_A"] / 1.11 - 1) <= 0.15
+    assert "'tuned' column" in text
+    # a valve whose nearest design misses the paper gets no column, a line with its misses
+    # (the intake, whose energy the paper's model misses by -46 %: measured +17 % current)
+    intake = json.loads(path.read_text())["profile_search"]["intake"]["tuned_for_paper"]
+    shown = any(line.startswith("intake") and "peak current" in line
+                and f"{intake['figures']['peak_current_A']:.3g}" in line
+                for line in text.splitlines())
+    said = "intake: no design of its loops and opening profile found that meets" in text
+    assert (shown, said) == ((True, False) if intake["meets"] else (False, True))
+
+
 def test_stroke_sweep_exhaust_within_20_percent(report):
     ex = [s for s in report.sweep if s["valve"] == "exhaust"]
     assert len(ex) == 4 and all(abs(s["diff_pct"]) <= 20 for s in ex)

@@ -46,3 +46,47 @@ def test_deterministic(res):
     again = search_profile(base_from_scenario(load_scenario("leg-10hz"), "exhaust"), PAPER,
                            n=256)
     assert again.best.case == res.best.case
+
+
+@pytest.fixture(scope="module")
+def tuned():
+    from lvvactl.tuning.profile_search import LOOP_BOX, MarginRule
+    base = base_from_scenario(load_scenario("leg-10hz"), "exhaust")
+    return base, search_profile(base, PAPER, n=256, box=LOOP_BOX, rule=MarginRule())
+
+
+def test_loops_and_profile_tuned_together_meet_the_papers_exhaust_opening(tuned):
+    """Issue 22, item 7: with the loops' gains and the acceleration feed-forward searched
+    with the profile, every point held to PM >= 45 deg and GM >= 6 dB at every loop break,
+    the exhaust meets the paper's peak current within 15 % and its peak velocity, lift time
+    and energy within 10 % (the profile alone: +41.6 % with the others within 10 %)."""
+    _, res = tuned
+    best = res.best
+    assert res.keeps_margins(best)
+    assert abs(best.misses["peak_current_A"]) <= 0.15, best.misses
+    for k in ("peak_velocity_m_per_s", "lift_time_s", "energy_cycle_J"):
+        assert abs(best.misses[k]) <= 0.10, (k, best.misses)
+
+
+def test_the_tuned_designs_margins_hold_on_the_tunes_full_loop_model_and_its_figures_rerun(
+        tuned):
+    """What the search's screen said, checked on the tune's full python-control loops
+    (`breaks.loop_margins` of `loops.build_loops`, every break, with and without a tick of
+    exchange delay), and the figures it printed equal to the design run on its own."""
+    from lvvactl.tuning.batch import apply_case, run_case
+    from lvvactl.tuning.breaks import loop_margins
+    from lvvactl.tuning.linear import operating_points
+    from lvvactl.tuning.loops import build_loops
+
+    base, res = tuned
+    best = res.best
+    b = apply_case(base, best.case)
+    hold = operating_points(b.plant, b.gas, b.lift_m)["hold"]
+    for delay in (0, 1):
+        ms = loop_margins(build_loops(b.plant, b.gains, hold, delay), b.plant)
+        assert len(ms) == 6
+        for name, m in ms.items():
+            assert m.meets(45.0, 6.0), (delay, name, m.phase_margin_deg, m.gain_margin_db)
+    again = run_case(base, best.case)
+    for k in PAPER:
+        assert again[k] == pytest.approx(best.figures[k], rel=1e-12), k

@@ -8,10 +8,39 @@ from lvvactl.hil.scenario import Scenario
 from lvvactl.hil.setup import setup_valve
 from lvvactl.tuning.batch import Base, apply_case, base_from_scenario
 from lvvactl.tuning.limits import demand
-from lvvactl.tuning.profile_search import ProfileRun, search_profile
+from lvvactl.tuning.profile_search import LOOP_BOX, MarginRule, ProfileRun, search_profile
 
 TARGETS = ("peak_current_A", "peak_velocity_m_per_s", "lift_time_s", "energy_cycle_J")
 TOLERANCE = 0.10
+# issue 22, item 7: the paper's peak current within 15 %, the other three within 10 %
+TUNED_TOLERANCE = {"peak_current_A": 0.15, "peak_velocity_m_per_s": 0.10,
+                   "lift_time_s": 0.10, "energy_cycle_J": 0.10}
+DELAYS_SHOWN = (0, 1)  # the margins of a tuned design, without and with a tick of delay
+
+
+def tuned_for_paper(base: Base, targets: dict[str, float]) -> dict:
+    """The loops and the opening profile searched together against the paper's figures
+    (`LOOP_BOX`), every point's gains held to the tune's margins at every loop break
+    (`MarginRule`: PM >= 45 deg, GM >= 6 dB): the best all at once, its figures, its margins
+    with and without a tick of exchange delay, and whether it meets `TUNED_TOLERANCE`."""
+    rule = MarginRule()
+    res = search_profile(base, targets, box=LOOP_BOX, rule=rule)
+    best = res.best
+    if not res.keeps_margins(best):
+        return {"found": False, "rule": rule.__dict__}
+    margins = {}
+    for d in DELAYS_SHOWN:
+        ms = rule.margins(base, best.case, d)
+        margins[str(d)] = {"least_pm_deg": min(m.phase_margin_deg for m in ms.values()),
+                           "least_gm_db": min(min(m.gain_margin_db, m.gain_reduction_db)
+                                              for m in ms.values()),
+                           "every_break_meets": all(m.meets(rule.pm_deg, rule.gm_db)
+                                                    for m in ms.values())}
+    return {"found": True, **_run(best, base), "rule": {"pm_deg": rule.pm_deg,
+                                                        "gm_db": rule.gm_db,
+                                                        "delays": list(rule.delays)},
+            "figures": {k: best.figures[k] for k in TARGETS}, "margins_by_delay": margins,
+            "meets": all(abs(best.misses[k]) <= t for k, t in TUNED_TOLERANCE.items())}
 
 
 def _reference_need(base: Base, r: ProfileRun) -> float:
@@ -88,4 +117,20 @@ def profile_section(sc: Scenario, valves: list[str]) -> tuple[dict, str]:
         lines.append(f"  least peak current of any profile (physics, hil.least_current): "
                      f"{bound.current_A:.2f} A against the paper's "
                      f"{targets['peak_current_A']:.2f} A")
+        tuned = doc[name]["tuned_for_paper"] = tuned_for_paper(base, targets)
+        if not tuned["found"]:
+            lines.append("  tuned for the paper (loops and profile together, PM >= 45 deg, "
+                         "GM >= 6 dB at every break): no point keeps the margins")
+            continue
+        m = tuned["misses_pct"]
+        g = ", ".join(f"{k.split('.')[1].rstrip('*')} x{v:.3g}" for k, v in tuned["case"].items()
+                      if k.endswith("*"))
+        mg = "; ".join(f"{d} tick(s) of delay: least PM {v['least_pm_deg']:.1f} deg, GM "
+                       f"{v['least_gm_db']:.1f} dB" for d, v in tuned["margins_by_delay"].items())
+        lines.append("  tuned for the paper (loops and profile together, every point's gains "
+                     "held to PM >= 45 deg, GM >= 6 dB at every loop break): " + ", ".join(
+                         f"{k} {m[k]:+.1f} %" for k in TARGETS)
+                     + (" -- meets the paper (peak current within 15 %, the rest within 10 %)"
+                        if tuned["meets"] else " -- does not meet the paper's figures")
+                     + f"; gains {g}; {mg}")
     return doc, "\n".join(lines)
