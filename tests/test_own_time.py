@@ -182,6 +182,13 @@ def test_a_call_begun_as_the_frame_arrived_is_the_wait_it_ended():
     """And a frame older than every call kept counts its CPU from the oldest return."""
     ring = CallRing()
     ring.add(1.0, _returned(1.0004, 5))
-    assert ring.since(1.0)[1] == pytest.approx(10.004)  # begun at the arrival itself
+    ring.add(1.0006, _returned(1.009, 6))
+    assert ring.since(1.0006)[1] == pytest.approx(10.09)  # begun at the arrival itself
     assert ring.since(0.5) == (0.5, pytest.approx(10.004), 4)  # older than every call
     assert not own_use(0.0009, 0.0, 1, 0.0009)  # took exactly the budget: still clear
+
+
+def test_a_stretch_of_exactly_the_slow_mark_is_kept():
+    log = WorkLog(slow_s=0.001)
+    log.add((0.0, 0.0, 0), (0.001, 0.0, 0))
+    assert log.slow == 1 and len(log.spans) == 1
