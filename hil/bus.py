@@ -51,6 +51,7 @@ from can.interfaces.udp_multicast import UdpMulticastBus
 from can.interfaces.virtual import VirtualBus
 
 from lvvactl.errors import ConfigError
+from lvvactl.own_time import stamp
 
 DEFAULT_CHANNELS: dict[str, str] = {"virtual": "lvva", "udp_multicast": "239.74.163.2",
                                     "socketcan": "vcan0"}
@@ -103,10 +104,18 @@ class GuardedUdpMulticastBus(UdpMulticastBus):
     becomes a `can.Message` (see `datagram_problem`); a refused one raises
     `can.CanOperationError` as python-can's own unpacking does for a datagram it cannot read."""
 
+    read_at: tuple[float, float, int] | None = None  # the last datagram's read (own_time.stamp)
+    bug = None  # TEST ONLY (controller/deliberate_bug.py, where=receive)
+
     def _recv_internal(self, timeout: float | None) -> tuple[can.Message | None, bool]:
         result = self._multicast.recv(timeout)
         if not result:
             return None, False
+        # the wait ended here: what the read does from now on is the loop's own work (a
+        # stall after the datagram came, inside the read, was counted as waiting: helper-33)
+        self.read_at = stamp()
+        if self.bug is not None:
+            self.bug.strike()
         data, _, timestamp = result
         try:
             fields = msgpack.unpackb(data, raw=False)

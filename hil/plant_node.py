@@ -202,6 +202,10 @@ class PlantNode:
         self.paced_wait_s = 0.0
         # TEST ONLY (controller/deliberate_bug.py): a stall while it waits for a command
         self.bug = AnswerBug.from_env(PLANT_ENV)
+        if self.bug is not None and self.bug.where == "receive":
+            if hasattr(bus, "read_at"):
+                bus.bug = self.bug  # type: ignore[attr-defined]  (inside the bus's read)
+            self.bug = None
 
     def paced_until(self) -> int | None:
         """The last tick the sequencer's pace lets the plant publish, or None (no SYNC has
@@ -215,8 +219,12 @@ class PlantNode:
         self.bus.send(msg)
 
     def warm_up(self) -> None:
-        """Load the compiled tick before the clock starts (a first call costs ~0.3 s)."""
+        """Load the compiled tick before the clock starts (a first call costs ~0.3 s), and
+        bring the trace's pages in: with memory locked as it is touched (hil/realtime.py),
+        the first write to each fresh page of it in the loop held a tick for 4.5-4.8 ms of
+        the plant's own CPU (transparent huge pages zeroed on first touch, measured)."""
         for d in self.drives.values():
+            d.out.fill(0.0)
             scratch = model.plant_state()
             advance_tick(d.setup.plant_consts, *scratch, d._ctrl, 0.0, 1, d.out[:0], 0, 0, 1,
                          d._scratch)

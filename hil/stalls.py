@@ -84,8 +84,12 @@ class OwnTime:
 
     def __init__(self, answers: Sequence[Sequence[float]], unanswered_at: Sequence[float],
                  unanswered: int, plant_work: Sequence[Sequence[float]], dt: float,
-                 gaps: Sequence[Sequence[float]] = ()) -> None:
+                 gaps: Sequence[Sequence[float]] = (), unkept: int = 0) -> None:
         self.budget_s = OWN_CPU_PERIODS * dt
+        # slow stretches the logs counted but did not keep (past own_time.SPANS_KEPT): what
+        # they did is not known, so no excuse may rest on their absence (an outside tester
+        # filled the log at start-up and its bug then passed 8 of 10 runs: helper-33)
+        self.unkept = unkept
         own = [(a, e) for a, e, cpu, vol in [*answers, *plant_work, *gaps]
                if own_use(e - a, cpu, int(vol), self.budget_s)]
         own += [(a, a) for a in unanswered_at]
@@ -98,10 +102,13 @@ class OwnTime:
         ct, rt = controller["own_time"], plant["realtime"]
         # the stretches between the loops' waits (every report of a real-time run has them;
         # a hand-made one in a test may not)
+        logs = [ct["answers"], rt["own_time"], ct.get("gaps"), rt.get("own_gaps")]
+        unkept = sum(max(0, log["slow"] - len(log["spans"])) for log in logs
+                     if log and "slow" in log)
         gaps = [*(ct.get("gaps") or {}).get("spans", []),
                 *(rt.get("own_gaps") or {}).get("spans", [])]
         return cls(ct["answers"]["spans"], ct["unanswered_at"], ct["unanswered"],
-                   rt["own_time"]["spans"], dt, gaps)
+                   rt["own_time"]["spans"], dt, gaps, unkept)
 
     def between(self, t_from: float, t_to: float) -> bool:
         """Whether a stretch of the loops' own doing overlaps [t_from, t_to]."""
@@ -142,6 +149,7 @@ def attribute(realtime: dict, fault_at: Sequence[float], counted_faults: int,
         # and a command no loop sends (hil/node_loops.py RealtimeReport.wrong_commands): the
         # command the tick wanted did not come, whatever the clocks say
         out["late"]["own"] += realtime.get("wrong_commands", 0)
+    out["unkept"] = own.unkept if own is not None else 0
     out["ticks"] = max(realtime["ticks"], 1)
     out["chance"] = chance(s, *realtime["span_s"], dt, dt)
     out["fault_chance"] = chance(s, *realtime["span_s"], 2 * feedback_timeout_s, 0.0)
@@ -178,6 +186,8 @@ def judged(u: dict) -> list[str]:
             ] if late_pct > LATE_PCT_MAX else []
     out += [f"{u['faults']['unexplained']} fault(s) latched not the machine's"
             ] if u["faults"]["unexplained"] else []
+    out += [f"{u['unkept']} slow stretch(es) of the loops' own time counted and not kept: "
+            "the run cannot be judged"] if u.get("unkept") else []
     return out
 
 
@@ -196,7 +206,7 @@ def retry_allowed(u: dict, comparable: bool = True) -> bool:
     their own doing). A run with a miss of the loops' own doing is judged as it is: measuring
     again until a clean one came is how a bug passed (issue 23: a 20 MB write every 1500
     cycles, 5 of 5 PASSED, 3 of them at the second or third attempt)."""
-    if any(u[k]["own"] for k in ("late", "missed", "faults")):
+    if any(u[k]["own"] for k in ("late", "missed", "faults")) or u.get("unkept"):
         return False
     return spoiled(u) or not comparable
 

@@ -192,3 +192,24 @@ def test_a_stretch_of_exactly_the_slow_mark_is_kept():
     log = WorkLog(slow_s=0.001)
     log.add((0.0, 0.0, 0), (0.001, 0.0, 0))
     assert log.slow == 1 and len(log.spans) == 1
+
+
+def test_the_ring_keeps_a_backlog_of_a_feedback_timeout_and_the_receiver_every_read():
+    """A 20 ms backlog at 1 kHz is about 30 frames with their calls: a frame that arrived
+    40 calls back still finds the call that was waiting for it (a ring of 4 survived:
+    helper-33); the receiver keeps every read, the empty ones too (a wait that ended with
+    nothing is still a wait a later frame's time starts after)."""
+    ring = CallRing()
+    for k in range(60):
+        ring.add(1.0 + k * 1e-3, _returned(1.0 + k * 1e-3 + 5e-4, k))
+    assert ring.since(1.0 + 20 * 1e-3 + 1e-4)[2] == 20
+    import can
+
+    from lvvactl.protocol.counters import FrameCounters
+    from lvvactl.protocol.receive import Receiver
+
+    with can.Bus(interface="virtual", channel="ring-test") as bus:
+        rx = Receiver(bus, FrameCounters())
+        rx.calls = CallRing()
+        assert rx.recv(0.002) is None
+        assert len(rx.calls.calls) == 1

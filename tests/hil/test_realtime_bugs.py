@@ -37,6 +37,12 @@ BUGS = {
     # second command for a tick it already had (RealtimeReport.wrong_commands)
     "prevseq": "prevseq:600",
     "spin-between": "spin:300:0.004:between",
+    "sleep-between": "sleep:300:0.004:between",  # blocked of its own accord (a mutant
+    # judging the gaps by their CPU alone survived every test before: helper-33)
+    # inside the bus's read, after the datagram came: counted as waiting, these passed
+    # (helper-33: a 1.2 ms sleep every 600th read 2 of 2, a spin 2 of 2)
+    "sleep-receive": "sleep:600:0.0015:receive",
+    "spin-receive": "spin:600:0.0015:receive",
     "write-between": "write:700:8000000:between",
 }
 # the plant stalled while it waits for the command: its ticks' own stretches stayed clean,
@@ -45,6 +51,7 @@ BUGS = {
 PLANT_BUGS = {
     "spin-waiting": "spin:300:0.004:waiting",
     "write-waiting": "write:300:20000000:waiting",
+    "sleep-receive": "sleep:600:0.0015:receive",  # inside its read (helper-33: passed 2/2)
 }
 
 

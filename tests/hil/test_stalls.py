@@ -281,3 +281,38 @@ def test_the_shares_printed_are_percent_of_the_ticks_judged():
     assert "missed 1.00 %" in got and "late 1.00 %" in got, got
     assert attribute({**RT, "ticks": 1}, [], 0, [], DT, 0.01)["ticks"] == 1
     assert attribute({**RT, "ticks": 0}, [], 0, [], DT, 0.01)["ticks"] == 1
+
+
+def test_a_stretch_that_slept_through_its_answers_time_is_the_loops_and_unknown_switches_too():
+    """1.3 ms of wall, nearly no CPU, one voluntary switch: it slept past the 0.9 periods an
+    answer has (a threshold of 1.8 budgets survived: helper-33); with the count of switches
+    not known (-1) no excuse rests on it either."""
+    assert attribute(RT, [], 0, HELD, DT, 0.01, _own([[3.9995, 4.0008, 2e-5, 1]]))[
+        "late"]["own"] == 1
+    assert attribute(RT, [], 0, HELD, DT, 0.01, _own([[3.9995, 4.0015, 0.0, -1]]))[
+        "late"]["own"] == 1
+
+
+def test_a_missed_deadline_is_the_plants_if_its_own_work_ran_into_it():
+    """The plant's own 1.5 ms spin ending 0.3 ms before a deadline it then missed (the
+    window runs from a period before: one starting at the deadline survived: helper-33)."""
+    rt = {**RT, "missed_at": [(6.0, 0.0008)], "missed_deadlines": 1}
+    got = attribute(rt, [], 0, HELD, DT, 0.01, _own(plant=[[5.9982, 5.9997, 0.0015, 0]]))
+    assert got["missed"]["own"] == 1
+
+
+def test_stretches_counted_and_not_kept_leave_the_run_unjudged():
+    """A log that counted more slow stretches than it kept (past own_time.SPANS_KEPT) cannot
+    clear anything after its last kept span: the run is not judged, nor measured again (an
+    outside tester filled the controller's log at start-up and its bug then passed 8 of 10
+    runs, helper-33)."""
+    empty = {"spans": [], "slow": 0}
+    ctrl = {"own_time": {"answers": empty, "unanswered_at": [], "unanswered": 0,
+                         "gaps": {"spans": [[0.1, 0.1005, 1e-5, 1]] * 3, "slow": 12_005}}}
+    plant = {"realtime": {"own_time": empty, "own_gaps": empty}}
+    got = attribute(RT, [], 0, [], DT, 0.01, OwnTime.of_reports(plant, ctrl, DT))
+    assert got["unkept"] == 12_002
+    assert any("cannot be judged" in m for m in judged(got)) and not retry_allowed(got)
+    kept = {"own_time": {**ctrl["own_time"], "gaps": {"spans": [], "slow": 0}}}
+    assert attribute(RT, [], 0, [], DT, 0.01, OwnTime.of_reports(plant, kept, DT))[
+        "unkept"] == 0

@@ -23,7 +23,9 @@ A fourth field says where it strikes (default `answer`, as above):
   loop's; an 8 MB write every 700 passed);
 - `waiting` (the plant, `LVVACTL_TEST_PLANT_BUG`): after the feedback went out, while the
   plant waits for the command (a stall there made the commands late and its own ticks
-  clean, and the faults it caused were called the machine's).
+  clean, and the faults it caused were called the machine's);
+- `receive` (either, on udp_multicast): inside the bus's read, after a datagram came, on
+  every N-th datagram read (an outside tester's: counted as waiting, it passed 2 of 2).
 
 Unset or empty: no bug, and no cost beyond one attribute test per answer.
 """
@@ -39,7 +41,7 @@ ENV = "LVVACTL_TEST_CONTROLLER_BUG"
 PLANT_ENV = "LVVACTL_TEST_PLANT_BUG"
 KINDS = ("sleep", "spin", "drop", "write", "prevseq")
 UNTIMED = ("drop", "prevseq")  # the kinds with no amount, which strike in the answer only
-WHERE = {ENV: ("answer", "between"), PLANT_ENV: ("waiting",)}  # the first: the default
+WHERE = {ENV: ("answer", "between", "receive"), PLANT_ENV: ("waiting", "receive")}  # first: default
 
 
 @dataclass

@@ -210,6 +210,8 @@ class ControllerNode:
         self.unanswered_at: list[float] = []
         self.unanswered = 0
         self.bug = AnswerBug.from_env()  # TEST ONLY (controller/deliberate_bug.py)
+        if self.bug is not None and self.bug.where == "receive" and hasattr(bus, "read_at"):
+            bus.bug = self.bug  # type: ignore[attr-defined]  (inside the bus's read)
 
     def time_answers(self) -> None:
         """Time every answer on its own clock from now (real time: the judgement of its late

@@ -81,6 +81,11 @@ class Receiver:
         called = self.wait_begins()
         msg = self._recv(timeout)
         returned = self.wait_ends()
+        read = getattr(self.bus, "read_at", None)
+        if msg is not None and read is not None and read[0] >= called[0]:
+            # the bus stamps the moment its datagram was read (hil/bus.py): the wait ended
+            # there, the rest of the read is the loop's own
+            returned = self._resumed = read
         if self.calls is not None:
             self.calls.add(called[0], returned)
         return msg
