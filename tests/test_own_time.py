@@ -213,3 +213,32 @@ def test_the_ring_keeps_a_backlog_of_a_feedback_timeout_and_the_receiver_every_r
         rx.calls = CallRing()
         assert rx.recv(0.002) is None
         assert len(rx.calls.calls) == 1
+
+
+def test_a_stamp_charges_the_cpu_of_the_nodes_other_threads_too():
+    """A second thread of the node (a logger's flush, a helper at a higher priority) spending
+    3 ms of CPU while the loop waits is the node's own doing (the loop thread's CPU alone
+    let an outside tester's threads pass 12 of 12 runs: helper-33)."""
+    import threading
+
+    def burn() -> None:
+        end = time.thread_time() + 0.003
+        while time.thread_time() < end:
+            pass
+
+    a = stamp()
+    t = threading.Thread(target=burn)
+    t.start()
+    t.join()
+    b = stamp()
+    assert b[1] - a[1] >= 0.0025
+
+
+def test_a_frame_that_came_during_a_wait_is_charged_the_processes_cpu_from_the_waits_start():
+    ring = CallRing()
+    ring.add(1.0, _returned(1.004, 5), called_cpu=9.0)  # waited from 1.0 to 1.004
+    ring.add(1.0041, _returned(1.0042, 5), called_cpu=10.0411)  # returned at once
+    assert ring.wait_cpu(1.002) == 9.0  # it came during the first wait
+    assert ring.wait_cpu(1.00415) == 10.0411  # during the second call (it returned after)
+    assert ring.wait_cpu(1.005) is None  # after every return: the loop was busy
+    assert CallRing().wait_cpu(1.0) is None

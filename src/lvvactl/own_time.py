@@ -1,7 +1,10 @@
 """A loop's own time: how long a stretch of its work took on the wall clock, beside how much
-of that the loop itself used (its thread's CPU, `time.thread_time`: user and system time, a
-system call's included) and whether it blocked of its own accord (the thread's voluntary
-context switches, getrusage RUSAGE_THREAD: a sleep, a wait on I/O).
+of that the node itself used (its process's CPU, `time.process_time`: every thread's user
+and system time, a system call's included: a second thread of the node, a logger's blocking
+write or a helper at a higher priority, is the node's doing, not the machine's; with the
+loop's thread's alone, an outside tester's such threads passed 12 of 12 runs) and whether the
+loop blocked of its own accord (its thread's voluntary context switches, getrusage
+RUSAGE_THREAD: a sleep, a wait on I/O).
 
 A late answer is the loop's if its stretch used its own CPU beyond what one takes in a clean
 run, or slept: whatever an idle probe
@@ -11,7 +14,7 @@ PREEMPT_NONE kernel, the hypervisor) can be the machine's (hil/stalls.py holds t
 witnesses together). Measured on this 2-core VM: a thread descheduled for 4 ms by the default
 scheduler shows 0.005-0.05 ms of its own CPU over it; a blocking 20 MB os.write 1.6-2 ms of
 CPU over 1.6-2 ms (or, with fresh pages, 25 ms of 33); a 4 ms time.sleep 0.02 ms of CPU and
-one voluntary switch. A stamp costs ≈ 1.5 µs (thread_time and getrusage, 0.7 µs each).
+one voluntary switch. A stamp costs ≈ 1.5 µs (the CPU clock and getrusage, 0.7 µs each).
 
 >>> a = stamp(); b = stamp()
 >>> b[0] >= a[0] and b[1] >= a[1] and b[2] >= a[2]
@@ -20,6 +23,7 @@ True
 
 from __future__ import annotations
 
+import math
 import resource
 import time
 from collections import deque
@@ -31,8 +35,9 @@ CPU_BINS = 2000
 
 
 def stamp() -> tuple[float, float, int]:
-    """(time.perf_counter, the thread's CPU time, its voluntary context switches so far)."""
-    return (time.perf_counter(), time.thread_time(),
+    """(time.perf_counter, the process's CPU time, the thread's voluntary context switches
+    so far)."""
+    return (time.perf_counter(), time.process_time(),
             resource.getrusage(resource.RUSAGE_THREAD).ru_nvcsw)
 
 
@@ -100,10 +105,23 @@ class CallRing:
     frame, so whatever it did until its answer was its own or the machine's."""
 
     def __init__(self) -> None:
-        self.calls: deque[tuple[float, tuple[float, float, int]]] = deque(maxlen=RING)
+        self.calls: deque[tuple[float, tuple[float, float, int], float]] = deque(maxlen=RING)
 
-    def add(self, called: float, returned: tuple[float, float, int]) -> None:
-        self.calls.append((called, returned))
+    def add(self, called: float, returned: tuple[float, float, int],
+            called_cpu: float = math.nan) -> None:
+        """A call begun at `called` (its process CPU then: `called_cpu`) that returned at
+        the stamp `returned`."""
+        self.calls.append((called, returned, called_cpu))
+
+    def wait_cpu(self, arrival: float) -> float | None:
+        """The process CPU at the start of the call that was waiting when a frame arrived at
+        `arrival` (None: the loop was busy then, or it is not known). A wait costs the loop
+        no CPU, so what the process used from there on was the node's: its other threads'
+        (a logger's write the loop waited through: helper-33) or the read's own."""
+        for called, returned, cpu in reversed(self.calls):
+            if called <= arrival:
+                return cpu if returned[0] >= arrival and not math.isnan(cpu) else None
+        return None
 
     def since(self, arrival: float) -> tuple[float, float, int]:
         """The stamp from which a frame that arrived at `arrival` counts the loop's voluntary
@@ -113,7 +131,7 @@ class CallRing:
         thread waited for no frame, so any block until the answer was its own choice. A frame
         older than every call kept (or with none kept) gets a stamp one switch short, so that
         its stretch counts as the loop's: no excuse rests on a wait that is not known."""
-        for called, returned in reversed(self.calls):
+        for called, returned, _ in reversed(self.calls):
             if called <= arrival:
                 return returned
         now = self.calls[0][1] if self.calls else stamp()

@@ -43,6 +43,9 @@ BUGS = {
     # (helper-33: a 1.2 ms sleep every 600th read 2 of 2, a spin 2 of 2)
     "sleep-receive": "sleep:600:0.0015:receive",
     "spin-receive": "spin:600:0.0015:receive",
+    # a second thread of the controller writing 20 MB every 300 ms (a logger's flush): the
+    # node's CPU, not the machine's (helper-33: passed 4 of 4 with the loop thread's alone)
+    "write-thread": "write:300:20000000:thread",
     "write-between": "write:700:8000000:between",
 }
 # the plant stalled while it waits for the command: its ticks' own stretches stayed clean,

@@ -25,7 +25,10 @@ A fourth field says where it strikes (default `answer`, as above):
   plant waits for the command (a stall there made the commands late and its own ticks
   clean, and the faults it caused were called the machine's);
 - `receive` (either, on udp_multicast): inside the bus's read, after a datagram came, on
-  every N-th datagram read (an outside tester's: counted as waiting, it passed 2 of 2).
+  every N-th datagram read (an outside tester's: counted as waiting, it passed 2 of 2);
+- `thread` (controller): a second thread of the node strikes every N milliseconds, from
+  0.5 s on (a logger's flush: with the loop thread's CPU alone, an outside tester's 20 MB
+  write every 0.3 s passed 4 of 4 runs, all excused as the machine's).
 
 Unset or empty: no bug, and no cost beyond one attribute test per answer.
 """
@@ -41,7 +44,8 @@ ENV = "LVVACTL_TEST_CONTROLLER_BUG"
 PLANT_ENV = "LVVACTL_TEST_PLANT_BUG"
 KINDS = ("sleep", "spin", "drop", "write", "prevseq")
 UNTIMED = ("drop", "prevseq")  # the kinds with no amount, which strike in the answer only
-WHERE = {ENV: ("answer", "between", "receive"), PLANT_ENV: ("waiting", "receive")}  # first: default
+WHERE = {ENV: ("answer", "between", "receive", "thread"),  # the first: the default
+         PLANT_ENV: ("waiting", "receive")}
 
 
 @dataclass
@@ -103,6 +107,19 @@ class AnswerBug:
         """After an answer went out (`where` between): run the bug if it strikes this one."""
         if self.where == "between":
             self.strike()
+
+    def start_thread(self) -> None:
+        """`where` thread: strike from a daemon thread every `every` ms, from 0.5 s on."""
+        import threading
+
+        def loop() -> None:
+            time.sleep(0.5)
+            while True:
+                time.sleep(self.every / 1000.0)
+                self.answers = self.every - 1  # the next count strikes
+                self.strike()
+
+        threading.Thread(target=loop, name="lvvactl-test-bug", daemon=True).start()
 
     def strike(self) -> bool:
         """Count one occasion; every `every`-th, the bug: False if it drops what it struck."""

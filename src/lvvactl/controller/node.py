@@ -212,6 +212,8 @@ class ControllerNode:
         self.bug = AnswerBug.from_env()  # TEST ONLY (controller/deliberate_bug.py)
         if self.bug is not None and self.bug.where == "receive" and hasattr(bus, "read_at"):
             bus.bug = self.bug  # type: ignore[attr-defined]  (inside the bus's read)
+        if self.bug is not None and self.bug.where == "thread":
+            self.bug.start_thread()
 
     def time_answers(self) -> None:
         """Time every answer on its own clock from now (real time: the judgement of its late
@@ -487,7 +489,11 @@ class ControllerNode:
         # the answer's stretch: wall from the feedback's arrival, own CPU from its wake-up (the
         # read that returned it: the cycle's own work, not the backlog's before it), voluntary
         # switches from the last wait it could have ended (any block since is the loop's)
+        # (and, where it came during a wait, own CPU from that wait's start: the node's
+        # other threads' CPU while the loop waited is its own doing too)
         woke, since = self.rx.calls.last(), self.rx.calls.since(arrival)
+        waited = self.rx.calls.wait_cpu(arrival)
+        cpu_from = woke[1] if waited is None else min(waited, woke[1])
         sent_before = self.commands_sent
         n = self._step(v, counts, True, seq)
         if self.commands_sent == sent_before:  # stepped on, and no command went out
@@ -495,7 +501,7 @@ class ControllerNode:
             if len(self.unanswered_at) < 16 * FAULT_TIMES_KEPT:
                 self.unanswered_at.append(arrival)
         else:
-            self.answers.add((arrival, woke[1], since[2]), stamp())
+            self.answers.add((arrival, cpu_from, since[2]), stamp())
             if self.bug is not None:  # TEST ONLY: a bug outside the answer's stretch
                 self.bug.after_answer()
         return n

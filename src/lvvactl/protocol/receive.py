@@ -87,7 +87,7 @@ class Receiver:
             # there, the rest of the read is the loop's own
             returned = self._resumed = read
         if self.calls is not None:
-            self.calls.add(called[0], returned)
+            self.calls.add(called[0], returned, called[1])
         return msg
 
     def wait_begins(self) -> tuple[float, float, int]:
