@@ -316,3 +316,36 @@ def test_stretches_counted_and_not_kept_leave_the_run_unjudged():
     kept = {"own_time": {**ctrl["own_time"], "gaps": {"spans": [], "slow": 0}}}
     assert attribute(RT, [], 0, [], DT, 0.01, OwnTime.of_reports(plant, kept, DT))[
         "unkept"] == 0
+
+
+def test_a_probe_stall_excuses_only_what_it_overlaps_to_the_edge():
+    """[due - the probe's sleep, due + late]: a stall far from the span excuses nothing,
+    one touching its edges does (mutants of the search's bounds and of the edges survived
+    the full cosmic-ray run, 198 of 245 killed)."""
+    from lvvactl.hil.stalls import PROBE_SLEEP_S
+    s = [(1.0, 0.001), (5.0, 0.001)]
+    assert not stalled_between(s, 3.0, 3.1)          # between the two, touching neither
+    assert not stalled_between(s, 5.002, 6.0)        # after the last
+    assert stalled_between(s, 1.0 + 0.001, 2.0)      # begins as the first's delay ends
+    assert stalled_between(s, 0.5, 1.0 - PROBE_SLEEP_S)  # ends as its sleep began
+    assert stalled_between(s, 4.0, 5.0005)
+
+
+def test_chance_is_a_share_of_the_run_wherever_the_run_starts():
+    assert chance([(11.0, 0.001)], 10.0, 12.0, 0.0005, 0.0005) == pytest.approx(0.00125)
+
+
+def test_the_bounds_and_the_blind_share_are_limits_a_run_may_reach():
+    def run(late: int, missed: int, ticks: int) -> dict:
+        return {"ticks": ticks, "late": {"unexplained": late, "own": 0},
+                "missed": {"unexplained": missed, "own": 0},
+                "faults": {"unexplained": 0, "own": 0, "all": 0}}
+
+    assert judged(run(late=10, missed=10, ticks=4000)) == []  # exactly 0.25 %: within
+    at = {**run(0, 0, 4000), "chance": 0.2, "fault_chance": 0.2}
+    assert not spoiled(at)  # exactly CHANCE_MAX: still says something
+
+
+def test_a_stretch_of_the_loops_own_starting_as_a_window_ends_still_counts():
+    own = _own([[4.0 + DT, 4.003, 0.002, 0]])  # starts exactly as the window closes
+    assert attribute(RT, [], 0, HELD, DT, 0.01, own)["late"]["own"] == 1
