@@ -92,3 +92,24 @@ def test_the_emulators_own_trace_validates_clean(tmp_path: Path, capsys) -> None
     assert doc["nothing_missing"] == all(r["white"] for r in doc["residual_analysis"].values())
     assert doc["samples"]["columns"]["u"] == "u_meas_V"
     assert "valve 'exhaust'" in " ".join(doc["samples"]["notes"])
+
+
+def test_a_record_too_short_says_what_it_needs_without_blaming_a_flag(make_csv, tmp_path,
+                                                                      capsys) -> None:
+    """A record too short for the defaults names the record and the ways out (a longer
+    record, or a decimation that leaves enough), not a flag its user never gave (an outside
+    tester's 1000-row record was told '--folds: 10 folds need at least 400'); the way out it
+    names, followed, runs."""
+    full = make_csv("none")
+    lines = full.read_text().splitlines()
+    short = tmp_path / "short.csv"
+    short.write_text("\n".join(lines[:1001]) + "\n")   # header + 1000 samples
+    assert main(["validate", str(short), "--model", "exhaust", "--out", str(tmp_path / "a"),
+                 "-q", "--no-figure"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()[-1]
+    assert err.startswith("lvvactl validate: record:") and "too short: 1000 samples" in err
+    assert "--folds:" not in err
+    way = err.rsplit("or ", 1)[-1].split()
+    assert way[0] == "--decimate"
+    assert main(["validate", str(short), "--model", "exhaust", "--out", str(tmp_path / "b"),
+                 "-q", "--no-figure", *way]) == 0

@@ -141,9 +141,19 @@ def _check(args: argparse.Namespace, cols) -> None:  # noqa: ANN001
         left = len(rec) // q
         need = max(4 * MIN_VALID, MIN_SAMPLES_A_FOLD * args.folds)
         if left < need:
-            raise ConfigError("--decimate" if args.decimate else "--folds",
-                              f"{flag} {path}: {len(rec)} samples decimated by {q} leave "
-                              f"{left}; {args.folds} folds need at least {need}")
+            # say what the record needs, and which flags trade for it (a 1000-row record was
+            # told "--folds: 10 folds need at least 400", a flag its user never gave)
+            fewest = max(4 * MIN_VALID, MIN_SAMPLES_A_FOLD * 2)
+            ways = [f"a record of at least {need * q} samples"]
+            if left >= fewest:
+                ways.append(f"--folds {left // MIN_SAMPLES_A_FOLD}")
+            if q > 1 and len(rec) >= need:
+                ways.append(f"--decimate {max(1, len(rec) // need)}")
+            raise ConfigError("--decimate" if args.decimate else flag,
+                              f"{path}: too short: {len(rec)} samples, decimated by "
+                              f"{q}{'' if args.decimate else ' (the default)'}, leave {left}; "
+                              f"{args.folds} folds{'' if args.folds != 10 else ' (the default)'}"
+                              f" need at least {need}: give " + " or ".join(ways))
     check_output_dir(args.out, "--out")
 
 
