@@ -39,9 +39,11 @@ from lvvactl import compiled
 from lvvactl.controller.node import ControllerNode
 from lvvactl.errors import FaultError
 from lvvactl.hil import cpu_pressure
+from lvvactl.hil.bus import bus_socket
 from lvvactl.hil.plant_node import PlantNode
 from lvvactl.hil.realtime import enter_realtime, is_realtime, leave_realtime
 from lvvactl.hil.sequencer import SequencerNode
+from lvvactl.hil.socket_drops import socket_drops
 from lvvactl.hil.timing import SPIN_RT_S, SPIN_S, LatencyStats, wait_until
 from lvvactl.own_time import WorkLog, stamp
 from lvvactl.protocol import frames, nmt
@@ -427,6 +429,8 @@ def run_controller(node: ControllerNode, stop: Stop, producer: nmt.Producer,
     run = _serve(node, run, stop, producer, plants, timeout, spin,
                  None if node.lockstep else node.watchdog, rejoin_wait_s=rejoin_wait_s,
                  wait_s=wait_s)
+    sock = bus_socket(node.bus)  # while the bus is open: what its receive queue dropped
+    node.socket_drops = None if sock is None else socket_drops(sock)
     run.compiled_after_ready = compiled.compiled_since(ready)
     return run
 

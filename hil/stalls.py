@@ -102,13 +102,20 @@ class OwnTime:
         ct, rt = controller["own_time"], plant["realtime"]
         # the stretches between the loops' waits (every report of a real-time run has them;
         # a hand-made one in a test may not)
+        # a command the controller counted sent whose echo never came back from the bus
+        # (protocol/receive.py OwnFrames.unechoed), beyond what its socket's receive queue
+        # dropped: it was not on the bus, so the late command it left is the node's (a send
+        # path dropping every 500th passed 3 of 4 runs: helper-33)
+        lost = max(0, ct.get("unechoed", 0) - (ct.get("socket_drops") or 0))
         logs = [ct["answers"], rt["own_time"], ct.get("gaps"), rt.get("own_gaps")]
         unkept = sum(max(0, log["slow"] - len(log["spans"])) for log in logs
                      if log and "slow" in log)
         gaps = [*(ct.get("gaps") or {}).get("spans", []),
                 *(rt.get("own_gaps") or {}).get("spans", [])]
-        return cls(ct["answers"]["spans"], ct["unanswered_at"], ct["unanswered"],
-                   rt["own_time"]["spans"], dt, gaps, unkept)
+        own = cls(ct["answers"]["spans"], ct["unanswered_at"], ct["unanswered"],
+                  rt["own_time"]["spans"], dt, gaps, unkept)
+        own.untimed += lost
+        return own
 
     def between(self, t_from: float, t_to: float) -> bool:
         """Whether a stretch of the loops' own doing overlaps [t_from, t_to]."""

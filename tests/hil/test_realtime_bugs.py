@@ -36,6 +36,9 @@ BUGS = {
     # on time but stamped with the tick before's number every 600th: the plant counts a
     # second command for a tick it already had (RealtimeReport.wrong_commands)
     "prevseq": "prevseq:600",
+    # counted sent, never on the bus (a send path that drops): its echo never comes back
+    # (helper-33: every 500th passed 3 of 4 runs)
+    "lose": "lose:500",
     "spin-between": "spin:300:0.004:between",
     "sleep-between": "sleep:300:0.004:between",  # blocked of its own accord (a mutant
     # judging the gaps by their CPU alone survived every test before: helper-33)

@@ -82,6 +82,10 @@ def run(args: argparse.Namespace) -> int:
                 # its answers on its own clock (real time; lvvactl.own_time, hil/stalls.py)
                 "own_time": {"answers": node.answers.as_dict() if node.answers else None,
                              "gaps": node.rx.gaps.as_dict() if node.rx.gaps else None,
+                             # frames it sent that never came back from the bus, and its
+                             # socket's own receive drops (which can explain them)
+                             "unechoed": node.own.unechoed,
+                             "socket_drops": node.socket_drops,
                              "unanswered": node.unanswered,
                              "unanswered_at": node.unanswered_at,
                              "commands_sent": node.commands_sent},
@@ -93,3 +97,4 @@ def run(args: argparse.Namespace) -> int:
                    "sdo_refused": node.co.sdo_refused}}
 
     return run_node(args, "controller", build, loop, summary, check)
+

@@ -10,6 +10,8 @@ real-time tests can be seen to fail on a loop that is late of its own doing
 - `drop:N`     every N-th answer is not sent at all;
 - `prevseq:N`  every N-th answer goes out on time stamped with the tick before's sequence
   number (an outside tester's: 6 late commands in 3500 that no one's time explained);
+- `lose:N`     every N-th answer is counted sent but never reaches the bus (a send path
+  that drops: an outside tester's every 500th passed 3 of 4 runs);
 - `write:N:B`  every N-th answer first writes B bytes to a scratch file with one blocking
   os.write (a system call that holds the CPU: ≈ 2-4 ms for 20 MB here, and on this
   PREEMPT_NONE kernel it also holds an idle probe's wake-up on the same CPU, which is how the
@@ -42,8 +44,8 @@ from dataclasses import dataclass, field
 
 ENV = "LVVACTL_TEST_CONTROLLER_BUG"
 PLANT_ENV = "LVVACTL_TEST_PLANT_BUG"
-KINDS = ("sleep", "spin", "drop", "write", "prevseq")
-UNTIMED = ("drop", "prevseq")  # the kinds with no amount, which strike in the answer only
+KINDS = ("sleep", "spin", "drop", "write", "prevseq", "lose")
+UNTIMED = ("drop", "prevseq", "lose")  # the kinds with no amount: in the answer only
 WHERE = {ENV: ("answer", "between", "receive", "thread"),  # the first: the default
          PLANT_ENV: ("waiting", "receive")}
 
@@ -72,9 +74,9 @@ class AnswerBug:
         where = parts[n] if len(parts) == n + 1 else wheres[0]
         if (parts[0] not in KINDS or len(parts) not in (n, n + 1) or where not in wheres
                 or parts[0] in UNTIMED and where != "answer"):
-            raise ValueError(f"{env}={spec!r}: want sleep:N:S, spin:N:S, drop:N, prevseq:N "
-                             f"or write:N:B, then where: one of {', '.join(wheres)} (drop, "
-                             "prevseq: answer only)")
+            raise ValueError(f"{env}={spec!r}: want sleep:N:S, spin:N:S, drop:N, prevseq:N, "
+                             f"lose:N or write:N:B, then where: one of {', '.join(wheres)} "
+                             "(drop, prevseq, lose: answer only)")
         bug = cls(parts[0], int(parts[1]), float(parts[2]) if n > 2 else 0.0, where=where)
         if bug.every < 1:
             raise ValueError(f"{env}={spec!r}: N must be at least 1")
@@ -88,9 +90,19 @@ class AnswerBug:
     def before_answer(self) -> bool:
         """In the answer (`where` answer): run the bug if this answer is one it strikes;
         False: the answer is dropped."""
-        if self.where != "answer" or self.kind == "prevseq":
+        if self.where != "answer" or self.kind in ("prevseq", "lose"):
             return True
         return self.strike()
+
+    def loses(self) -> bool:
+        """`lose`: whether this answer is counted sent and kept off the bus."""
+        if self.kind != "lose":
+            return False
+        self.answers += 1
+        if self.answers % self.every:
+            return False
+        self.strikes += 1
+        return True
 
     def seq_shift(self) -> int:
         """The shift of this answer's sequence number (`prevseq`: -1 on the answers it

@@ -203,6 +203,7 @@ class ControllerNode:
         self._i_range = (frames.CURRENT_MIN_A, frames.CURRENT_MAX_A)
         self._follow_range = (frames.FOLLOWING_ERROR_MIN_M, frames.FOLLOWING_ERROR_MAX_M)
         self.commands_sent = 0
+        self.socket_drops: int | None = None  # its socket's receive drops, at the run's end
         # real time, once `time_answers()`: each answer's own time, from its feedback's
         # arrival to its command's send (lvvactl.own_time); feedback stepped on and not
         # answered (arrival times, the first FAULT_TIMES_KEPT * 16)
@@ -243,7 +244,10 @@ class ControllerNode:
         not off what the answer path says of itself."""
         if self.bug is not None and not self.bug.before_answer():  # TEST ONLY
             return
-        self.send(msg)
+        if self.bug is not None and self.bug.loses():  # TEST ONLY: counted, never on the bus
+            self.own.sent(msg)
+        else:
+            self.send(msg)
         self.commands_sent += 1
 
     def queue_now(self, v: ValveController, action: int, lift: float, rise: float) -> None:

@@ -166,6 +166,10 @@ class OwnFrames:
         self.ids = frozenset(ids)
         self.echo = echoes_own(bus)
         self._pending: deque[tuple[int, bytes]] = deque(maxlen=self.MEMORY)
+        # frames sent whose echo never came while a later one's did: the interface delivers
+        # a sender's datagrams in order, so they were not on the bus, unless this socket's
+        # own receive queue dropped their echo (its kernel drop count says which)
+        self.unechoed = 0
 
     def sent(self, msg: can.Message) -> None:
         if self.echo:
@@ -181,10 +185,14 @@ class OwnFrames:
         if self._pending and self._pending[0] == key:
             self._pending.popleft()
             return False
-        try:  # an echo out of order (or after a frame lost before it): still ours
-            self._pending.remove(key)
+        try:  # an echo after frames whose echo did not come: still ours
+            k = self._pending.index(key)
         except ValueError:
             return True
+        for _ in range(k):  # sent before it and never seen: not on the bus (or its echo lost)
+            self._pending.popleft()
+            self.unechoed += 1
+        self._pending.popleft()
         return False
 
 
