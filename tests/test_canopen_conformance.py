@@ -180,6 +180,105 @@ def test_a_transfer_left_open_times_out(rig):
     assert _abort(_sdo(bus, [0x60, 0, 0, 0, 0, 0, 0, 0])) == BAD_COMMAND
 
 
+# CiA 301 7.2.4.3.17, table 22: every abort code the standard defines
+CIA301_ABORTS = frozenset({
+    0x05030000, 0x05040000, 0x05040001, 0x05040002, 0x05040003, 0x05040004, 0x05040005,
+    0x06010000, 0x06010001, 0x06010002, 0x06020000, 0x06040041, 0x06040042, 0x06040043,
+    0x06040047, 0x06060000, 0x06070010, 0x06070012, 0x06070013, 0x06090011, 0x06090030,
+    0x06090031, 0x06090032, 0x06090036, 0x060A0023, 0x08000000, 0x08000020, 0x08000021,
+    0x08000022, 0x08000023, 0x08000024})
+# the server command specifier (bits 5-7) CiA 301 answers each client command with: download
+# segment -> 1, initiate download -> 3, initiate upload -> 2, upload segment -> 0, block upload
+# -> 6 (or 2: the switch to a plain upload the client's threshold allows, 7.2.4.3.11)
+ANSWER_SCS = {0: {1}, 1: {3}, 2: {2}, 3: {0}, 5: {6, 2}, 6: {5}}
+FUZZ_SPECIFIERS = (0x00, 0x10, 0x01, 0x0B, 0x20, 0x21, 0x22, 0x23, 0x27, 0x2B, 0x2F, 0x40, 0x60,
+                   0x70, 0x80, 0xA0, 0xA1, 0xA2, 0xA3, 0xA4, 0xC0, 0xC1, 0xC2, 0xC6, 0xE0)
+
+
+def _handled(node, before: int, seconds: float = 2.0) -> None:  # noqa: ANN001
+    """Wait until the node's loop has taken every frame sent so far (its answer, if any, is
+    then on the bus: the node answers in the same call)."""
+    c, end = node.counters, time.monotonic() + seconds
+    while time.monotonic() < end:
+        if c.received > before and c.received == c.accepted + c.ignored + c.rejected:
+            return
+        time.sleep(0.0002)
+    raise AssertionError("the node did not take the request")
+
+
+def test_a_seeded_sdo_fuzz_is_answered_request_by_request(rig):
+    """The outside tester's 60 s SDO fuzz (helper-31's harness, t_attack_fuzz.py), bounded and
+    seeded: random frames of 0-8 bytes and requests with each client command specifier to the
+    objects of the EDS (and some it lacks), random sub-indices and data. CiA 301, judged
+    request by request (each taken by the node before the next is sent): an 8-byte request
+    other than an abort is answered once, by the server command specifier its client command
+    calls for or by an abort with a code the standard defines, naming the object an initiate
+    named; an abort request is not answered; a frame of another length gets no data answer.
+    The device keeps serving (its identity read after it) and canopen raised on no frame.
+    Over the network it was: 4507 requests in 60 s, all answered as CiA 301 says."""
+    import random
+
+    node, co, bus = rig
+    rng = random.Random(21)
+    indices = sorted(objects.REMAPPABLE) + [o.index for o in objects.dictionary()] + [
+        0x1234, 0x6042, 0x2FFF, 0x1005]
+    counts: dict[str, int] = {}
+    codes: dict[int, int] = {}
+    bad = []
+    transfers_timed_out = 0
+    for k in range(2500):
+        if rng.random() < 0.4:
+            data = bytes(rng.randrange(256) for _ in range(rng.randrange(9)))
+        else:
+            index = rng.choice(indices)
+            data = bytes([rng.choice(FUZZ_SPECIFIERS), index & 0xFF, index >> 8,
+                          rng.choice((0, 0, 1, 2, 3, 5, 8, 9, 0xFF))]) + bytes(
+                rng.randrange(256) for _ in range(4))
+            data = data[:rng.choice((8, 8, 8, 8, 4, 7))]
+        before = node.counters.received
+        bus.send(can.Message(arbitration_id=0x600 + NID, data=data, is_extended_id=False))
+        _handled(node, before)
+        answers = []
+        while (m := bus.recv(0)) is not None:
+            if m.arbitration_id == 0x580 + NID:
+                answers.append(bytes(m.data))
+        # a transfer the fuzz left open for SDO_TIMEOUT_S is aborted by the server's timer
+        timed_out = [a for a in answers if _abort(a) == TIMED_OUT]
+        if timed_out and len(answers) > 1:
+            answers = [a for a in answers if a not in timed_out[:1]]
+            transfers_timed_out += 1
+        ccs = data[0] >> 5 if data else None
+        kind = "short" if len(data) != 8 else ("abort request" if ccs == 4 else "request")
+        got = "none" if not answers else ("abort" if answers[0][0] == 0x80 else "answer")
+        counts[f"{kind}: {got}"] = counts.get(f"{kind}: {got}", 0) + 1
+        why = None
+        if kind == "request":
+            if len(answers) != 1:
+                why = f"{len(answers)} answers"
+            elif answers[0][0] == 0x80:
+                code = _abort(answers[0])
+                codes[code] = codes.get(code, 0) + 1
+                initiate = ccs in (1, 2) or (ccs == 5 and not data[0] & 3) or (
+                    ccs == 6 and not data[0] & 1)
+                if code not in CIA301_ABORTS:
+                    why = f"abort code {code:#010x} is none of CiA 301's"
+                elif initiate and answers[0][1:4] != data[1:4]:
+                    why = "the abort names another object"
+            elif answers[0][0] >> 5 not in ANSWER_SCS.get(ccs, set()):
+                why = f"server command {answers[0][0] >> 5} to client command {ccs}"
+        elif answers and (kind == "abort request" or answers[0][0] != 0x80):
+            why = "answered"
+        if why:
+            bad.append((k, data.hex(), [a.hex() for a in answers], why))
+    assert not bad, bad[:10]
+    assert co.library_errors == 0  # canopen raised on nothing the gate passed it
+    assert counts.get("request: answer", 0) > 100 and counts.get("request: abort", 0) > 500, \
+        counts
+    assert len(codes) >= 6, codes  # the fuzz reached many of the server's refusals
+    assert _value(_upload(bus, 0x1000, 0)) == objects.DEVICE_TYPE  # still serving
+    del transfers_timed_out
+
+
 # --- heartbeat consumer (0x1016) ---
 
 def test_a_peer_monitored_twice_or_one_not_consumed_is_refused(rig):
