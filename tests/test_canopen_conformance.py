@@ -6,6 +6,7 @@ it measured before in the test's docstring."""
 
 from __future__ import annotations
 
+import functools
 import struct
 import time
 
@@ -775,6 +776,80 @@ def test_the_sequencer_answers_as_an_nmt_master_device(with_sequencer):
     assert _abort(ask([0x2B, 0x17, 0x10, 0, 0xF4, 0x01 + 1, 0, 0])) == 0x06090031
     assert ask([0x2B, 0x17, 0x10, 0, 50, 0, 0, 0])[0] == 0x60
     assert producer.period_s == 0.05 and _value(up(0x1017)) & 0xFFFF == 50
+
+
+# --- PDO (CiA 301 7.2.2): the mapped objects are the PDOs' data ---
+
+@functools.cache
+def _eds():  # noqa: ANN202
+    """The shipped EDS as python canopen reads it (a master's view of the device)."""
+    import canopen
+
+    from lvvactl.controller import od_check
+
+    return canopen.import_od(str(od_check.shipped_eds()), NID)
+
+
+def _mapped(bus: can.BusABC, mapping: int, data: bytes) -> dict[int, int]:
+    """The fields of PDO `data` as the device's mapping parameter (read by SDO, as a master's
+    pdo.read() does) lays them out: sub -> raw value, each from its bit offset and length,
+    sign-extended where the EDS's data type is signed."""
+    od = _eds()
+    raw, at, out = int.from_bytes(data, "little"), 0, {}
+    for k in range(1, (_value(_upload(bus, mapping, 0)) & 0xFF) + 1):
+        entry = _value(_upload(bus, mapping, k))
+        index, sub, bits = entry >> 16, entry >> 8 & 0xFF, entry & 0xFF
+        field = raw >> at & ((1 << bits) - 1)
+        if od[index][sub].data_type in (0x02, 0x03, 0x04, 0x10) and field >> (bits - 1):
+            field -= 1 << bits
+        out[sub] = field
+        at += bits
+    return out
+
+
+def _read_signed(bus: can.BusABC, index: int, sub: int) -> int:
+    var = _eds()[index][sub]
+    answer = _upload(bus, index, sub)
+    assert answer is not None and answer[0] & 0xE3 == 0x43, answer  # expedited, size given
+    n = 4 - (answer[0] >> 2 & 3)
+    return int.from_bytes(answer[4:4 + n], "little",
+                          signed=var.data_type in (0x02, 0x03, 0x04, 0x10))
+
+
+def test_an_sdo_read_of_a_mapped_object_gives_what_its_pdo_carries(rig):
+    """CiA 301 7.2.2: a PDO carries the values of the objects it maps, so an SDO read of one
+    gives what the PDO carries (and what an RPDO brought). Before (helper-31, a run with a
+    fault): TPDO2 0x292 carried state 4, a fault count of 1 and the fault flags, TPDO3 0x392
+    the command's -40 mA and enable, RPDO4 0x512 the feedback it stepped on, while an SDO
+    read of 0x2402, 0x2411 and 0x2410 gave 0 for every field (the EDS's defaults)."""
+    node, co, bus = rig
+    v = node.valves[2]
+    _drain(bus)
+    for k in range(31):  # the plant's feedback, as its RPDO4 carries it: 31 ticks, 3 counts
+        before = node.counters.received
+        bus.send(frames.encode_feedback(2, k, 3 + k % 2, -0.04, frames.DriveStatus.ENABLED))
+        _handled(node, before)
+        if k == 20:
+            node.latch(v, faults.FOLLOWING_ERROR)  # a fault: the status frame says so
+    last: dict[int, bytes] = {}
+    while (m := bus.recv(0)) is not None:
+        last[m.arbitration_id] = bytes(m.data)
+    fb = frames.encode_feedback(2, 30, 3, -0.04, frames.DriveStatus.ENABLED)
+    trigger = frames.encode_trigger(2, 7, frames.TriggerAction.OPEN, 2e-3, 5e-3, 10e-3)
+    before = node.counters.received
+    bus.send(trigger)  # RPDO2 (the drive is switched off: taken, not acted on)
+    _handled(node, before)
+    carried = {0x1603: (0x2410, bytes(fb.data)), 0x1A01: (0x2402, last[0x280 + NID]),
+               0x1A02: (0x2411, last[0x380 + NID]), 0x1601: (0x2400, bytes(trigger.data))}
+    for mapping, (index, data) in carried.items():
+        fields = _mapped(bus, mapping, data)
+        assert any(fields.values()), (hex(index), fields)  # something to tell apart from 0
+        got = {sub: _read_signed(bus, index, sub) for sub in fields}
+        assert got == fields, (hex(index), got, fields)
+    # an SDO write of one field of the trigger: the record holds it, the rest as the PDO left it
+    assert _sdo(bus, [0x2F, 0x00, 0x24, 1, 9, 0, 0, 0])[0] == 0x60
+    fields = _mapped(bus, 0x1601, bytes(trigger.data))
+    assert {sub: _read_signed(bus, 0x2400, sub) for sub in fields} == {**fields, 1: 9}
 
 
 # --- PDO (CiA 301 7.2.2, 7.5.2.35-38): a master maps them ---

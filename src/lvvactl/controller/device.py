@@ -192,7 +192,23 @@ class Device:
             return round(v.state[0][cascade.FOLLOW] / v.consts.enc_res)
         if index == 0x2183:
             return sum(1 << b for f, b in LATCHED_BITS.items() if v.flags & f)
+        if index in objects.FRAME_RECORDS and subindex:
+            # a PDO's mapped objects are its data (CiA 301): the feedback stepped on (RPDO4),
+            # the command sent (TPDO3), the status as TPDO2 would send it now, the last LEG
+            # trigger or stamped control taken (RPDO2/3). Before, an SDO read of each gave 0
+            data = self._record_data(index)
+            return objects.record_field(index, subindex, data) if data else None
         return None
+
+    def _record_data(self, index: int) -> bytes:
+        v = self.v
+        if index == 0x2410:
+            return v.feedback_data
+        if index == 0x2411:
+            return bytes(v.command_data)
+        if index == 0x2402:
+            return bytes(self.side.node.status(v, max(v.tick, 0)).data) if v.tick >= 0 else b""
+        return v.pdo_data.get(index, b"")
 
     def on_write(self, index: int, subindex: int, od: canopen.objectdictionary.ODVariable,
                  data: bytes) -> None:
@@ -223,6 +239,10 @@ class Device:
                 self.cache.pop((index, subindex), None)
             self.side.dirty = True
             return
+        if index in self.v.pdo_data:  # an SDO write: the record holds it until the next PDO
+            data = self.v.pdo_data.pop(index)
+            for k in range(1, len(objects.FRAME_RECORDS[index][1]) + 1):
+                self.put(index, k, objects.record_field(index, k, data))
         if 0x2000 <= index < 0x6000 and \
                 self.local.data_store.get(index, {}).get(subindex) == bytes(data):
             return  # a configuration write of the value held: nothing changes (CME2-style)

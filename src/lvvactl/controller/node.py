@@ -87,6 +87,7 @@ TIMEOUT_OFF = int(frames.DriveStatus.TIMEOUT_DISABLED)
 RESET_TICKS = 20  # a reset request stays in force this long: the drive's answer takes a tick
 RESET_ACTION = -1  # a queued fault reset, beside the triggers' OPEN and CLOSE
 CSP_ACTION = -2  # a queued cyclic synchronous set-point (lift, period, cascade.csp's bounds)
+TRIGGER_RECORD, CONTROL_RECORD = 0x2400, 0x2401  # the objects RPDO2 and RPDO3 map
 RT_HOLD_TICKS = 2  # real time: a trigger naming a tick this close ahead waits for it
 # real time: a trigger naming a tick this recent takes effect at the next tick, counted late;
 # one older than this window is refused once its master is seen stamping (see _due)
@@ -116,6 +117,10 @@ class ValveController:
     pending: list = field(default_factory=list)  # (due tick, action, lift, rise, hold)
     feedback_seq: TickTracker = field(default_factory=_feedback_tracker)
     feedback_data: bytes = b""  # the frame last stepped on (a repeat must be identical)
+    command_data: bytes = b""  # the command last sent (its TPDO3; 0x2411 reads it)
+    # the last LEG trigger (RPDO2) and stamped control (RPDO3) taken in OPERATIONAL: the
+    # objects they map (0x2400, 0x2401) read them, until an SDO write of the object
+    pdo_data: dict[int, bytes] = field(default_factory=dict)
     last_counts: int = 0
     last_feedback_wall: float = 0.0
     drive_status: int = 0
@@ -397,6 +402,7 @@ class ControllerNode:
         d = self._decoded(msg)
         if d is None or self._pdo_refused(v):
             return
+        v.pdo_data[TRIGGER_RECORD] = bytes(msg.data)
         s = d.signals
         due = self._due(v, s["seq"], "trigger", msg.arbitration_id)
         if due is None:
@@ -412,6 +418,7 @@ class ControllerNode:
         d = self._decoded(msg)
         if d is None or self._pdo_refused(v):
             return
+        v.pdo_data[CONTROL_RECORD] = bytes(msg.data)
         if d.signals["fault_reset"]:
             due = self._due(v, d.signals["seq"], "fault reset", msg.arbitration_id)
             if due is not None:
@@ -540,8 +547,9 @@ class ControllerNode:
         v.keep()
         i_cmd = min(max(i_cmd, self._i_range[0]), self._i_range[1])
         out_seq = seq if self.bug is None else seq + self.bug.seq_shift()  # TEST ONLY
-        self._send_command(layout(FK.COMMAND, v.node).pack(out_seq % TICK_MOD, i_cmd, 1,
-                                                           drive_reset))
+        command = layout(FK.COMMAND, v.node).pack(out_seq % TICK_MOD, i_cmd, 1, drive_reset)
+        v.command_data = command.data
+        self._send_command(command)
         # real time: a fault is told at once, not up to status_every ticks later (a fault
         # latched in a run's last ticks went unreported); lockstep keeps the in-process
         # loop's timing, where the status comes on its ticks

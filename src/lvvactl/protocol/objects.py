@@ -200,6 +200,20 @@ def _frame_record(index: int) -> Rec:
     return _rec(index, name, subs)
 
 
+def record_field(index: int, sub: int, data: bytes) -> int:
+    """Sub-object `sub` of frame record `index` as its PDO `data` carries it: the fields
+    packed in sub order from bit 0 (CiA 301 PDO mapping, `_record_map`), a signed type's
+    sign-extended."""
+    at = 0
+    for k, (_, dtype, bits) in enumerate(FRAME_RECORDS[index][1], 1):
+        if k == sub:
+            value = int.from_bytes(data, "little") >> at & ((1 << bits) - 1)
+            signed = dtype in (INTEGER8, INTEGER16, INTEGER24, INTEGER32)
+            return value - (1 << bits) if signed and value >> (bits - 1) else value
+        at += bits
+    raise KeyError((index, sub))
+
+
 def _record_map(index: int) -> list[tuple[int, int, int]]:
     return [(index, k, bits) for k, (_, _, bits) in enumerate(FRAME_RECORDS[index][1], 1)]
 
