@@ -676,6 +676,73 @@ def test_the_eds_high_limit_is_what_the_device_takes(rig, index, size):
     assert _abort(too) == 0x06090031
 
 
+def test_every_entry_of_the_eds_is_read_and_written_as_its_access_type_says(rig):
+    """A master walking the shipped EDS with python canopen alone (CiA 306 AccessType, CiA
+    301): every entry, sub 0 of each record and array too, is readable, its answer as long as
+    its data type (a string: its text); a `const` entry reads its DefaultValue; writing an
+    `ro` or `const` entry is refused 0x06010002 and changes nothing; an `rw` entry takes the
+    value it holds, in PRE-OPERATIONAL, a PDO's mapping and inhibit time with the PDO not
+    valid and the mapping's sub 0 at 0 first (CiA 301 7.5.2.35-38: the procedure canopen's
+    pdo.save() follows). The entries come from the file, as a master reads them, not from
+    the firmware's table; the walk must meet all of them."""
+    import canopen
+    from canopen.objectdictionary import ODVariable
+
+    node, co, bus = rig
+    net = canopen.Network(bus)
+    net.connect()
+    size = {0x01: 1, 0x02: 1, 0x03: 2, 0x04: 4, 0x05: 1, 0x06: 2, 0x07: 4, 0x10: 3}
+    try:
+        drive = canopen.RemoteNode(NID, _eds())
+        net.add_node(drive)
+        drive.sdo.RESPONSE_TIMEOUT = 0.5
+        drive.nmt.state = "PRE-OPERATIONAL"
+        time.sleep(0.05)
+        entries = [(obj, True) if isinstance(obj, ODVariable) else None for obj in _eds().values()]
+        entries = [(var, False) for obj in _eds().values() if not isinstance(obj, ODVariable)
+                   for var in obj.values()] + [e for e in entries if e is not None]
+        walked = {"read": 0, "refused": 0, "written": 0}
+        for var, _ in sorted(entries, key=lambda e: (e[0].index, e[0].subindex)):
+            where = f"{var.index:#06x} sub {var.subindex} ({var.name}, {var.access_type})"
+            data = drive.sdo.upload(var.index, var.subindex)
+            walked["read"] += 1
+            if var.data_type in size:
+                assert len(data) == size[var.data_type], (where, data.hex())
+            else:
+                assert data, where
+            if var.access_type == "const":
+                assert var.decode_raw(data) == var.default, (where, data)
+            if var.access_type in ("ro", "const"):
+                with pytest.raises(canopen.SdoAbortedError) as refused:
+                    drive.sdo.download(var.index, var.subindex, data)
+                assert refused.value.code == 0x06010002, (where, hex(refused.value.code))
+                walked["refused"] += 1
+            else:
+                pdo_map = 0x1600 <= var.index < 0x1800 or 0x1A00 <= var.index < 0x1C00
+                comm = var.index - 0x200 if pdo_map else var.index
+                fenced = pdo_map or (0x1400 <= var.index < 0x1C00 and var.subindex == 3)
+                if fenced:  # CiA 301: the PDO not valid, its mapping off, then the change
+                    cob = drive.sdo[comm][1].raw
+                    drive.sdo[comm][1].raw = cob | 1 << 31
+                    count = drive.sdo[comm + 0x200][0].raw
+                    drive.sdo[comm + 0x200][0].raw = 0
+                drive.sdo.download(var.index, var.subindex, data)
+                if fenced:
+                    drive.sdo[comm + 0x200][0].raw = count if (var.index, var.subindex) != (
+                        comm + 0x200, 0) else var.decode_raw(data)
+                    drive.sdo[comm][1].raw = cob
+                walked["written"] += 1
+            assert drive.sdo.upload(var.index, var.subindex) == data, where
+    finally:
+        net.disconnect()
+    assert walked["read"] == len(entries) == walked["refused"] + walked["written"], walked
+    from lvvactl.controller import od_check
+
+    in_file = od_check.shipped_eds().read_text().count("\nAccessType=")
+    assert walked["read"] == in_file, (walked, in_file)  # every entry of the file (179)
+    assert walked["refused"] > 40 and walked["written"] > 60, walked
+
+
 # --- the network: every node a scan lists is a CANopen node (CiA 301 7.2.8.3, 7.4.3) ---
 
 @pytest.fixture
