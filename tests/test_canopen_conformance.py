@@ -622,6 +622,51 @@ def test_halt_stops_the_move_holds_the_valve_and_resumes_when_cleared(rig):
     assert abs(s[cascade.X_REF] - 4e-3) < 1e-6  # resumed to the target
 
 
+# --- the tracking error window (0x2120, Copley's): the following error's fault limit ---
+
+def test_a_tracking_window_of_one_count_is_taken_and_the_next_move_faults(rig):
+    """Copley's tracking error window (CopleyAmp.eds 0x2120, the EDS's 'fault limit'): a
+    following error beyond it latches the tracking error fault. Its EDS LowLimit, 1 count,
+    is taken with the valve seated; the next profile-position move, the valve not yet
+    following, is a following-error fault within a few ticks (EMCY 0x8611, 0x2183 bit 9,
+    0x1003 sub 1), the valve closed and held; with the window back (written in FAULT, the
+    valve on its seat) the fault reset is taken and nothing latches again. Checked, nothing
+    to fix (helper-31, item 2): the window written is the one the loop uses (a write stored
+    but not applied leaves the 2 mm window, and 10 ticks latch nothing)."""
+    from lvvactl.controller import cascade
+    from lvvactl.controller.cia402 import State
+
+    node, co, bus = rig
+    dev, v = co.devices[2], node.valves[2]
+    window = _value(_upload(bus, 0x2120, 0))
+    assert window == 2000  # exhaust-1khz's 2 mm
+    _pp(bus)
+    assert _sdo(bus, [0x23, 0x20, 0x21, 0, 1, 0, 0, 0])[0] == 0x60  # its LowLimit: taken
+    assert _value(_upload(bus, 0x2120, 0)) == 1
+    _new_setpoint(bus, 3000)
+    _drain(bus)
+    for k in range(10):  # the valve still on its seat (0 counts) while the reference rises
+        _run(node, v, range(k, k + 1))
+        if v.flags & faults.FOLLOWING_ERROR:
+            break
+    assert v.flags & faults.FOLLOWING_ERROR, "no fault in 10 ticks with a 1-count window"
+    assert k <= 6, k
+    emcy = _await(bus, 0x80 + NID)
+    assert emcy is not None and emcy[:2] == b"\x11\x86", emcy  # 0x8611 following error
+    assert _value(_upload(bus, 0x2183, 0)) & 1 << 9  # Copley's tracking error bit
+    assert _value(_upload(bus, 0x1003, 1)) & 0xFFFF == 0x8611
+    _run(node, v, range(k + 1, k + 1 + round(v.consts.fault_close_time / v.consts.dt) + 40))
+    assert dev.machine.state is State.FAULT and v.mode == cascade.FAULT  # closed, held
+    # the way back: the window again (the valve on its seat), then the fault reset
+    assert _sdo(bus, [0x23, 0x20, 0x21, 0, *struct.pack("<l", window)])[0] == 0x60
+    assert _sdo(bus, [0x2B, 0x40, 0x60, 0, 0x00, 0, 0, 0])[0] == 0x60
+    assert _sdo(bus, [0x2B, 0x40, 0x60, 0, 0x80, 0, 0, 0])[0] == 0x60
+    end = k + 200 + round(v.consts.fault_close_time / v.consts.dt)
+    _run(node, v, range(end - 150, end))
+    assert dev.machine.state is State.SWITCH_ON_DISABLED and v.mode == cascade.SEATED
+    assert not v.flags & faults.FOLLOWING_ERROR
+
+
 # --- profile position (CiA 402): following error window and time out (0x6065, 0x6066) ---
 
 def test_the_following_error_bit_waits_for_the_time_out(rig):
