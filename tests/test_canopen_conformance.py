@@ -214,7 +214,8 @@ def test_a_seeded_sdo_fuzz_is_answered_request_by_request(rig):
     request by request (each taken by the node before the next is sent): an 8-byte request
     other than an abort is answered once, by the server command specifier its client command
     calls for or by an abort with a code the standard defines, naming the object an initiate
-    named; an abort request is not answered; a frame of another length gets no data answer.
+    named, an initiate's answer naming its object, a segment's its toggle bit; an abort
+    request is not answered; a frame of another length gets no data answer.
     The device keeps serving (its identity read after it) and canopen raised on no frame.
     Over the network it was: 4507 requests in 60 s, all answered as CiA 301 says."""
     import random
@@ -267,6 +268,10 @@ def test_a_seeded_sdo_fuzz_is_answered_request_by_request(rig):
                     why = "the abort names another object"
             elif answers[0][0] >> 5 not in ANSWER_SCS.get(ccs, set()):
                 why = f"server command {answers[0][0] >> 5} to client command {ccs}"
+            elif ccs in (1, 2) and answers[0][1:4] != data[1:4]:
+                why = "an initiate answered for another object"
+            elif ccs in (0, 3) and answers[0][0] & 0x10 != data[0] & 0x10:
+                why = "a segment answered with the other toggle bit"
         elif answers and (kind == "abort request" or answers[0][0] != 0x80):
             why = "answered"
         if why:
