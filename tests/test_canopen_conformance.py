@@ -150,6 +150,26 @@ def test_what_a_third_conformance_tester_found(rig):
     assert _abort(_sdo(bus, [0x2F, index & 0xFF, index >> 8, sub, 2, 0, 0, 0])) == 0x06090030
 
 
+def test_a_boolean_takes_0_or_1_by_a_segmented_download_too(rig):
+    """CiA 301 (7.1.4.2): a BOOLEAN is 0 or 1. The expedited download of 2 was refused
+    (helper-27's finding); the same value in a segmented download was taken and read back
+    2 (helper-31: 0x2400 sub 4 answered 4F 00 24 04 02). Every writable BOOLEAN of the
+    EDS, both transfers."""
+    _, _, bus = rig
+    booleans = [(o.index, o.sub) for o in objects.flat().values() if o.dtype == objects.BOOLEAN
+                and o.access == "rw"]
+    assert len(booleans) >= 6, booleans
+    for index, sub in booleans:
+        m = [index & 0xFF, index >> 8, sub]
+        assert _abort(_sdo(bus, [0x2F, *m, 2, 0, 0, 0])) == 0x06090030, (hex(index), sub)
+        assert _sdo(bus, [0x21, *m, 1, 0, 0, 0])[0] == 0x60  # segmented, 1 byte
+        assert _abort(_sdo(bus, [0x0D, 2, 0, 0, 0, 0, 0, 0])) == 0x06090030, (hex(index), sub)
+        assert _value(_upload(bus, index, sub)) & 0xFF == 0, (hex(index), sub)  # unchanged
+        assert _sdo(bus, [0x21, *m, 1, 0, 0, 0])[0] == 0x60
+        assert _sdo(bus, [0x0D, 1, 0, 0, 0, 0, 0, 0])[0] == 0x20  # 1: taken
+        assert _value(_upload(bus, index, sub)) & 0xFF == 1, (hex(index), sub)
+
+
 def test_a_refused_heartbeat_time_changes_nothing(rig):
     """Before: 0x1017 = 600 (past its EDS HighLimit, 500) was refused with 0x06090031 and
     still read 100, but the heartbeat went out every 600 ms from then on (canopen's own NMT

@@ -220,6 +220,11 @@ class Device:
             raise SdoAbortedError(READ_ONLY)
         if od.fixed_size and len(data) != len(od) // 8:
             raise SdoAbortedError(BAD_LENGTH)  # canopen would raise struct.error decoding it
+        if od.data_type == canopen.objectdictionary.BOOLEAN and data[0] > 1:
+            # CiA 301: a BOOLEAN is 0 or 1 (canopen decodes any byte as True: 2 was taken,
+            # expedited, then by a segmented download once the initiate checked it; here
+            # every download and RPDO write passes)
+            raise SdoAbortedError(PARAM_INVALID)
         value = od.decode_raw(data)
         if od.min is not None and value < od.min:
             raise SdoAbortedError(TOO_LOW)
@@ -855,9 +860,6 @@ class CanopenSide:
                 and var.fixed_size and len(var) // 8 < 4:
             n = len(var) // 8
             data = bytes([0x23 | (4 - n) << 2]) + data[1:]
-        if ccs == DOWNLOAD_CCS and data[0] & 0x02 and var is not None \
-                and var.data_type == canopen.objectdictionary.BOOLEAN and data[4] > 1:
-            return PARAM_INVALID, data   # CiA 301: a BOOLEAN is 0 or 1 (2 was taken: conformance)
         if ccs == BLOCK_UPLOAD_CCS:
             if data[0] & 0x03 == 0 and not 0 < data[4] < 128:
                 return BAD_BLOCK_SIZE, data   # an initiate's blksize: 1-127 (CiA 301)
