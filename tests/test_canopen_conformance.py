@@ -359,6 +359,38 @@ def test_reset_communication_restores_the_communication_objects_only(rig):
     assert _value(_upload(bus, 0x2120, 0)) == follow - 1  # the application's value kept
 
 
+def test_an_nmt_command_right_after_the_boot_up_is_taken(rig):
+    """CiA 301 7.3.2.2: the boot-up message is the device's entry into PRE-OPERATIONAL, so
+    an NMT command after it is taken. canopen's master resets a node, waits for its boot-up
+    (`nmt.wait_for_bootup()`) and starts it: before (helper-31), 6 of 6 such starts after a
+    reset communication or reset node were dropped (the device ignored NMT for the 5 ms it
+    holds PRE-OPERATIONAL back behind its boot-up, issue #560) and it stayed
+    PRE-OPERATIONAL; a stop right behind a reset was dropped the same way."""
+    import canopen
+
+    node, co, bus = rig
+    dev = co.devices[2]
+    net = canopen.Network(bus)
+    net.connect()
+    try:
+        drive = canopen.RemoteNode(NID, _eds())
+        net.add_node(drive)
+        for reset in ("RESET COMMUNICATION", "RESET"):
+            drive.nmt.state = reset
+            drive.nmt.wait_for_bootup(2.0)
+            drive.nmt.state = "OPERATIONAL"  # at once, as canopen's master does
+            time.sleep(0.05)
+            assert dev.local.nmt.state == "OPERATIONAL", (reset, dev.local.nmt.state)
+            drive.nmt.wait_for_heartbeat(1.0)
+            assert drive.nmt.state == "OPERATIONAL", reset  # the heartbeat says so too
+        for cmd in (0x82, 0x02):  # reset communication and stop, back to back
+            bus.send(can.Message(arbitration_id=0, data=bytes([cmd, NID]), is_extended_id=False))
+        time.sleep(0.05)
+        assert dev.local.nmt.state == "STOPPED", dev.local.nmt.state
+    finally:
+        net.disconnect()
+
+
 # --- EMCY (CiA 301 7.2.7) ---
 
 def test_an_emergency_is_sent_in_pre_operational_too(rig):

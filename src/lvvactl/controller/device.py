@@ -1017,9 +1017,13 @@ class CanopenSide:
             c.ignored += 1  # another node's
             return 0
         devices = list(self.by_id.values()) if target == 0 else [self.by_id[target]]
-        if all(d.boot_at is not None for d in devices):
-            c.ignored += 1  # still initialising from the last reset: no NMT taken (CiA 301)
-            return 0
+        for dev in devices:
+            if dev.boot_at is not None:
+                # its boot-up is out: CiA 301's PRE-OPERATIONAL, which the device holds back
+                # BOOT_GAP_S only for a master waiting for the boot-up (issue #560); a master
+                # that saw it and commands at once is answered. Before, the command was
+                # dropped: canopen's reset, wait_for_bootup, start left it PRE-OPERATIONAL
+                self.serve_boot(dev)
         before = {d.node_id: self.nmt_state(d) for d in devices}
         if not self._notify(msg, c):
             return 0
@@ -1047,13 +1051,18 @@ class CanopenSide:
         self.close(dev.v)
 
     # --- the node's loop ---
+    @staticmethod
+    def serve_boot(dev: Device) -> None:
+        """The boot-up's gap is over: PRE-OPERATIONAL."""
+        dev.boot_at = None
+        dev.local.nmt.state = "PRE-OPERATIONAL"  # starts the heartbeat (0x1017)
+
     def serve(self, now: float) -> None:
         """From the node's loop: boot-ups that are due, periodic frames, the statusword's
         event timer, the consumer heartbeats."""
         for dev in self.devices.values():
             if dev.boot_at is not None and now >= dev.boot_at:
-                dev.boot_at = None
-                dev.local.nmt.state = "PRE-OPERATIONAL"  # starts the heartbeat (0x1017)
+                self.serve_boot(dev)
             if dev.sdo_open_at is not None and now - dev.sdo_open_at > SDO_TIMEOUT_S:
                 server = dev.local.sdo
                 self._sdo_abort(dev, server._index or 0, server._subindex or 0, SDO_TIMED_OUT)
