@@ -1095,7 +1095,7 @@ def test_the_mapping_is_refused_while_operational_or_the_pdo_valid(rig):
     assert _abort(_w8(bus, 0x1A00, 0, 0)) == 0x08000022  # OPERATIONAL
     _nmt(bus, 0x80)
     assert _abort(_w8(bus, 0x1A00, 0, 0)) == 0x06090030  # valid
-    assert _w32(bus, 0x1800, 1, 0x80000000 | 0x180 + NID)[0] == 0x60  # not valid
+    assert _w32(bus, 0x1800, 1, 0xC0000000 | 0x180 + NID)[0] == 0x60  # not valid (no RTR)
     assert _abort(_w32(bus, 0x1A00, 1, 0x60640020)) == 0x06090030  # sub 0 is 2
     assert _w8(bus, 0x1A00, 0, 0)[0] == 0x60
     assert _abort(_w32(bus, 0x1A00, 1, 0x21100010)) == 0x06040041  # not mappable
@@ -1106,9 +1106,9 @@ def test_the_mapping_is_refused_while_operational_or_the_pdo_valid(rig):
     assert _abort(_w8(bus, 0x1A00, 0, 3)) == 0x06040042  # 96 bits
     assert _abort(_w8(bus, 0x1A00, 0, 4)) == 0x06040041  # entry 4 is empty
     assert _w8(bus, 0x1A00, 0, 2)[0] == 0x60
-    assert _abort(_w32(bus, 0x1800, 1, 0x181 + NID)) == 0x06090030  # another CAN-ID
+    assert _abort(_w32(bus, 0x1800, 1, 0x40000000 | 0x181 + NID)) == 0x06090030  # CAN-ID
     assert _abort(_w8(bus, 0x1800, 2, 252)) == 0x06090030  # RTR: not served
-    assert _w32(bus, 0x1800, 1, 0x180 + NID)[0] == 0x60  # valid again
+    assert _w32(bus, 0x1800, 1, 0x40000000 | 0x180 + NID)[0] == 0x60  # valid again
     assert dev.pdo_map(0x1800) == [(0x6064, 0, 32), (0x60F4, 0, 32)]
     # an RPDO maps what the firmware takes (the statusword is read-only: not into an RPDO)
     assert _w32(bus, 0x1400, 1, 0x80000000 | 0x200 + NID)[0] == 0x60
@@ -1116,7 +1116,35 @@ def test_the_mapping_is_refused_while_operational_or_the_pdo_valid(rig):
     assert _abort(_w32(bus, 0x1600, 1, 0x60410010)) == 0x06040041
     # the static PDOs of the lvvactl frames (the LEG trigger, the inner link)
     assert _abort(_w8(bus, 0x1601, 0, 0)) == 0x06010002
-    assert _abort(_w32(bus, 0x1802, 1, 0x80000000 | 0x380 + NID)) == 0x06010002
+    assert _abort(_w32(bus, 0x1802, 1, 0xC0000000 | 0x380 + NID)) == 0x06010002
+
+
+def test_a_tpdo_says_it_takes_no_remote_request_and_keeps_to_it(rig):
+    """CiA 301 7.5.2.36: bit 30 of a TPDO's COB-ID is 0 where remote requests (RTR) for the
+    PDO are allowed, 1 where not; the device serves none (the gate drops remote frames,
+    transmission types 252/253 are refused). Before (helper-31): every TPDO's COB-ID had bit
+    30 clear (0x192, 0x292, 0x392, 0x80000492), so a master's remote request for TPDO1 went
+    unanswered where the device said it allowed it, and a COB-ID written with bit 30 clear was
+    taken. Each TPDO: where it says RTR allowed, a remote frame is answered with the PDO;
+    asking for RTR where it is refused, writing bit 30 clear, is refused (0x06090030)."""
+    _, co, bus = rig
+    assert _sdo(bus, [0x2B, 0x00, 0x18, 5, 0, 0, 0, 0])[0] == 0x60  # TPDO1: no event timer
+    time.sleep(0.05)
+    for comm in (0x1800, 0x1801, 0x1802, 0x1803):
+        cob = _value(_upload(bus, comm, 1))
+        if not cob & 1 << 30:  # RTR allowed: a remote frame for a valid PDO is answered
+            assert not cob & 1 << 31, f"{comm:#06x}: {cob:#010x}"
+            _drain(bus)
+            bus.send(can.Message(arbitration_id=cob & 0x7FF, is_remote_frame=True, dlc=8,
+                                 is_extended_id=False))
+            got = _await(bus, cob & 0x7FF, 0.2)
+            assert got is not None, f"{comm:#06x} ({cob:#010x}): RTR allowed, not answered"
+    _nmt(bus, 0x80)
+    for comm in (0x1800, 0x1803):  # the remappable TPDOs (the static ones refuse any write)
+        cob = _value(_upload(bus, comm, 1))
+        assert _w32(bus, comm, 1, cob | 1 << 31)[0] == 0x60  # not valid, as canopen does
+        assert _abort(_w32(bus, comm, 1, cob & ~(1 << 30) | 1 << 31)) == 0x06090030, hex(comm)
+        assert _w32(bus, comm, 1, cob)[0] == 0x60  # as it was
 
 
 def test_synchronous_pdos_go_on_sync(rig):
@@ -1129,7 +1157,7 @@ def test_synchronous_pdos_go_on_sync(rig):
     v.last_counts = 321
     _nmt(bus, 0x80)
     assert _w8(bus, 0x1803, 2, 2)[0] == 0x60  # every 2nd SYNC
-    assert _w32(bus, 0x1803, 1, 0x480 + NID)[0] == 0x60  # valid
+    assert _w32(bus, 0x1803, 1, 0x40000000 | 0x480 + NID)[0] == 0x60  # valid (no RTR)
     assert _w32(bus, 0x1400, 1, 0x80000000 | 0x200 + NID)[0] == 0x60
     assert _w8(bus, 0x1600, 0, 0)[0] == 0x60
     assert _w32(bus, 0x1600, 1, 0x60400010)[0] == 0x60

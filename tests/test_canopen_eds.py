@@ -38,11 +38,13 @@ def test_canopen_imports_it_with_the_identity_and_pdo_plan() -> None:
     assert od[0x1018][1].default == 0xAB  # Copley's vendor id
     assert od[0x1017].default == 100
     # the controller at 0x12 (valve 2) on its own slots, the inner link too: every PDO at
-    # CiA 301's default COB-ID (RPDOn 0x100 + 0x100 n + N, TPDOn 0x80 + 0x100 n + N)
+    # CiA 301's default COB-ID (RPDOn 0x100 + 0x100 n + N, TPDOn 0x80 + 0x100 n + N), each
+    # TPDO's with bit 30 (no RTR: the device serves none), TPDO4's with bit 31 (not valid)
     cobs = {i: od[i][1].default for i in (0x1400, 0x1401, 0x1402, 0x1403, 0x1800, 0x1801,
-                                          0x1802)}
+                                          0x1802, 0x1803)}
     assert cobs == {0x1400: 0x212, 0x1401: 0x312, 0x1402: 0x412, 0x1403: 0x512,
-                    0x1800: 0x192, 0x1801: 0x292, 0x1802: 0x392}
+                    0x1800: 0x40000192, 0x1801: 0x40000292, 0x1802: 0x40000392,
+                    0x1803: 0xC0000492}
     assert od[0x6502].default & 1  # profile position, which BaseNode402 asks 0x6502 for
 
 

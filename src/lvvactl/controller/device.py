@@ -362,6 +362,8 @@ class Device:
             default = self._var(index, 1).default
             if value & 0x3FFFFFFF != default & 0x7FF:
                 raise SdoAbortedError(PARAM_INVALID)  # another CAN-ID, or an extended one
+            if index >= 0x1800 and not value & objects.PDO_RTR_BIT:
+                raise SdoAbortedError(PARAM_INVALID)  # RTR allowed: the device serves none
         elif sub == 2 and 240 < value < 254:
             raise SdoAbortedError(PARAM_INVALID)  # reserved, or RTR (not served)
         elif sub == 3 and self.pdo_valid(index):

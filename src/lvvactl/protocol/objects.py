@@ -100,7 +100,8 @@ RPDO_MAPPABLE = frozenset({(0x6040, 0), (0x6060, 0), (0x607A, 0)})
 TPDO_MAPPABLE = frozenset({(0x1001, 0), (0x2183, 0), (0x6040, 0), (0x6041, 0), (0x6060, 0),
                            (0x6061, 0), (0x6064, 0), (0x607A, 0), (0x60F4, 0)})
 PDO_VALID_BIT, PDO_RTR_BIT = 1 << 31, 1 << 30  # COB-ID bit 31: not valid; 30: no RTR
-COB_SRC = ("CiA 301: bit 31 the PDO not valid, bit 30 no RTR; the CAN-ID (bits 0-10) is the "
+COB_SRC = ("CiA 301: bit 31 the PDO not valid, bit 30 no RTR (a TPDO's set: RTR is not "
+           "served, clearing it is refused, 0x06090030); the CAN-ID (bits 0-10) is the "
            "id plan's, fixed: another is refused (0x06090030)")
 TTYPE_SRC = ("CiA 301: 0 acyclic and 1-240 cyclic synchronous, 254/255 event-driven; 241-253 "
              "(reserved, RTR) are refused (0x06090030)")
@@ -176,7 +177,9 @@ FRAME_RECORDS = {0x2400: ("LEG trigger", TRIGGER_FIELDS), 0x2401: ("Stamped cont
 # which PDO carries which record (PDO number -> record index) and its COB-ID in the EDS
 RPDO_RECORDS = {2: (0x2400, "$NODEID+0x300"), 3: (0x2401, "$NODEID+0x400"),
                 4: (0x2410, "$NODEID+0x500")}
-TPDO_RECORDS = {2: (0x2402, "$NODEID+0x280"), 3: (0x2411, "$NODEID+0x380")}
+# a TPDO's COB-ID has bit 30 set: no remote request (RTR) for it, which the device does not
+# serve (CiA 301 7.5.2.36; with it clear, a master's RTR for TPDO1 went unanswered)
+TPDO_RECORDS = {2: (0x2402, "$NODEID+0x40000280"), 3: (0x2411, "$NODEID+0x40000380")}
 
 
 def _field_range(dtype: int, bits: int) -> tuple[int, int]:
@@ -327,10 +330,10 @@ def dictionary() -> list[Obj | Rec]:
         _pdo_map(0x1601, "RPDO2 mapping parameter", _record_map(0x2400)),
         _pdo_map(0x1602, "RPDO3 mapping parameter", _record_map(0x2401)),
         _pdo_map(0x1603, "RPDO4 mapping parameter", _record_map(0x2410)),
-        _pdo_comm(0x1800, "$NODEID+0x180", 255, 20),
+        _pdo_comm(0x1800, "$NODEID+0x40000180", 255, 20),
         _pdo_comm(0x1801, TPDO_RECORDS[2][1], 255, 0),
         _pdo_comm(0x1802, TPDO_RECORDS[3][1], 255, 0),
-        _pdo_comm(0x1803, "$NODEID+0x80000480", 255, 0),  # off until a master enables it
+        _pdo_comm(0x1803, "$NODEID+0xC0000480", 255, 0),  # off until a master enables it
         _pdo_map(0x1A00, "TPDO1 mapping parameter", [(0x6041, 0, 16), (0x6061, 0, 8)]),
         _pdo_map(0x1A03, "TPDO4 mapping parameter", [(0x6064, 0, 32), (0x60F4, 0, 32)]),
         _pdo_map(0x1A01, "TPDO2 mapping parameter", _record_map(0x2402)),
