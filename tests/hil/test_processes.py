@@ -316,6 +316,7 @@ def test_realtime_under_a_0x000_flood_keeps_its_deadlines_or_faults_safely(tmp_p
     assert code == 0, err
     (_, c_report, _), (_, s_report, _) = ctrl.result(), seq.result()
     assert sent > 10_000
+    rt_ticks = report["realtime"]["ticks"]
     for name, rep in (("plant", report), ("controller", c_report), ("sequencer", s_report)):
         c = rep["counters"]
         assert c["received"] == c["accepted"] + c["ignored"] + c["rejected"], name
@@ -324,10 +325,14 @@ def test_realtime_under_a_0x000_flood_keeps_its_deadlines_or_faults_safely(tmp_p
         # issue 13. Not a share of `sent`: what a reader's socket buffer cannot hold the kernel
         # drops before any node sees it, so the share seen follows the machine's load (45-60 %
         # quiet, 38 % with two test runs beside). In substance: more flood frames than the
-        # node's own traffic it took over the run (a fixed 10 000 failed when CI's VM stage ran
-        # beside at nice 19 and the flooder got less CPU: 9 304 seen, 3 481 accepted)
+        # LEG's own cycle took frames over the run, one command a tick (a fixed 10 000 failed
+        # when CI's VM stage ran beside at nice 19 and the flooder got less CPU: 9 304 seen,
+        # 3 481 accepted). Not against the node's `accepted`: since the controller takes an NMT
+        # reset right after its boot-up (CiA 301 7.3.2.2, issue 21), each reset of the flood
+        # is taken and answered with a boot-up, which the other nodes accept (the plant: 14 718
+        # flood frames seen, 17 752 accepted, 3 s run)
         seen = rep["canopen"]["nmt_frames"] if name == "controller" else c["unknown_id"]
-        assert seen >= max(c["accepted"], 3_000), (name, c)
+        assert seen >= max(rt_ticks, 3_000), (name, c)
     spans = _open_spans(tmp_path / "t.npz")
     assert np.all(spans < 0.1), spans
     rt_report = report["realtime"]
