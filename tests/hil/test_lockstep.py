@@ -189,8 +189,11 @@ def test_a_sequencer_the_scheduler_holds_holds_the_lockstep_plant_and_the_run_st
     ctrl = _spawn(["controller", "--bus", bus], tmp_path)
     seq = _spawn(["sequence", "--bus", bus, "--json"], tmp_path)
     plant = _spawn(["plant", "--bus", bus, "--trace", "trace.npz", "--json"], tmp_path)
+    said: list[str] = []
     while "running" not in (line := plant.stderr.readline()):
-        assert line, "the plant ended before it ran"
+        said.append(line)
+        # what it said, and the others, once it ended (it once ended so in CI, under load)
+        assert line, ("the plant ended before it ran", "".join(said), _ended(seq), _ended(ctrl))
     seq.send_signal(signal.SIGSTOP)
     time.sleep(0.4)
     seq.send_signal(signal.SIGCONT)
@@ -340,3 +343,10 @@ def test_sequence_gains_loads_a_gains_file_into_the_drive_by_sdo_before_the_run(
     assert differ > 1e-4  # the two gains files move the valve apart by more than 0.1 mm
     # sample for sample up to the SDO units' rounding (1e-6 of a gain): the file's gains run
     assert np.max(np.abs(got["x"] - want["x"])) < 1e-6 * differ
+
+
+def _ended(p: subprocess.Popen) -> str:
+    """A node's exit and its stderr, if it has ended (else that it runs)."""
+    if p.poll() is None:
+        return "still running"
+    return f"exit {p.returncode}: {p.stderr.read() if p.stderr else ''}"
