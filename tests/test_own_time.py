@@ -242,3 +242,17 @@ def test_a_frame_that_came_during_a_wait_is_charged_the_processes_cpu_from_the_w
     assert ring.wait_cpu(1.00415) == 10.0411  # during the second call (it returned after)
     assert ring.wait_cpu(1.005) is None  # after every return: the loop was busy
     assert CallRing().wait_cpu(1.0) is None
+
+
+def test_a_malformed_bug_variable_is_one_line_and_exit_2_from_the_command(tmp_path):
+    import os
+    import subprocess
+    import sys
+
+    from lvvactl.controller.deliberate_bug import PLANT_ENV
+    r = subprocess.run([sys.executable, "-m", "lvvactl.cli", "plant", "--bus", "virtual",
+                        "--scenario", "exhaust-1khz", "--duration", "0.1"], cwd=tmp_path,
+                       env={**os.environ, PLANT_ENV: "spin:x:1"}, capture_output=True,
+                       text=True, timeout=120)
+    assert r.returncode == 2 and "Traceback" not in r.stderr, r.stderr
+    assert r.stderr.strip().splitlines()[-1].startswith(f"lvvactl plant: {PLANT_ENV}:")

@@ -42,6 +42,13 @@ import tempfile
 import time
 from dataclasses import dataclass, field
 
+from lvvactl.errors import ConfigError
+
+
+class BugSpecError(ConfigError, ValueError):
+    """A malformed test bug variable: one line naming the variable, exit 2 (not a traceback)."""
+
+
 ENV = "LVVACTL_TEST_CONTROLLER_BUG"
 PLANT_ENV = "LVVACTL_TEST_PLANT_BUG"
 KINDS = ("sleep", "spin", "drop", "write", "prevseq", "lose")
@@ -74,12 +81,15 @@ class AnswerBug:
         where = parts[n] if len(parts) == n + 1 else wheres[0]
         if (parts[0] not in KINDS or len(parts) not in (n, n + 1) or where not in wheres
                 or parts[0] in UNTIMED and where != "answer"):
-            raise ValueError(f"{env}={spec!r}: want sleep:N:S, spin:N:S, drop:N, prevseq:N, "
-                             f"lose:N or write:N:B, then where: one of {', '.join(wheres)} "
-                             "(drop, prevseq, lose: answer only)")
-        bug = cls(parts[0], int(parts[1]), float(parts[2]) if n > 2 else 0.0, where=where)
+            raise BugSpecError(env, f"{spec!r}: want sleep:N:S, spin:N:S, drop:N, prevseq:N, "
+                               f"lose:N or write:N:B, then where: one of {', '.join(wheres)} "
+                               "(drop, prevseq, lose: answer only)")
+        try:
+            bug = cls(parts[0], int(parts[1]), float(parts[2]) if n > 2 else 0.0, where=where)
+        except ValueError:
+            raise BugSpecError(env, f"{spec!r}: N an integer, S or B a number") from None
         if bug.every < 1:
-            raise ValueError(f"{env}={spec!r}: N must be at least 1")
+            raise BugSpecError(env, f"{spec!r}: N must be at least 1")
         if bug.kind == "write":  # allocated now, not in the answer: the stall is the write
             bug._buf = bytes(int(bug.amount))
             fd, path = tempfile.mkstemp(prefix="lvvactl-bug-")
