@@ -3,6 +3,7 @@ and sequencer nodes on a bus, for the one-process run and for each node's own pr
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Callable, Iterable
 from pathlib import Path
 
@@ -17,19 +18,21 @@ from lvvactl.hil.budget import bus_load, loop_schedule
 from lvvactl.hil.drive_guard import COMMAND_WATCHDOG_S
 from lvvactl.hil.plant_node import HostedDrive, PlantNode
 from lvvactl.hil.replay import triggers_from_log
+from lvvactl.hil.run import run_setup
 from lvvactl.hil.scenario import Scenario
 from lvvactl.hil.sequencer import SequencerNode, Trigger, triggers_from_scenario
 from lvvactl.hil.setup import ValveSetup, check_events, setup_valve
+from lvvactl.hil.trace import Trace
 from lvvactl.protocol import frames, nmt
 
 STATUS_EVERY = 30  # controller status frames: one a 30 control periods (100 Hz at 3 kHz)
 
 
 def setups_for(sc: Scenario) -> list[ValveSetup]:
-    setups = [setup_valve(v, sc.path) for v in sc.valves]
+    setups = [judged(setup_valve(v, sc.path), f"{sc.path}: valves.{v.name}: gains {v.gains}")
+              for v in sc.valves]
     for s in setups:
         check_events(sc.events_for(s.valve.name), s, sc.path)
-        judged(s, f"{sc.path}: valves.{s.valve.name}: gains {s.valve.gains}")
     rates = {s.gains.control_rate_hz for s in setups}
     if len(rates) != 1:
         raise ConfigError(f"{sc.path}: valves", "all valves on one bus need one control rate "
@@ -37,14 +40,28 @@ def setups_for(sc: Scenario) -> list[ValveSetup]:
     return setups
 
 
+def run_scenario(sc: Scenario, step_s: float | None = None) -> dict[str, Trace]:
+    """Every valve of `sc` in the compiled loop (no bus), set up as a bus run's are: the
+    same judged constants (so the same triggers are refused) and the same events checked;
+    `step_s`: the plant's integration step instead of the files'."""
+    traces = {}
+    for valve in sc.valves:
+        setup = judged(setup_valve(valve, sc.path, step_s),
+                       f"{sc.path}: valves.{valve.name}: gains {valve.gains}")
+        events = sc.events_for(valve.name)
+        check_events(events, setup, sc.path)
+        traces[valve.name] = run_setup(setup, events, sc.duration_s, sc.record_every)
+    return traces
+
+
 def judged(setup: ValveSetup, where: str) -> ValveSetup:
     """The setup, if the emulator takes its gains on the valve's standard opening
-    (hil/gains_judge.py: the gains are judged, not the scenario's triggers, which may ask
-    for more than a loop can do on purpose); ConfigError else."""
-    why = gains_judge.judge(setup)
+    (hil/gains_judge.py), with the shortest rise they are proven at in its constants (the
+    firmware refuses an opening faster: `cascade.trigger`, on every path); ConfigError else."""
+    why, rise_min = gains_judge.proven(setup)
     if why:
         raise ConfigError(where, why)
-    return setup
+    return dataclasses.replace(setup, ctrl_consts=setup.ctrl_consts._replace(rise_min=rise_min))
 
 
 def with_gains(sc: Scenario, setups: list[ValveSetup], gains: dict[str, str | Path],
@@ -65,8 +82,9 @@ def with_gains(sc: Scenario, setups: list[ValveSetup], gains: dict[str, str | Pa
             raise ConfigError(f"{path}: control_rate_hz",
                               f"{new.gains.control_rate_hz:g} Hz, but the scenario's bus runs "
                               f"at {old.gains.control_rate_hz:g} Hz")
+        new = judged(new, f"{where} {name}={path}")
         check_events(sc.events_for(name), new, f"{where} {name}={path}")
-        out[names[name]] = judged(new, f"{where} {name}={path}")
+        out[names[name]] = new
     return out
 
 
@@ -92,7 +110,8 @@ def controller_node(bus: can.BusABC, setups: list[ValveSetup], lockstep: bool,
     return ControllerNode(bus, [ValveController(s.valve.node, s.ctrl_consts,
                                                 motor_gain=stability.motor_gain(s.plant),
                                                 judge=gains_judge.judge_consts(s),
-                                                move_speed_max=gains_judge.standard_speed(s))
+                                                move_speed_max=gains_judge.standard_speed(s),
+                                                rise_judged=gains_judge.JUDGE_RISE_S)
                                 for s in setups],
                           lockstep=lockstep, status_every=STATUS_EVERY,
                           heartbeat_every=0 if own_process else setups[0].timebase.ticks(1.0))

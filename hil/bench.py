@@ -136,6 +136,8 @@ def peak_current_instant(tr: Trace, event: Event, period_s: float, setup: ValveS
     figures are the mean after the first): time after the trigger, lift, gas force there,
     position lag behind the reference."""
     t0 = event.time_s % period_s + period_s
+    if t0 + event.rise_time_s + 0.002 > float(tr["t"][-1]):
+        t0 -= period_s  # a run of one cycle: its own (the second's window was empty: a crash)
     w = tr.window(t0, t0 + event.rise_time_s + 0.002)
     k = int(np.argmax(np.abs(w["i"])))
     return {"time_after_trigger_s": float(w["t"][k] - t0), "x_m": float(w["x"][k]),
@@ -261,6 +263,14 @@ def fault_notes(traces: dict[str, Trace]) -> list[str]:
             why = ", ".join(faults.describe(seen & faults.LATCHING)) or "a fault"
             out.append(f"{name}: in FAULT for {100 * share:.1f} % of the run ({why}): its "
                        "figures are those of a faulted valve, not of the scenario's openings")
+        rejected = np.isfinite(flags) & (flags.astype(np.int64) & faults.TRIGGER_REJECTED > 0)
+        if rejected.any():  # a replayed log's trigger the firmware refused (cascade.trigger)
+            # the flag stays up until a reset: its first tick, not a count
+            at = float(tr["t"][np.argmax(rejected)])
+            out.append(f"{name}: the controller refused a trigger at t = {at:.4f} s (and may "
+                       "have refused more after it; trigger_rejected: outside the stroke, or "
+                       "opening faster than its gains are proven at): the valve did not make "
+                       "that opening")
     return out
 
 

@@ -17,6 +17,7 @@ True
 from __future__ import annotations
 
 import dataclasses
+import pickle
 from collections.abc import Callable
 
 import numpy as np
@@ -41,6 +42,66 @@ JUDGE_CYCLES = 4
 JUDGE_PERIOD_S = 0.1
 
 
+RISE_STEP_S, RISE_FLOOR_S = 0.001, 0.005  # the shortest-rise scan: 1 ms steps down to 5 ms
+RISE_CEILING_S = 0.04  # and up to 40 ms when the standard rise itself does not hold
+# lifts tried at each rise, shares of the position limit, with a short hold: the close then
+# starts while the valve still settles (outside attack: 5 mm in 15 ms with a 2 ms hold landed
+# the exhaust-1khz valve at 0.089 m/s where 0.3 and 1.0 of the limit with the standard hold
+# passed at 15 ms; 0.4 of it in 10 ms, leg-4valve's exhaust at 0.066 m/s: the worst lift is
+# not at either end, so seven are tried, the likeliest to fail first)
+RISE_SHARES = (0.4, 0.55, 0.3, 0.7, 0.2, 0.85, 1.0)
+RISE_HOLD_S = 0.002
+
+
+_PROVEN: dict[bytes, tuple[str | None, float]] = {}  # proven(), once a process
+
+
+def proven(setup: ValveSetup) -> tuple[str | None, float]:
+    """(`judge(setup)`, `shortest_rise(setup)`), the rise 0.0 when the gains are refused:
+    what the harness asks of a valve's gains before any run, kept for the process (a scan is
+    0.03-0.4 s a valve, and the tests set the same scenarios up hundreds of times)."""
+    # what the runs depend on (the setup itself holds lists, so it is no key)
+    key = pickle.dumps((setup.ctrl_consts._replace(rise_min=0.0), setup.plant_consts,
+                        setup.timebase, setup.plant.sensors))
+    if key not in _PROVEN:
+        why = judge(setup)
+        _PROVEN[key] = (why, 0.0 if why else shortest_rise(setup))
+    return _PROVEN[key]
+
+
+def shortest_rise(setup: ValveSetup) -> float:
+    """The shortest rise time [s] its model's openings (RISE_SHARES of the position limit,
+    with RISE_HOLD_S, JUDGE_CYCLES at the LEG's rate) pass the judge at with the valve's
+    gains: from the standard opening's JUDGE_RISE_S down in RISE_STEP_S steps until one
+    fails, or up from it until all pass (above RISE_CEILING_S: every opening is refused). A
+    trigger or move faster than this the loop cannot follow: measured on exhaust-1khz, 9.2 mm
+    in 3-10 ms went to the open stop (9.6-9.9 mm against 9.5), 5 mm in 8-14 ms landed at
+    0.2-1.3 m/s and 5 mm in 15 ms with a 2 ms hold at 0.089 m/s; its shortest rise is 16 ms,
+    leg-10hz's intake 12 ms and exhaust 11 ms."""
+    setup = dataclasses.replace(setup, ctrl_consts=setup.ctrl_consts._replace(rise_min=0.0))
+    c = setup.ctrl_consts
+
+    def holds(rise: float) -> bool:
+        for share in RISE_SHARES:
+            ev = Event(time_s=0.01, valve=setup.valve.name, action="open",
+                       lift_m=share * c.pos_limit, rise_time_s=round(rise, 6),
+                       hold_s=RISE_HOLD_S)
+            if judge(setup, opening=ev) is not None:
+                return False
+        return True
+
+    rise = JUDGE_RISE_S
+    while not holds(rise):  # the standard rise lands hard from a short hold: slower
+        rise = round(rise + RISE_STEP_S, 6)
+        if rise > RISE_CEILING_S + 1e-12:
+            return rise  # nothing up to the ceiling holds: a rise no opening can have
+    best = rise
+    rise = round(rise - RISE_STEP_S, 6)
+    while rise >= RISE_FLOOR_S - 1e-12 and holds(rise):
+        best, rise = rise, round(rise - RISE_STEP_S, 6)
+    return best
+
+
 def standard_speed(setup: ValveSetup) -> float:
     """The mean speed of its model's standard opening [m/s]: what a set of gains and limits
     the firmware takes is proven to follow (a profile-position move is held to it)."""
@@ -51,8 +112,23 @@ def judge_consts(setup: ValveSetup) -> Callable[[cascade.CtrlConsts, bool], str 
     """The judge of new controller constants for this valve (a master's SDO write of its
     gains or limits): its model's standard opening with them, why not or None; the second
     argument: a fault is no reason (a tracking window's write: faulting is its job)."""
-    return lambda consts, faults_allowed=False: judge(
-        dataclasses.replace(setup, ctrl_consts=consts), faults_allowed=faults_allowed)
+    def judged(consts: cascade.CtrlConsts, faults_allowed: bool = False) -> str | None:
+        s = dataclasses.replace(setup, ctrl_consts=consts._replace(rise_min=0.0))
+        why = judge(s, faults_allowed=faults_allowed)
+        if why or faults_allowed:
+            return why
+        # and the openings shortest_rise tries, at the standard rise the new gains are held
+        # to (a 9.2 mm opening with a 2 ms hold at 16 ms landed at 0.077 m/s on gains a
+        # master wrote: outside attack)
+        for share in RISE_SHARES:
+            why = judge(s, opening=Event(time_s=0.01, valve=setup.valve.name, action="open",
+                                         lift_m=share * consts.pos_limit,
+                                         rise_time_s=JUDGE_RISE_S, hold_s=RISE_HOLD_S))
+            if why:
+                return why
+        return None
+
+    return judged
 
 
 def judge(setup: ValveSetup, opening: Event | None = None, faults_allowed: bool = False

@@ -1,4 +1,5 @@
-"""Run a scenario in one process: each valve set up, fed its triggers, its trace collected."""
+"""Run a valve in one process: its set-up fed its triggers, its trace collected (a whole
+scenario: `hil.assemble.run_scenario`, which judges the gains first)."""
 
 from __future__ import annotations
 
@@ -7,8 +8,8 @@ import numpy as np
 from lvvactl.controller import cascade
 from lvvactl.controller.cascade import CLOSE_ACTION, OPEN_ACTION
 from lvvactl.hil.inprocess import run_loop
-from lvvactl.hil.scenario import Event, Scenario
-from lvvactl.hil.setup import Timebase, ValveSetup, check_events, drive_limits, setup_valve
+from lvvactl.hil.scenario import Event
+from lvvactl.hil.setup import Timebase, ValveSetup, drive_limits
 from lvvactl.hil.trace import CHANNELS, Trace, record_skews
 from lvvactl.plant import model
 from lvvactl.protocol import frames
@@ -42,13 +43,3 @@ def run_setup(setup: ValveSetup, events: list[Event], duration_s: float,
             "branches": pc.nb, "events": events, "notes": list(setup.notes),
             **drive_limits(setup)}
     return Trace(record_skews(out[:rows], setup.plant.sensors), meta)
-
-
-def run_scenario(sc: Scenario, step_s: float | None = None) -> dict[str, Trace]:
-    traces = {}
-    for valve in sc.valves:
-        setup = setup_valve(valve, sc.path, step_s)
-        events = sc.events_for(valve.name)
-        check_events(events, setup, sc.path)
-        traces[valve.name] = run_setup(setup, events, sc.duration_s, sc.record_every)
-    return traces

@@ -7,13 +7,13 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Literal
 
+from lvvactl.controller.cascade import MIN_LIFT_M
 from lvvactl.errors import ConfigError
 from lvvactl.plant.gas import GasLoad
 from lvvactl.protocol.enums import VALVE_NODES
 from lvvactl.schema import bounded, load_record, named_file, read_yaml
 
 PACKAGE_DIR = Path(__file__).resolve().parent / "scenarios"
-MIN_LIFT_M = 1e-4  # an opening: 100 counts of the 1 um encoder, five 0.02 mm seat bands
 
 
 @dataclass(frozen=True)

@@ -164,8 +164,10 @@ def drive_limits(setup: ValveSetup) -> dict[str, float]:
 
 
 def check_events(events: list[Event], setup: ValveSetup, where: str) -> None:
-    """Each opening's lift within the position limit; rise and hold within what a trigger
-    frame can carry (so a bus run cannot fail at its start on what the file asked)."""
+    """Each opening's lift within the position limit and its rise no shorter than the gains
+    are proven at (`ctrl_consts.rise_min`, once judged: the firmware refuses a faster one on
+    every path, and a run would show a valve that never opens); rise and hold within what a
+    trigger frame can carry (so a bus run cannot fail at its start on what the file asked)."""
     lift_max, time_max = frames.LIFT_MAX_M, frames.TIME_MAX_S
     for ev in events:
         at = f"{where}: sequence.events (valve {setup.valve.name}, t={ev.time_s:g} s)"
@@ -174,6 +176,13 @@ def check_events(events: list[Event], setup: ValveSetup, where: str) -> None:
                               f"lift {ev.lift_m:g} m beyond the position limit "
                               f"{setup.gains.position_limit_m:g} m (stop at "
                               f"{setup.plant.mechanics.stop_position_m:g} m)")
+        rise_min = setup.ctrl_consts.rise_min
+        if ev.action == "open" and ev.rise_time_s < rise_min - cascade.RISE_SLACK_S:
+            raise ConfigError(f"{at}.rise_time_s",
+                              f"{ev.rise_time_s * 1e3:g} ms opens faster than the "
+                              f"{rise_min * 1e3:g} ms the gains are proven at "
+                              "(hil.gains_judge.shortest_rise: the firmware refuses it); "
+                              "give a longer rise or gains proven faster")
         if ev.lift_m > lift_max:
             raise ConfigError(f"{at}.lift_m", f"{ev.lift_m:g} m beyond what a trigger frame "
                               f"carries ({lift_max:g} m)")

@@ -263,7 +263,11 @@ def find_effect(name: str) -> Effect:
     raise ConfigError(f"synthetic record '{name}'", "unknown effect; known: "
                       + ", ".join([*EFFECTS, *COMBINED]))
 
-# Openings of varied lift [m], rise time [s] and hold [s], one every 100 ms (10 Hz LEG).
+# Openings of varied lift [m], rise time [s] and hold [s], one every 100 ms (10 Hz LEG). Made
+# with the controller's compiled loop as the paper's bench would run it, without the
+# firmware's shortest-proven-rise refusal (issue 21): 3.5 mm in 8 ms and 2.5 mm in 6 ms land
+# the exhaust at 0.24 and 0.48 m/s, a firmware run refuses them, and a replay of these
+# records goes through `hil.run.run_setup` as they were made.
 PATTERN = ((0.00624, 0.0145, 0.0255), (0.0035, 0.008, 0.02), (0.005, 0.02, 0.03),
            (0.0025, 0.006, 0.015), (0.006, 0.011, 0.02))
 NOISE = {"i": 0.002, "u": 0.02, "p_dif": 100.0}

@@ -6,6 +6,7 @@ it measured before in the test's docstring."""
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 import struct
 import time
@@ -722,6 +723,111 @@ def test_a_tracking_window_of_one_count_is_taken_and_the_next_move_faults(rig):
     _run(node, v, range(end - 150, end))
     assert dev.machine.state is State.SWITCH_ON_DISABLED and v.mode == cascade.SEATED
     assert not v.flags & faults.FOLLOWING_ERROR
+
+
+# --- the LEG trigger (mode -1, the maker's) and moves: never faster than the loop is proven ---
+
+def test_an_opening_faster_than_the_loop_is_proven_at_is_refused(rig):
+    """The valve's model (the plant the firmware is judged on) with the firmware's loop: a LEG
+    trigger opening 9.2 mm (the position limit) in 8 ms runs the valve into its open stop
+    (9.5 mm), 5 mm in 10 ms lands it at more than 0.05 m/s; the shipped LEG's 6.24 mm in 16 ms
+    opens to its lift and lands softly. Before (helper-31): the firmware took every trigger
+    whose lift was inside the position limit, whatever its rise (the harness's A4 used 10 us,
+    which faults at once; 3-10 ms is what reaches the stop). Now an opening faster than the
+    shortest rise its gains are proven at is refused (counted, the valve stays seated), a close
+    that fast is slowed to it, and a profile-position move is never planned shorter."""
+    from lvvactl.controller import cascade
+    from lvvactl.hil import assemble
+    from lvvactl.hil.run import run_setup
+    from lvvactl.hil.scenario import Event, load_scenario
+    from lvvactl.hil.trace import CHANNELS
+
+    node, co, bus = rig
+    v = node.valves[2]
+    setup = assemble.setups_for(load_scenario("exhaust-1khz"))[0]
+    stop = setup.plant.mechanics.stop_position_m
+    x_at, seat_v_at = list(CHANNELS).index("x"), list(CHANNELS).index("seat_v")
+
+    unguarded = dataclasses.replace(setup, ctrl_consts=setup.ctrl_consts._replace(rise_min=0.0))
+
+    def on_model(lift: float, rise: float, s=unguarded) -> tuple[float, float]:  # noqa: ANN001
+        tr = run_setup(s, [Event(time_s=0.01, valve=s.valve.name, lift_m=lift,
+                                 rise_time_s=rise, hold_s=0.04)], 0.2)
+        a = tr.data if hasattr(tr, "data") else tr.array
+        return a[:, x_at].max(), -a[:, seat_v_at].min()
+
+    assert on_model(9.2e-3, 8e-3)[0] > stop  # the open stop, without the refusal
+    assert on_model(5e-3, 10e-3)[1] > 0.05  # a hard landing
+    top, landing = on_model(6.24e-3, 16e-3)  # the shipped LEG's opening
+    assert top < 6.24e-3 + 0.5e-3 and landing <= 0.05
+    # in process the firmware's own constants refuse both as the bus's node does below
+    assert on_model(9.2e-3, 8e-3, setup)[0] <= 0.0 and on_model(5e-3, 10e-3, setup)[0] <= 0.0
+    rise_min = v.consts.rise_min
+    assert 8e-3 < rise_min <= 16e-3  # what the firmware takes: between the two
+    _enable(bus)  # operation enabled, mode -1 (the LEG trigger)
+
+    def sent(action, lift: float, rise: float, hold: float) -> None:  # noqa: ANN001
+        """The trigger for the next tick, taken by the serving thread, then that tick run."""
+        v.pending.clear()
+        bus.send(frames.encode_trigger(2, (v.tick + 1) % 256, action, lift, rise, hold))
+        _until(lambda: v.pending, 1.0)
+        _run(node, v, range(v.tick + 1, v.tick + 3))
+
+    refused = v.refused_triggers
+    for lift, rise in ((9.2e-3, 8e-3), (5e-3, 10e-3)):
+        sent(frames.TriggerAction.OPEN, lift, rise, 0.04)
+        assert v.mode == cascade.SEATED, (lift, rise)
+    assert v.refused_triggers == refused + 2
+    assert v.flags & faults.TRIGGER_REJECTED
+    sent(frames.TriggerAction.OPEN, 6.24e-3, 16e-3, 0.024)
+    assert v.mode == cascade.OPENING and v.refused_triggers == refused + 2
+    s = v.state[0]
+    assert s[cascade.TJ_X1] == pytest.approx(6.24e-3) and s[cascade.TJ_T] == pytest.approx(16e-3)
+    sent(frames.TriggerAction.CLOSE, 0.0, 1e-3, 0.0)
+    assert v.mode == cascade.CLOSING and v.refused_triggers == refused + 2  # not refused:
+    assert s[cascade.TJ_T] == pytest.approx(rise_min)  # slowed to the shortest rise
+    _run(node, v, range(v.tick + 1, v.tick + round(0.1 / v.consts.dt)))  # seated again
+    # profile position at 0x6081's maximum: a 3 mm move (8.7 ms at the proven mean speed)
+    assert _sdo(bus, [0x2F, 0x60, 0x60, 0, 1, 0, 0, 0])[0] == 0x60
+    assert _sdo(bus, [0x23, 0x81, 0x60, 0, *struct.pack("<L", 100_000_000)])[0] == 0x60
+    v.pending.clear()
+    _new_setpoint(bus, 3000)
+    opens = [p for p in v.pending if p[1] == cascade.OPEN_ACTION]
+    assert opens and opens[-1][3] >= rise_min - 1e-9, v.pending
+
+
+def test_new_gains_by_sdo_are_held_to_the_rise_the_judge_proves_them_at():
+    """A master's new gains are judged at the standard 16 ms opening only: the firmware's
+    shortest rise becomes that (an opening between the two, taken before the write, is refused
+    after it). leg-10hz's exhaust (11 ms; exhaust-1khz's is 16 ms already)."""
+    from lvvactl.controller import cascade
+    from lvvactl.hil import gains_judge
+
+    with served_controller("conf-new-gains-rise", "leg-10hz") as (node, co):
+        bus = can.Bus(interface="virtual", channel="conf-new-gains-rise")
+        try:
+            _new_gains_raise_the_rise(node, bus, cascade, gains_judge)
+        finally:
+            bus.shutdown()
+
+
+def _new_gains_raise_the_rise(node, bus, cascade, gains_judge) -> None:  # noqa: ANN001
+    v = node.valves[2]
+    before = v.consts.rise_min
+    assert before < gains_judge.JUDGE_RISE_S
+    raw = _value(_upload(bus, 0x2382, 1))  # the position loop gain (Copley's 0x2382 sub 1)
+    answer = _sdo(bus, [0x23, 0x82, 0x23, 1, *struct.pack("<L", round(raw * 0.98))])
+    assert answer[0] == 0x60, answer
+    assert v.consts.pos_gain == pytest.approx(raw * 0.98e-6, rel=1e-6)
+    assert v.consts.rise_min == gains_judge.JUDGE_RISE_S
+    _enable(bus)
+    refused = v.refused_triggers
+    v.pending.clear()
+    bus.send(frames.encode_trigger(2, (v.tick + 1) % 256, frames.TriggerAction.OPEN, 5e-3,
+                                    0.5 * (before + gains_judge.JUDGE_RISE_S), 0.02))
+    _until(lambda: v.pending, 1.0)
+    _run(node, v, range(v.tick + 1, v.tick + 3))
+    assert v.mode == cascade.SEATED and v.refused_triggers == refused + 1
 
 
 # --- profile position (CiA 402): following error window and time out (0x6065, 0x6066) ---

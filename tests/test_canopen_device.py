@@ -179,8 +179,8 @@ def test_lockstep_with_the_controllers_as_canopen_devices_equals_the_inprocess_l
 
     import numpy as np
 
+    from lvvactl.hil.assemble import run_scenario
     from lvvactl.hil.lockstep import run_over_bus
-    from lvvactl.hil.run import run_scenario
 
     sc = dataclasses.replace(load_scenario("leg-10hz"), duration_s=0.25)
     res = run_over_bus(sc, canopen=True, record=tmp_path / "bus.blf")

@@ -122,9 +122,10 @@ def test_a_slower_loop_or_a_heavier_valve_gets_gains_and_an_opening_it_can_run(
     # and ran with exit 0, seating at 0.22 and 1.22 m/s, the second past its stop)
     # (the first with the 2.8 ms rise derived then; the rise now derived, at least two
     # periods of the velocity loop, 13.4 ms, runs it)
+    # (since issue 21 the firmware refuses an opening faster than its gains are proven at:
+    # the 2.8 ms rise given is refused at load, naming it, before the run that seated at 0.2)
     (["--resistance", "1.5", "--inductance", "1.5e-4", "--force-constant", "3", "--mass",
-      "0.02", "--stroke", "5e-4", "--rise-time", "0.0028"], "seats at 0.2"),
-    (["--resistance", "20", "--inductance", "0.08", "--force-constant", "30"], "--supply"),
+      "0.02", "--stroke", "5e-4", "--rise-time", "0.0028"], "--rise-time"),
     # the derived gains refused by the firmware's judge: the flags they come from named (a
     # 50 Hz velocity loop cannot follow the judge's standard 16 ms opening; 1 kHz, refused
     # before its velocity filter was held below the Nyquist rate, runs: below)
@@ -144,6 +145,30 @@ def test_a_bad_datasheet_number_is_one_line_naming_its_flag(tmp_path: Path, caps
     err = capsys.readouterr().err.strip().splitlines()
     assert code == 2 and len(err) == 1 and says in err[0], err
     assert list(tmp_path.iterdir()) == []              # nothing written
+
+
+def test_a_derived_opening_is_raised_to_the_rise_the_gains_are_proven_at(tmp_path: Path,
+                                                                         capsys) -> None:
+    """A slow coil (20 ohm, 80 mH): its derived opening clipped the supply and was refused
+    (`--supply`); the firmware takes no opening faster than its gains pass the judge at, so
+    new-rig derives one no faster than that (said in the scenario's sources) and the rig is
+    written and runs its opening (the run's checks: to its lift, seated softly)."""
+    argv = list(DATASHEET)
+    flags = ["--resistance", "20", "--inductance", "0.08", "--force-constant", "30"]
+    for j in range(0, len(flags), 2):
+        if flags[j] in argv:
+            k = argv.index(flags[j])
+            del argv[k:k + 2]
+    assert _main(["new-rig", "r", *argv, *flags, "--out", str(tmp_path)]) == 0
+    capsys.readouterr()
+    doc = yaml.safe_load((tmp_path / "r-scenario.yaml").read_text())
+    assert "raised to" in doc["sources"]["rise"]
+    from lvvactl.hil import assemble
+    from lvvactl.hil.scenario import load_scenario
+
+    sc = load_scenario(tmp_path / "r-scenario.yaml")
+    proven = assemble.setups_for(sc)[0].ctrl_consts.rise_min
+    assert doc["sequence"]["events"][0]["rise_time_s"] == pytest.approx(proven)
 
 
 def test_a_name_too_long_for_its_files_is_refused_before_anything_is_written(
@@ -178,8 +203,8 @@ def test_tune_confirms_a_design_and_run_takes_its_bundle(rig: Path, tmp_path: Pa
 def test_the_figure_draws_the_rigs_own_drive_limits_and_both_energies(tmp_path: Path) -> None:
     """A 24 V / 5 A drive's figure shows 24 V and 5 A, not the paper's 60 V / 15 A; the
     energy panel names net and drawn; the zoomed column is the bench's first averaged cycle."""
+    from lvvactl.hil.assemble import run_scenario
     from lvvactl.hil.figures import lift_axes
-    from lvvactl.hil.run import run_scenario
     from lvvactl.hil.scenario import load_scenario
 
     assert main(["new-rig", "lowv", *DATASHEET, "--supply", "24", "--current-limit", "5",
@@ -200,9 +225,9 @@ def test_the_rigs_bus_run_equals_its_compiled_loop_sample_for_sample(rig: Path) 
     numbers (new-rig's 16.39 ms): the compiled loop planned from the YAML's 0.01639 s, the
     firmware over the bus from the frame's 1639 x 10 us; the references differed in the last
     bit and, at a mode switch, a tick apart (x up to 0.22 mm; outside tester, issue 20)."""
+    from lvvactl.hil.assemble import run_scenario
     from lvvactl.hil.bus import BusSettings
     from lvvactl.hil.lockstep import run_over_bus
-    from lvvactl.hil.run import run_scenario
     from lvvactl.hil.scenario import load_scenario
 
     sc = load_scenario(rig / "myvalve-scenario.yaml")

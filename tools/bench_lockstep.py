@@ -16,8 +16,8 @@ import tempfile
 import time
 from pathlib import Path
 
+from lvvactl.hil.assemble import run_scenario
 from lvvactl.hil.lockstep import run_over_bus
-from lvvactl.hil.run import run_scenario
 from lvvactl.hil.scenario import load_scenario
 
 

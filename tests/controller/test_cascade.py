@@ -32,6 +32,29 @@ def test_open_trigger_plans_a_move_and_pushes_up():
     assert si[cascade.MODE] == cascade.OPENING and max(currents) > 0.5
 
 
+def test_an_opening_faster_than_the_shortest_rise_is_refused_and_a_close_slowed():
+    """The constants' rise_min (hil.gains_judge.shortest_rise) is the firmware's: an opening in
+    less is refused with the flag, one within the frame's 10 us rounding of it is taken, and a
+    close that fast is planned over rise_min (refusing it would leave the valve open)."""
+    (s, si), c = _ctrl()
+    c = c._replace(rise_min=0.012)
+    cascade.step(s, si, c, 0, True)
+    assert not cascade.trigger(s, si, c, cascade.OPEN_ACTION, 0.005, 0.008, 0.01)
+    assert si[cascade.MODE] == cascade.SEATED and si[cascade.FLAGS] & faults.TRIGGER_REJECTED
+    assert cascade.trigger(s, si, c, cascade.OPEN_ACTION, 0.005, 0.012 - 4e-6, 0.0)
+    assert si[cascade.MODE] == cascade.OPENING and s[cascade.TJ_T] == 0.012 - 4e-6
+    for _ in range(5):
+        cascade.step(s, si, c, 0, True)
+    assert cascade.trigger(s, si, c, cascade.CLOSE_ACTION, 0.0, 0.001, 0.0)
+    assert si[cascade.MODE] == cascade.CLOSING and s[cascade.TJ_T] == 0.012
+    # a close of no rise too (refused, it left the valve open: outside attack)
+    (s, si), _ = _ctrl()
+    cascade.step(s, si, c, 0, True)
+    assert cascade.trigger(s, si, c, cascade.OPEN_ACTION, 0.005, 0.012, 0.0)
+    assert cascade.trigger(s, si, c, cascade.CLOSE_ACTION, 0.0, 0.0, 0.0)
+    assert si[cascade.MODE] == cascade.CLOSING and s[cascade.TJ_T] == 0.012
+
+
 def test_following_error_latches_a_fault_and_closes():
     (s, si), c = _ctrl()
     cascade.step(s, si, c, 0, True)
@@ -118,7 +141,36 @@ def test_an_opening_needs_a_positive_lift_and_rise_and_no_negative_hold():
         assert si[cascade.MODE] == cascade.SEATED
     (s, si), c = _ctrl()
     cascade.step(s, si, c, 0, True)
-    assert cascade.trigger(s, si, c, cascade.OPEN_ACTION, 1e-6, 1e-3, 0.0)  # the least move
+    # the least LEG opening is MIN_LIFT_M (a 0.05 mm trigger frame was taken and the valve
+    # never moved, outside attack); the firmware's own moves (profile position) go lower
+    assert not cascade.trigger(s, si, c, cascade.OPEN_ACTION, 0.99e-4, 1e-3, 0.0)
+    assert si[cascade.FLAGS] & faults.TRIGGER_REJECTED
+    assert cascade.trigger(s, si, c, cascade.OPEN_ACTION, 1e-4, 1e-3, 0.0)
+    (s, si), c = _ctrl()
+    cascade.step(s, si, c, 0, True)
+    assert cascade.move(s, si, c, cascade.OPEN_ACTION, 1e-6, 1e-3, 0.0)  # the least move
+
+
+def test_an_opening_while_the_valve_moves_is_refused_and_the_move_goes_on():
+    """A LEG trigger opening while the valve opens or closes: the S-curve plans from the
+    reference at rest, so taken during a close it reversed the valve onto its open stop
+    (9.74 mm against 9.5; a re-trigger while opening landed it at 0.14 m/s: outside attack).
+    Refused and flagged; the move in course is kept. The firmware's own moves (a halt, a
+    profile-position set-point) re-plan in any mode."""
+    (s, si), c = _ctrl()
+    cascade.step(s, si, c, 0, True)
+    assert cascade.trigger(s, si, c, cascade.OPEN_ACTION, 0.005, 0.01, 0.0)
+    _follow(s, si, c, 5)
+    assert si[cascade.MODE] == cascade.OPENING
+    assert not cascade.trigger(s, si, c, cascade.OPEN_ACTION, 0.008, 0.01, 0.0)
+    assert s[cascade.TJ_X1] == 0.005 and si[cascade.FLAGS] & faults.TRIGGER_REJECTED
+    assert cascade.trigger(s, si, c, cascade.CLOSE_ACTION, 0.0, 0.01, 0.0)
+    _follow(s, si, c, 5)
+    assert si[cascade.MODE] == cascade.CLOSING
+    assert not cascade.trigger(s, si, c, cascade.OPEN_ACTION, 0.008, 0.01, 0.0)
+    assert si[cascade.MODE] == cascade.CLOSING
+    assert cascade.move(s, si, c, cascade.OPEN_ACTION, 0.003, 0.01, 0.0)  # a halt's hold
+    assert si[cascade.MODE] == cascade.OPENING and s[cascade.TJ_X1] == 0.003
 
 
 def test_a_close_needs_a_positive_rise():

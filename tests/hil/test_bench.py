@@ -17,9 +17,9 @@ import sys
 import numpy as np
 import pytest
 
+from lvvactl.hil.assemble import run_scenario
 from lvvactl.hil.bench import paper_figures, run_bench
 from lvvactl.hil.bench_report import format_text, to_json
-from lvvactl.hil.run import run_scenario
 
 # The two figures the paper's own model does not reach (issue "The paper as measured data").
 KNOWN_MISSES = {("exhaust", "peak_current_A"), ("intake", "energy_cycle_J")}

@@ -6,8 +6,8 @@ import matplotlib.pyplot as plt
 import numpy as np
 import pytest
 
+from lvvactl.hil.assemble import run_scenario
 from lvvactl.hil.figures import lift_axes, sweep_axes
-from lvvactl.hil.run import run_scenario
 
 
 @pytest.fixture(scope="module")

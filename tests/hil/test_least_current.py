@@ -19,8 +19,8 @@ import pytest
 import yaml
 
 from lvvactl.controller.trajectory import evaluate
+from lvvactl.hil.assemble import run_scenario
 from lvvactl.hil.bench import current_bound, paper_figures, run_bench
-from lvvactl.hil.run import run_scenario
 from lvvactl.hil.scenario import load_scenario
 from lvvactl.hil.setup import setup_valve
 

@@ -15,9 +15,9 @@ import can
 import numpy as np
 import pytest
 
+from lvvactl.hil.assemble import run_scenario
 from lvvactl.hil.bus import multicast_on_loopback, open_bus, socketcan_problem
 from lvvactl.hil.lockstep import run_over_bus
-from lvvactl.hil.run import run_scenario
 from lvvactl.hil.scenario import load_scenario
 from lvvactl.hil.trace import INDEX, load_traces
 from lvvactl.protocol import frames

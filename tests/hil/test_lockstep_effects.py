@@ -7,8 +7,8 @@ import dataclasses
 
 import numpy as np
 
+from lvvactl.hil.assemble import run_scenario
 from lvvactl.hil.lockstep import run_over_bus
-from lvvactl.hil.run import run_scenario
 from lvvactl.plant.params import load_plant
 
 

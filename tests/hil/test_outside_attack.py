@@ -103,27 +103,44 @@ def test_the_refused_gains_do_what_the_refusal_says_the_shipped_ones_do_not():
 
 def test_a_run_whose_valve_faulted_says_so(tmp_path):
     """F6: a scenario whose rise the loop cannot follow (1 ms for 6.24 mm at 1 kHz) ran 96 %
-    of the time in FAULT; `lvvactl run` printed its table as if nothing had happened. A
-    scenario may ask for more than a loop can do on purpose: it runs, and says so."""
-    out = tmp_path / "out"
-    r = subprocess.run([*H.LV, "run", str(_scenario_with(tmp_path, rise="0.001")), "--loop",
-                        "inprocess", "--quick", "--no-fit", "--no-figure", "--out", str(out)],
-                       capture_output=True, text=True, timeout=300)
-    assert r.returncode == 0, r.stderr
-    line = next((ln for ln in r.stdout.splitlines() if "in FAULT for" in ln), "")
-    assert "exhaust" in line and "following_error" in line, r.stdout
-    share = float(line.split("in FAULT for ")[1].split(" %")[0])
-    assert share > 50.0  # measured from the trace below, not from the note
-    import json
+    of the time in FAULT; `lvvactl run` printed its table as if nothing had happened. Since
+    issue 21 the firmware refuses an opening faster than its gains are proven at (16 ms here),
+    on every path, so the scenario is refused at load (exit 2, one line naming the event and
+    both rises); the note that says a valve faulted is checked on the same opening run with
+    that refusal taken out of the constants (the trace the old firmware made)."""
+    import dataclasses
 
-    notes = json.loads((out / "report.json").read_text())["notes"]
-    assert any("in FAULT for" in n for n in notes)
-    d = np.load(out / "trace.npz")
-    ch = [str(c) for c in d["channels"]]
     from lvvactl.controller import cascade
+    from lvvactl.hil import assemble
+    from lvvactl.hil.bench import fault_notes
+    from lvvactl.hil.run import run_setup
+    from lvvactl.hil.scenario import load_scenario
 
-    assert np.mean(d["exhaust"][:, ch.index("mode")] == cascade.FAULT) * 100 == \
-        pytest.approx(share, abs=0.1)
+    out = tmp_path / "out"
+    path = _scenario_with(tmp_path, rise="0.001")
+    r = subprocess.run([*H.LV, "run", str(path), "--loop", "inprocess", "--quick", "--no-fit",
+                        "--no-figure", "--out", str(out)], capture_output=True, text=True,
+                       timeout=300)
+    assert r.returncode == 2, r.stderr
+    lines = [ln for ln in r.stderr.splitlines() if ln.strip()]
+    assert len(lines) == 1 and "rise_time_s: 1 ms opens faster than the 16 ms" in lines[0], \
+        r.stderr
+    assert not (out / "report.json").exists()
+    setup = assemble.setups_for(load_scenario("exhaust-1khz"))[0]
+    old = dataclasses.replace(setup, ctrl_consts=setup.ctrl_consts._replace(rise_min=0.0))
+    events = [dataclasses.replace(ev, rise_time_s=0.001)
+              for ev in load_scenario("exhaust-1khz").events_for("exhaust")]
+    tr = run_setup(old, events, 0.3)
+    mode = tr["mode"]
+    share = 100.0 * float(np.mean(mode == cascade.FAULT))
+    assert share > 50.0  # measured from the trace, not from the note
+    note = next(n for n in fault_notes({"exhaust": tr}) if "in FAULT for" in n)
+    assert "following_error" in note
+    assert float(note.split("in FAULT for ")[1].split(" %")[0]) == pytest.approx(share, abs=0.1)
+    # the same opening with the firmware's constants: refused, and said under the table
+    new = run_setup(setup, events, 0.3)
+    assert float(np.max(new["x"])) <= 0.0
+    assert any("refused a trigger at t = 0.0" in n for n in fault_notes({"exhaust": new}))
 
 
 @pytest.fixture
@@ -258,3 +275,22 @@ def test_check_refuses_a_udp_group_the_run_would(group):
                        capture_output=True, text=True, timeout=120)
     err = r.stderr.strip().splitlines()
     assert r.returncode == 2 and len(err) == 1 and group in err[0], r.stderr
+
+
+def test_a_run_of_one_cycle_gives_its_table(tmp_path):
+    """helper-35: the shipped exhaust-1khz with `cycles: 1` and `duration_s: 0.1` passed every
+    check and then crashed in the bench (argmax of an empty window: the peak current's
+    instant was looked for in the second cycle, which the run does not have)."""
+    scn = (ROOT / "hil/scenarios/exhaust-1khz.yaml").read_text()
+    s = tmp_path / "s.yaml"
+    s.write_text(scn.replace("cycles: 3", "cycles: 1").replace("duration_s: 0.3",
+                                                               "duration_s: 0.1"))
+    out = tmp_path / "out"
+    r = subprocess.run([*H.LV, "run", str(s), "--loop", "inprocess", "--quick", "--no-fit",
+                        "--no-figure", "--out", str(out)], capture_output=True, text=True,
+                       timeout=300)
+    assert r.returncode == 0 and "Traceback" not in r.stderr, r.stderr
+    import json
+
+    peak = json.loads((out / "report.json").read_text())["current_bounds"]["exhaust"]["peak_at"]
+    assert 0.0 < peak["time_after_trigger_s"] < 0.016 + 0.002

@@ -12,8 +12,8 @@ import yaml
 
 from lvvactl.controller.gains import gains_file, load_gains
 from lvvactl.errors import ConfigError
+from lvvactl.hil.assemble import run_scenario
 from lvvactl.hil.lockstep import run_over_bus
-from lvvactl.hil.run import run_scenario
 from lvvactl.hil.scenario import load_scenario
 from lvvactl.hil.setup import setup_valve, timebase
 from lvvactl.plant.params import load_plant
@@ -41,17 +41,33 @@ def _scenario(tmp_path, leg, gains_changes=None, valve_changes=None, rise_s=None
 
 
 def test_a_25_A_gains_file_runs_alike_in_process_and_over_the_bus(tmp_path, leg):
-    """The controller's 25 A is clamped to the drive's 15 A at set-up, on both paths; a rise
-    short enough to ask for more than 15 A shows the clamp bite."""
-    sc = _scenario(tmp_path, leg, {"current_limit_A": 25.0}, rise_s=0.006)
+    """The controller's 25 A is clamped to the drive's limit at set-up, on both paths, and the
+    clamp bites. The drive here is one of 7 A (a plant override): at the shortest rise the
+    firmware takes (12 ms, hil.gains_judge.shortest_rise) the intake asks for 7.8 A at most,
+    so against the paper's 15 A drive the clamp never bites (a 6 ms rise, which asked for
+    more than 15 A, is now refused: it is faster than the gains are proven at)."""
+    drive = {"plant_overrides": {"drive": {"current_limit_A": {"value": 7.0,
+                                                                "source": "test"}}}}
+    sc = _scenario(tmp_path, leg, {"current_limit_A": 25.0}, drive, rise_s=0.012)
     setup = setup_valve(sc.valve("intake"), sc.path)
-    assert setup.gains.current_limit_A == 15.0
-    assert any("25 A clamped to 15 A" in n and "drive.current_limit_A" in n
+    assert setup.gains.current_limit_A == 7.0
+    assert any("25 A clamped to 7 A" in n and "drive.current_limit_A" in n
                for n in setup.notes)
     inproc, bus = run_scenario(sc), run_over_bus(sc).traces
     for name in inproc:
         assert np.array_equal(inproc[name].data, bus[name].data), name
-    assert np.abs(inproc["intake"]["i_cmd"]).max() == pytest.approx(15.0, abs=1e-3)
+    assert np.abs(inproc["intake"]["i_cmd"]).max() == pytest.approx(7.0, abs=1e-3)
+
+
+def test_a_scenario_opening_faster_than_the_gains_are_proven_at_is_refused_at_load(tmp_path,
+                                                                                   leg):
+    """One line naming the event and both rises, before any run (the firmware would refuse
+    the trigger on every path and the valve never open)."""
+    sc = _scenario(tmp_path, leg, rise_s=0.006)
+    with pytest.raises(ConfigError) as e:
+        run_scenario(sc)
+    assert "valve intake" in e.value.where and e.value.where.endswith("rise_time_s")
+    assert "6 ms opens faster than the 12 ms the gains are proven at" in e.value.reason
 
 
 def test_a_limit_within_the_drive_is_kept_as_it_is(leg):
@@ -81,18 +97,35 @@ def test_the_timebase_is_derived_once_from_the_records(intake):
 
 
 def test_plant_overrides_are_applied(tmp_path, leg):
-    """A drive with a slow current loop (the way `lvvactl tune` writes its drive file) must
-    change the run: peak current and voltage move away from the shipped ones."""
-    drive = {"drive": {"current_kp_V_per_A": {"value": 1.0, "source": "test"},
-                       "current_ki_V_per_A_s": 10.0}}
-    (tmp_path / "drive.yaml").write_text(yaml.safe_dump(drive))
-    shipped = run_scenario(_scenario(tmp_path, leg))["intake"]
-    inline = _scenario(tmp_path, leg, valve_changes={"plant_overrides": drive})
-    as_file = _scenario(tmp_path, leg, valve_changes={"plant_overrides": "drive.yaml"})
-    assert setup_valve(inline.valve("intake"), "t").plant.drive.current_kp_V_per_A == 1.0
+    """A drive with a slower current loop (the way `lvvactl tune` writes its drive file) must
+    change the run: half the shipped loop's bandwidth (Kp 6.75 V/A, Ki 9267 V/(A s) against
+    13.51 and 18535) follows the commanded current worse (RMS error 0.40 A against 0.25 A at
+    the scenario's 14 ms rise, measured; at least 1.3 times at the 20 ms run here), inline or
+    as a file alike; a loop too slow to follow (Kp 1 V/A, Ki 10) is
+    refused before any run, in process as on the bus (the firmware's judge: its model's
+    standard opening faults)."""
+    def drive(kp: float, ki: float) -> dict:
+        return {"drive": {"current_kp_V_per_A": {"value": kp, "source": "test"},
+                          "current_ki_V_per_A_s": ki}}
+
+    def rms_error(tr) -> float:  # noqa: ANN001
+        return float(np.sqrt(np.mean((tr["i"] - tr["i_cmd"]) ** 2)))
+
+    (tmp_path / "drive.yaml").write_text(yaml.safe_dump(drive(6.75, 9267.0)))
+    # a 20 ms rise: the slower loop's gains are proven at 15 ms, not at the scenario's 14
+    shipped = run_scenario(_scenario(tmp_path, leg, rise_s=0.02))["intake"]
+    inline = _scenario(tmp_path, leg, valve_changes={"plant_overrides": drive(6.75, 9267.0)},
+                       rise_s=0.02)
+    as_file = _scenario(tmp_path, leg, valve_changes={"plant_overrides": "drive.yaml"},
+                        rise_s=0.02)
+    assert setup_valve(inline.valve("intake"), "t").plant.drive.current_kp_V_per_A == 6.75
     a, b = run_scenario(inline)["intake"], run_scenario(as_file)["intake"]
     assert np.array_equal(a.data, b.data)
-    assert abs(a["u"]).max() < 0.5 * abs(shipped["u"]).max()
+    assert rms_error(a) > 1.3 * rms_error(shipped)
+    slow = _scenario(tmp_path, leg, valve_changes={"plant_overrides": drive(1.0, 10.0)},
+                     rise_s=0.02)
+    with pytest.raises(ConfigError, match="standard opening .* faulted"):
+        run_scenario(slow)
 
 
 def test_an_override_the_plant_file_cannot_take_is_refused_with_its_name(tmp_path, leg):

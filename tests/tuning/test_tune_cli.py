@@ -15,7 +15,7 @@ import yaml
 from lvvactl.cli import main
 from lvvactl.controller.gains import load_gains
 from lvvactl.hil import cycles
-from lvvactl.hil.run import run_scenario
+from lvvactl.hil.assemble import run_scenario
 from lvvactl.hil.scenario import load_scenario
 from lvvactl.hil.trace import Trace
 from lvvactl.plant.params import load_plant
@@ -28,7 +28,10 @@ from lvvactl.tuning.robust import Robustness, SpreadCheck
 from lvvactl.tuning.search import gains_case
 from lvvactl.tuning.spread import Spread
 
-CURRENT_HZ = 700.0  # asked, so the drive file differs from the shipped one (point 9)
+# asked, so the drive file differs from the shipped one (point 9); 900 Hz, not 700 as before:
+# with a 700 Hz current loop the tuned exhaust gains landed the firmware's standard opening
+# at 0.079 m/s, so every run with them was refused at load (now tune says so: below)
+CURRENT_HZ = 900.0
 
 
 def _written(out: Path, valve: str):  # noqa: ANN202
@@ -129,6 +132,20 @@ def test_the_tuned_drive_file_through_a_scenario_changes_the_run_as_the_tuner_pr
         assert got[k] == pytest.approx(doc["after"]["emulated"][k], rel=1e-9), k
     assert not np.isclose(got["peak_voltage_V"], doc["before"]["emulated"]["peak_voltage_V"],
                           rtol=0.01)
+
+
+def test_gains_the_firmware_would_refuse_are_not_confirmed_nor_written(tmp_path):
+    """tune's own checks (its trigger, margins, spread) passed a 700 Hz current loop's exhaust
+    gains whose standard opening (hil.gains_judge: 5.52 mm in 16 ms) lands at 0.079 m/s: the
+    firmware refuses them at every run's load and on a master's SDO write. The verdict says
+    why and nothing is written."""
+    code = main(["tune", "exhaust", "--current-bw", "700", "--out", str(tmp_path), "--json",
+                 "--no-figures", *NO_DELAY])
+    doc = json.loads((tmp_path / "report.json").read_text())
+    assert code == 1 and not doc["verdict"]["confirmed"]
+    assert "the firmware would refuse them" in doc["verdict"]["reason"]
+    assert "landed at" in doc["verdict"]["reason"]
+    assert not (tmp_path / "exhaust-gains.yaml").exists()
 
 
 def test_an_asked_bandwidth_is_honoured_in_the_gains_written(tmp_path, leg):

@@ -353,6 +353,9 @@ def _write_and_load(args: argparse.Namespace, docs: dict, paths: dict[str, Path]
         paths[n].write_text(head + yaml.safe_dump(doc, sort_keys=False, width=96))
     try:   # loaded as `lvvactl run` loads it: plant, gains, stability, the trigger
         sc = load_scenario(paths[f"{args.name}-scenario.yaml"])
+        if args.rise_time is None:   # a derived rise no shorter than the firmware takes
+            _at_least_the_proven_rise(args, docs, paths, sc)
+            sc = load_scenario(paths[f"{args.name}-scenario.yaml"])
         for s in assemble.setups_for(sc):
             check_events(sc.events_for(s.valve.name), s, str(sc.path))
         _runs_its_opening(sc, args)
@@ -362,6 +365,39 @@ def _write_and_load(args: argparse.Namespace, docs: dict, paths: dict[str, Path]
         where = exc.where.replace(str(next(iter(paths.values())).parent), str(args.out))
         raise ConfigError(where, exc.reason + _flag_of(exc.where)
                           + "; nothing written") from None
+
+
+def _at_least_the_proven_rise(args: argparse.Namespace, docs: dict, paths: dict[str, Path],
+                              sc) -> None:  # noqa: ANN001 (a Scenario)
+    """The derived opening raised to the shortest rise the derived gains are proven at
+    (hil.gains_judge.shortest_rise: the firmware refuses a faster opening), its hold and
+    period with it, the scenario file rewritten; a --rise-time given is left as given."""
+    import math
+
+    import yaml
+
+    from lvvactl.hil import assemble
+    from lvvactl.hil.setup import setup_valve
+
+    v = sc.valves[0]
+    proven = assemble.judged(setup_valve(v, sc.path), f"{sc.path}: valves.{v.name}: gains "
+                             f"{v.gains}").ctrl_consts.rise_min
+    name = f"{args.name}-scenario.yaml"
+    doc = docs[name]
+    ev = doc["sequence"]["events"][0]
+    if ev["rise_time_s"] >= proven:
+        return
+    rise = proven
+    hold = max(0.01, rise)
+    period = max(0.1, math.ceil(3.0 * (2 * rise + hold) * 100) / 100)
+    ev["rise_time_s"], ev["hold_s"] = rise, hold
+    doc["sequence"]["period_s"], doc["duration_s"] = period, round(3 * period, 6)
+    doc["sources"]["rise"] += (f", raised to {rise * 1e3:g} ms: the shortest rise the derived "
+                               "gains are proven at (hil.gains_judge.shortest_rise; the "
+                               "firmware refuses a faster opening)")
+    head = (f"# Written by lvvactl new-rig {args.name}: every value says where it comes "
+            "from (source, assumed, derived).\n")
+    paths[name].write_text(head + yaml.safe_dump(doc, sort_keys=False, width=96))
 
 
 SEATING_MAX_M_PER_S = 0.05   # tune's default bound (tuning.constraints): the paper's class
@@ -377,7 +413,7 @@ def _runs_its_opening(sc, args: argparse.Namespace) -> None:  # noqa: ANN001 (a 
     import numpy as np
 
     from lvvactl.controller.faults import describe
-    from lvvactl.hil.run import run_scenario
+    from lvvactl.hil.assemble import run_scenario
 
     tr = run_scenario(sc)[args.name]
     ev = sc.sequence.events[0]

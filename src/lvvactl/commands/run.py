@@ -72,10 +72,10 @@ def _say(msg: str) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from lvvactl.commands.checks import check_output_dir, check_output_file, writing
+    from lvvactl.hil.assemble import run_scenario
     from lvvactl.hil.bench import run_bench
     from lvvactl.hil.bench_report import format_text, to_json
     from lvvactl.hil.figures import lift_figure, sweep_figure
-    from lvvactl.hil.run import run_scenario
     from lvvactl.hil.scenario import load_scenario
     from lvvactl.hil.trace import save_traces
 

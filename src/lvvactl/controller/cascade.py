@@ -75,6 +75,20 @@ class CtrlConsts(NamedTuple):
     crack_time_fraction: float
     gas_ff: float
     gas_ff_decay: float
+    # the shortest rise [s] the gains are proven to follow (hil.gains_judge.shortest_rise, set
+    # by the harness once the gains are judged; 0: none): an opening faster is refused, a
+    # close that fast is slowed to it. Before, any lift inside the position limit was taken
+    # whatever its rise: on the model 9.2 mm in 3-10 ms ran the exhaust valve into its open
+    # stop (9.6-9.9 mm against 9.5 mm) and 5 mm in 8-14 ms landed it at 0.2-1.3 m/s
+    rise_min: float = 0.0
+
+
+# half the trigger frame's rise resolution (10 us): a rise carried by the frame is not refused
+# for its rounding
+RISE_SLACK_S = 5e-6
+# the smallest LEG opening [m]: 100 counts of the 1 um encoder, five 0.02 mm seat bands (a
+# 0.05 mm trigger frame was taken and the valve never moved, while a scenario's was refused)
+MIN_LIFT_M = 1e-4
 
 
 def ctrl_consts(g: ControllerGains, encoder_resolution_m: float) -> CtrlConsts:
@@ -124,13 +138,34 @@ def _plan(s: np.ndarray, x1: float, t0: float, duration: float) -> None:
 @njit(cache=True)
 def trigger(s: np.ndarray, si: np.ndarray, c: CtrlConsts, action: int, lift: float,
             rise: float, hold: float) -> bool:
-    """Apply a LEG trigger now; returns False (and flags) if it is refused."""
+    """Apply a LEG trigger now; returns False (and flags) if it is refused: an opening outside
+    the stroke (below MIN_LIFT_M or past the position limit), faster than `c.rise_min`, or
+    while the valve is opening or closing (the S-curve plans from the reference at rest: one
+    taken while the valve closed reversed it onto the open stop, 9.74 mm against 9.5, and a
+    re-trigger while opening landed it at 0.14 m/s, outside attack); a close faster than
+    rise_min is slowed to it (refusing it would leave the valve open)."""
+    if si[MODE] == FAULT:
+        return False
+    if action == OPEN_ACTION and (si[MODE] == OPENING or si[MODE] == CLOSING
+                                  or lift < MIN_LIFT_M):
+        si[FLAGS] |= faults.TRIGGER_REJECTED
+        return False
+    return move(s, si, c, action, lift, rise, hold)
+
+
+@njit(cache=True)
+def move(s: np.ndarray, si: np.ndarray, c: CtrlConsts, action: int, lift: float,
+         rise: float, hold: float) -> bool:
+    """A move the firmware plans itself (profile position, a halt): as a trigger, but taken
+    in any mode out of FAULT and at any lift in the stroke (the device's own planning keeps
+    it to what the loop follows: controller/device.py)."""
     t = si[TICK] * c.dt
     if si[MODE] == FAULT:
         return False
     si[CSP] = 0  # the trajectory generator's move from here
     if action == OPEN_ACTION:
-        if not (0.0 < lift <= c.pos_limit) or rise <= 0.0 or hold < 0.0:
+        if (not (0.0 < lift <= c.pos_limit) or rise <= 0.0 or hold < 0.0
+                or rise < c.rise_min - RISE_SLACK_S):
             si[FLAGS] |= faults.TRIGGER_REJECTED
             return False
         if si[MODE] == SEATED:
@@ -145,10 +180,12 @@ def trigger(s: np.ndarray, si: np.ndarray, c: CtrlConsts, action: int, lift: flo
     if action == CLOSE_ACTION:
         if si[MODE] == SEATED:
             return True
-        if rise <= 0.0:
+        # a close of no rise is slowed to rise_min like any close too fast (refused, it left
+        # the valve open at 9.2 mm: outside attack); without a proven rise, refused
+        if rise <= 0.0 and c.rise_min <= 0.0:
             si[FLAGS] |= faults.TRIGGER_REJECTED
             return False
-        _plan(s, -c.landing_depth, t, rise)
+        _plan(s, -c.landing_depth, t, max(rise, c.rise_min))
         si[MODE] = CLOSING
         s[CLOSE_AT] = NEVER
         return True

@@ -34,6 +34,7 @@ producer and the object dictionary from the EDS. What it does not do, this modul
 from __future__ import annotations
 
 import logging
+import math
 import struct
 import time
 from pathlib import Path
@@ -415,7 +416,8 @@ class Device:
             log.warning("valve %d: gains or limits refused: %s", self.v.node, why)
             self.refused_gains += 1
             raise SdoAbortedError(PARAM_INVALID)
-        self.v.consts = new
+        # new gains are proven at the judge's standard opening only: no shorter rise
+        self.v.consts = new._replace(rise_min=max(new.rise_min, self.v.rise_judged))
 
     def _consumer_entry(self, sub: int, value: int) -> None:
         """0x1016 sub `sub` = `value` (node-id in bits 16-23, time in ms below): a peer
@@ -534,6 +536,17 @@ class Device:
             self.csp_last = None
             node.latch(v, faults.FOLLOWING_ERROR)
             return
+        # the approach envelope: no segment heads for the position limit faster than the loop
+        # can brake from, at the deceleration it is proven at (the standard opening's mean
+        # speed over half its rise). Before (outside attack): a 0.6 m/s ramp up reached the
+        # open stop (9.53 mm) with no EMCY before it
+        brake = (2.0 * v.move_speed_max / v.rise_judged if v.rise_judged > 0.0
+                 else math.inf)
+        if speed > 0.0 and speed > math.sqrt(2.0 * brake * max(c.pos_limit - x1, 0.0)):
+            self.csp_jumps += 1
+            self.csp_last = None
+            node.latch(v, faults.FOLLOWING_ERROR)  # closed along the fault's slow profile
+            return
         if x1 <= c.seat_band:
             self.csp_last = None
             if moving:  # the landing: the firmware's own close, slowly
@@ -576,7 +589,9 @@ class Device:
         self.moving_pp = False
         x = s[cascade.X_REF] + s[cascade.V_REF] * c.dt  # where the reference is next tick
         if v.mode in (cascade.OPENING, cascade.OPEN, cascade.CLOSING) and x > c.seat_band:
-            self.side.node.queue_now(v, cascade.OPEN_ACTION, min(x, c.pos_limit), 5 * c.dt)
+            # the cascade takes no opening faster than the gains are proven at (c.rise_min)
+            self.side.node.queue_now(v, cascade.OPEN_ACTION, min(x, c.pos_limit),
+                                     max(5 * c.dt, c.rise_min))
 
     def plan_move(self, target: int) -> None:
         """Plan the cascade's S-curve from here to `target` (counts): its mean speed is
@@ -586,7 +601,10 @@ class Device:
         # opening): 0x6081 at its EDS maximum planned a 6 mm move in a few ticks, and the
         # valve went to 9.85 mm and landed at 0.54 m/s (outside attack)
         speed = min(self.get(0x6081) * 0.1, v.move_speed_max / c.enc_res)  # counts/s
-        rise = max(abs(target - v.last_counts) / speed, 5 * c.dt)
+        # and never in less than the shortest rise its gains are proven at (a 3 mm move at
+        # the proven mean speed took 8.7 ms: the model's valve overshot 0.8 mm and landed at
+        # 0.88 m/s; hil.gains_judge.shortest_rise)
+        rise = max(abs(target - v.last_counts) / speed, 5 * c.dt, c.rise_min)
         if target * c.enc_res <= c.seat_band:
             self.side.node.queue_now(v, cascade.CLOSE_ACTION, 0.0, rise)
         else:

@@ -114,7 +114,9 @@ class ValveController:
     consts: CtrlConsts
     state: tuple[np.ndarray, np.ndarray] = field(default_factory=cascade.ctrl_state)
     tick: int = -1  # control tick of the last feedback stepped on
-    pending: list = field(default_factory=list)  # (due tick, action, lift, rise, hold)
+    # (due tick, action, lift, rise, hold); hold None: a move the firmware plans itself
+    # (queue_now: profile position, a halt, a close), which cascade.move takes in any mode
+    pending: list = field(default_factory=list)
     feedback_seq: TickTracker = field(default_factory=_feedback_tracker)
     feedback_data: bytes = b""  # the frame last stepped on (a repeat must be identical)
     command_data: bytes = b""  # the command last sent (its TPDO3; 0x2411 reads it)
@@ -145,6 +147,9 @@ class ValveController:
     # the fastest mean speed a profile-position move is planned at [m/s] (hil.gains_judge's
     # standard opening, which the gains and limits in force are proven on); inf: none
     move_speed_max: float = float("inf")
+    # the rise [s] the judge proves a master's new gains at (hil.gains_judge.JUDGE_RISE_S):
+    # gains taken by SDO raise the constants' rise_min to it; 0: none
+    rise_judged: float = 0.0
     held: can.Message | None = None  # lockstep, CSP: a feedback waiting for the master's SYNC
 
     def keep(self) -> None:
@@ -257,7 +262,7 @@ class ControllerNode:
 
     def queue_now(self, v: ValveController, action: int, lift: float, rise: float) -> None:
         """A move the firmware starts itself (profile position, a close): at the next tick."""
-        v.pending.append((v.tick + 1, action, lift, rise, 0.0))
+        v.pending.append((v.tick + 1, action, lift, rise, None))
         v.pending.sort(key=lambda p: p[0])
 
     def request_reset(self, v: ValveController) -> None:
@@ -276,6 +281,7 @@ class ControllerNode:
             cascade.trigger(*s, v.consts, OPEN_ACTION, 0.5 * v.consts.pos_limit, 0.01, 0.0)
             cascade.step(*s, v.consts, 0, True)
             cascade.trigger(*s, v.consts, CLOSE_ACTION, 0.0, 0.01, 0.0)
+            cascade.move(*s, v.consts, CLOSE_ACTION, 0.0, 0.01, 0.0)
             cascade.csp(*s, v.consts, 0.5 * v.consts.pos_limit, v.consts.dt, 1.0, 0.1, 0.0,
                         0.0, 1.0)
             cascade.step(*s, v.consts, 0, True)
@@ -540,6 +546,9 @@ class ControllerNode:
                 v.reset_ticks = RESET_TICKS
             elif action == CSP_ACTION:
                 if not cascade.csp(*v.state, v.consts, lift, rise, *hold):
+                    v.refused_triggers += 1
+            elif hold is None:  # the firmware's own move (queue_now)
+                if not cascade.move(*v.state, v.consts, action, lift, rise, 0.0):
                     v.refused_triggers += 1
             elif not cascade.trigger(*v.state, v.consts, action, lift, rise, hold):
                 v.refused_triggers += 1

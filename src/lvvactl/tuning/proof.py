@@ -18,8 +18,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from lvvactl.controller import cascade
 from lvvactl.controller.gains import ControllerGains
-from lvvactl.hil import cycles
+from lvvactl.hil import cycles, gains_judge
 from lvvactl.hil.run import run_setup
 from lvvactl.hil.scenario import Event, Valve
 from lvvactl.hil.setup import setup_valve
@@ -61,6 +62,9 @@ class Proof:
     noise: dict[str, float]  # encoder quantisation through the loops at the lift
     verdict: Verdict | None  # over the spread
     worst: dict[str, dict] = field(default_factory=dict)  # break -> its worst draw (below)
+    # why the firmware would not take these gains and this opening (hil.gains_judge: its
+    # model's standard opening, and the shortest rise the gains are proven at); None: it does
+    firmware: str | None = None
 
 
 def _emulate(base: Base, plant: PlantParams, g: ControllerGains, rise: float, hold: float
@@ -110,7 +114,25 @@ def prove(label: str, base: Base, plant: PlantParams, g: ControllerGains, rise: 
     return Proof(label, plant, g, rise, hold, tr, emulated, linear, sim, margins, delay, cost,
                  compliance(hold_d), steps, quantisation_noise(hold_0,
                                                                plant.encoder.resolution_m),
-                 verdict, worst)
+                 verdict, worst, firmware_refusal(base, plant, g, rise))
+
+
+def firmware_refusal(base: Base, plant: PlantParams, g: ControllerGains, rise: float
+                     ) -> str | None:
+    """Why the firmware would refuse gains g with this opening's rise, or None: its judge's
+    standard opening on the plant (a master's SDO write and every run are judged so), then
+    the shortest rise the gains are proven at (a faster LEG trigger is refused). Before, tune
+    wrote exhaust gains (700 Hz current loop) whose standard opening landed at 0.079 m/s:
+    every run with them was refused at load."""
+    setup = setup_valve(Valve(name=plant.name, node=1, gas=base.gas), "tune", plant=plant,
+                        gains=g)
+    why, rise_min = gains_judge.proven(setup)
+    if why:
+        return why
+    if rise < rise_min - cascade.RISE_SLACK_S:
+        return (f"its opening's {rise * 1e3:.3g} ms rise is faster than the {rise_min * 1e3:g} "
+                "ms its gains are proven at (hil.gains_judge.shortest_rise)")
+    return None
 
 
 def worst_draws(check: SpreadCheck, v: Verdict, g: ControllerGains) -> dict[str, dict]:

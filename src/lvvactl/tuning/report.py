@@ -179,6 +179,8 @@ def verdict(r: TuneResult) -> dict:
     why = []
     if broken:
         why.append(f"the nominal run breaks: {', '.join(broken)}")
+    if a.firmware:
+        why.append(f"the firmware would refuse them: {a.firmware}")
     if not margins_met(a, r):
         bad = [k for k, m in a.margins["hold"].items()
                if not m.meets(r.options.constraints.pm_deg, r.options.constraints.gm_db)]

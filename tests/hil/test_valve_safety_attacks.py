@@ -1,0 +1,178 @@
+# ruff: noqa: E701, E702, E501, SIM115, B007  (helper-35's rig, kept as it wrote it)
+"""helper-35's outside attack on "the valve never hits its stop and never lands hard" (issue 21,
+the LEG trigger's shortest proven rise): its one-process rig (plant, controller as a CANopen
+device and an idle sequencer on one python-can virtual channel, stepped a control period at a
+time; its own raw frames) and the cases that broke the claim, each with what it measured
+before the fix. Judged by the plant's own state: the valve's top and its worst seating speed."""
+
+from __future__ import annotations
+
+import struct
+import time
+import uuid
+from contextlib import ExitStack
+
+import can
+import pytest
+
+from lvvactl.controller import device
+from lvvactl.hil import assemble
+from lvvactl.hil.scenario import load_scenario
+from lvvactl.hil.sequencer import SequencerNode
+from lvvactl.plant import model
+from lvvactl.protocol import frames, nmt
+
+IX, IV, ISV = model.STATE.index("x"), model.STATE.index("v"), model.STATE.index("seat_v")
+OPEN = frames.TriggerAction.OPEN
+STOP_M, SEAT_V_MAX = 9.5e-3, 0.05
+n, N = 2, 0x12
+
+
+class Rig:
+    def __init__(self, scenario="exhaust-1khz", enabled=True):
+        self.stack = ExitStack()
+        ch = "h35-" + uuid.uuid4().hex[:8]
+        self.setups = setups = assemble.setups_for(load_scenario(scenario))
+        buses = [can.Bus(interface="virtual", channel=ch, receive_own_messages=False) for _ in range(4)]
+        self.tx = buses[0]
+        self.plant = assemble.plant_node(buses[1], setups, 6000, lockstep=False)
+        self.ctrl = assemble.controller_node(buses[2], setups, lockstep=False)
+        self.seq = SequencerNode(buses[3], lambda: iter(()), assemble.control_dt(setups),
+                                 setups[0].valve.node, lockstep=False,
+                                 nodes=tuple(s.valve.node for s in setups))
+        for node in (self.plant, self.ctrl, self.seq):
+            node.watch = assemble.peer_watch(setups)
+        self.producers = [nmt.Producer(self.plant.send, map(frames.drive_id, self.plant.drives)),
+                          nmt.Producer(self.seq.send, [frames.SEQUENCER_NODE_ID])]
+        for p in self.producers: p.boot(); p.operational()
+        self.hb = device.attach(self.ctrl, enabled=enabled).producer()
+        self.hb.boot(); self.hb.operational()
+        self.valves = [s.valve.node for s in setups]
+        self.xmax = {n: -1.0 for n in self.valves}; self.seat_v_min = {n: 0.0 for n in self.valves}
+        self.rx_log = []
+        self._sv_last = {}
+        self.k = 0
+        self.dt = assemble.control_dt(setups)
+    def poll(self):
+        for step in (self.ctrl.poll, self.seq.poll, self.plant.poll):
+            step()
+    def tick(self, k=1):
+        for _ in range(k):
+            self.plant.publish(); self.poll(); self.plant.advance()
+            now = time.perf_counter()
+            for p in self.producers: p.tick(now)
+            self.hb.tick(now)
+            for n, d in self.plant.drives.items():
+                s = d.state[0]
+                self.xmax[n] = max(self.xmax[n], s[IX])
+                if s[ISV] != self._sv_last.get(n):  # a new seating (seat_v holds the last one)
+                    self.seat_v_min[n] = min(self.seat_v_min[n], s[ISV]); self._sv_last[n] = s[ISV]
+            self.k += 1
+            self._drain()
+    def _drain(self):
+        while True:
+            m = self.tx.recv(0)
+            if m is None: break
+            self.rx_log.append((self.k, m.arbitration_id, bytes(m.data)))
+    def send(self, fid, data, ticks=1):
+        self.tx.send(can.Message(arbitration_id=fid, data=bytes(data), is_extended_id=False))
+        self.poll(); self._drain(); self.tick(ticks)
+    # --- raw SDO (expedited) ---
+    def sdo_w(self, node, idx, sub, value, size, ticks=1):
+        cmd = {1: 0x2F, 2: 0x2B, 4: 0x23}[size]
+        n0 = len(self.rx_log)
+        self.send(0x600 + node, struct.pack("<BHB", cmd, idx, sub) + int(value).to_bytes(4, "little", signed=value < 0), ticks=ticks)
+        for k, fid, d in self.rx_log[n0:]:
+            if fid == 0x580 + node:
+                if d[0] == 0x80: return struct.unpack("<I", d[4:8])[0]
+                return 0
+        return None
+    def sync(self, ticks=1):
+        self.send(0x080, b"", ticks)
+    def sdo_r(self, node, idx, sub):
+        n0 = len(self.rx_log)
+        self.send(0x600 + node, struct.pack("<BHB", 0x40, idx, sub) + bytes(4), ticks=1)
+        for k, fid, d in self.rx_log[n0:]:
+            if fid == 0x580 + node:
+                if d[0] == 0x80: return ("abort", hex(struct.unpack("<I", d[4:8])[0]))
+                return struct.unpack("<i", d[4:8])[0]
+        return None
+    def cw(self, node, word, ticks=1):
+        self.send(0x200 + node, struct.pack("<H", word), ticks)
+    def x(self, n):
+        return self.plant.drives[n].state[0][IX]
+    def v(self, n):
+        return self.plant.drives[n].state[0][IV]
+    def trig(self, n, action, lift, rise, hold, ticks=1):
+        v = self.ctrl.valves[n]
+        msg = frames.encode_trigger(n, (v.tick + 1) % 256, action, lift, rise, hold)
+        self.send(msg.arbitration_id, msg.data, ticks)
+    def emcys(self, node):
+        return [(k, d.hex()) for k, fid, d in self.rx_log if fid == 0x80 + node]
+    def reset_stats(self):
+        for n in self.valves:
+            self.xmax[n] = -1.0; self.seat_v_min[n] = 0.0
+            self._sv_last[n] = self.plant.drives[n].state[0][ISV]
+    def report(self, n=2):
+        return dict(xmax_mm=round(self.xmax[n]*1e3, 4), seat_v_min=round(self.seat_v_min[n], 4))
+
+
+
+@pytest.fixture
+def rig():
+    r = Rig()
+    yield r
+    for b in (r.tx, r.plant.bus, r.ctrl.bus, r.seq.bus):
+        b.shutdown()
+
+
+def test_a_reopen_while_closing_is_refused_not_reversed_onto_the_stop(rig):
+    """Before: open 9.2 mm in the shortest rise, a 5 ms hold, and 25 periods later (the close
+    begun) open again: 9.73 mm, the 9.5 mm stop hit, EMCY only after."""
+    r = rig; r.tick(30)
+    rise = r.ctrl.valves[n].consts.rise_min
+    for _ in range(2):
+        r.trig(n, OPEN, 0.0092, rise, 0.005, ticks=25)
+        r.trig(n, OPEN, 0.0092, rise, 0.02, ticks=75)
+    assert r.xmax[n] < STOP_M and r.seat_v_min[n] >= -SEAT_V_MAX, r.report()
+    assert r.ctrl.valves[n].refused_triggers >= 2
+
+
+def test_a_retrigger_while_opening_is_refused_and_lands_softly(rig):
+    """Before (its bus fuzzer, seed 7): 0.713 mm, 3 periods later 0.102 mm, 1 later 8.056 mm
+    with a 2 ms hold, each inside what was accepted: landed at 0.142 m/s, nothing refused."""
+    r = rig; r.tick(30)
+    rise = r.ctrl.valves[n].consts.rise_min
+    r.trig(n, OPEN, 0.000713, rise, 0.0022, ticks=3)
+    r.trig(n, OPEN, 0.000102, rise, 0.01898, ticks=1)
+    r.trig(n, OPEN, 0.008056, rise, 0.002, ticks=1)
+    r.tick(150)
+    assert r.seat_v_min[n] >= -SEAT_V_MAX and r.xmax[n] < 1e-3, r.report()
+    assert r.ctrl.valves[n].refused_triggers == 2
+
+
+@pytest.mark.parametrize("speed", [0.15, 0.3, 0.6])
+def test_a_cyclic_set_point_ramp_neither_slams_the_seat_nor_reaches_the_stop(rig, speed):
+    """CSP (mode 8): a straight ramp 0 -> 9200 counts and back at a constant speed. Before:
+    0.15 m/s landed at 0.125 m/s, 0.3 at 0.170, and 0.6 reached 9.53 mm, no EMCY below."""
+    r = rig; r.tick(30); assert r.sdo_w(N, 0x6060, 0, 8, 1) == 0
+    c = int(speed * 1000)
+    for t in list(range(0, 9200, c)) + [9200] * 40 + list(range(9200, 0, -c)) + [0] * 80:
+        r.sdo_w(N, 0x607A, 0, int(t), 4, ticks=0); r.sync(1)
+    assert r.xmax[n] < STOP_M and r.seat_v_min[n] >= -SEAT_V_MAX, r.report()
+    # a ramp that runs into the limit at speed is a following error, said by EMCY 0x8611
+    assert any(d.startswith("1186") for _, d in r.emcys(N)), r.emcys(N)
+
+
+def test_gains_written_by_a_master_are_judged_on_short_holds_too(rig):
+    """Before: Pp (0x2382.1) = 80e6 taken, and a 9.2 mm opening at the 16 ms it raised the
+    shortest rise to, with a 2 ms hold, landed at 0.077 m/s."""
+    r = rig; r.tick(30)
+    r.sdo_w(N, 0x2382, 1, 80_000_000, 4)
+    r.tick(50)
+    for lift in (0.005, 0.0092):
+        for hold in (0.002, 0.02):
+            r.reset_stats()
+            r.trig(n, OPEN, lift, 0.016, hold, ticks=150)
+            assert r.seat_v_min[n] >= -SEAT_V_MAX and r.xmax[n] < STOP_M, (lift, hold,
+                                                                           r.report())
