@@ -69,7 +69,16 @@ def test_names_the_missing_effect_and_the_error_drops(validated, effect: str) ->
     # smears through the position filter were masked (signals.kink_reach); the leftover of a
     # fitted kf(x) or L(x) (the library's 5 knots on the record's stroke against the
     # record's profile) did not, and is 1.55-1.6 times that cleaner reference
-    assert after[worst]["relative"] < 1.65 * floor[worst]
+    assert after[worst]["relative"] < LEFTOVER.get(effect, 1.65) * floor[worst]
+
+
+# The fourth-order differences of the acceleration (balances/signals.py) took their bias out of
+# the null record's force error: 0.00466 -> 0.00397 of the drive. A fitted eddy current's own
+# leftover did not change (its error after 0.00727 -> 0.00710, above the floor in quadrature
+# 0.0056 -> 0.0059; τ2 0.2045 -> 0.2043 ms, k 0.6092 -> 0.6095, R2 58.94 -> 58.93 Ω: the same
+# fit), so against the cleaner floor it reads 1.79 times it (1.56 before); every other effect
+# stays within 1.54 (kf(x) 1.60 -> 1.54)
+LEFTOVER = {"eddy_current": 1.85}
 
 
 @pytest.mark.parametrize("effect", sorted(EXPECTED))
@@ -87,7 +96,12 @@ def test_a_marginal_effect_is_named_right_or_unexplained(validated, effect: str)
     smears: 0.45-0.5 % of the drive once those are masked, at the size an effect must have; a
     larger gas area and the seal predict the force balance alike to 0.04 % of the drive (BIC
     within 2, n_eff 1600). Named, the value is the truth; else the force residual is
-    unexplained or the two are said not distinguishable, and nothing is written for them."""
+    unexplained, or the two are said not distinguishable, or the excess above the noise floor
+    is said to be below an effect's size; and nothing is written for them. That last: the
+    seal's record left 0.182 N above the floor (0.51 % of the drive, over the 0.5 % size) while
+    the acceleration's second-order differences read it low, 0.163 N (0.46 %) with the
+    fourth-order ones (the null record's force error fell 0.00466 -> 0.00397 of the drive
+    with them): the 0.51 % had the derivative's bias in it."""
     res = validated(effect)
     key, k, truth = MARGINAL[effect]
     found = _found(res)
@@ -98,7 +112,8 @@ def test_a_marginal_effect_is_named_right_or_unexplained(validated, effect: str)
         return
     undecided = res.selection.competition.get("undecided", {})
     assert any(u["balance"] == "force" for u in res.resid["unexplained"]) or (
-        key in undecided and undecided[key].startswith("not distinguishable by this record"))
+        key in undecided and undecided[key].startswith("not distinguishable by this record")) \
+        or res.resid["balances"]["force"]["whiteness"]["excess_small"]
     assert res.updated_path is None
 
 
@@ -217,18 +232,24 @@ def test_multi_branch_intake_record(make_csv, tmp_path) -> None:
     assert np.isfinite(res.stages[-1]["errors"]["voltage"]["relative"])
 
 
-def _run_trace(scenario, out):
-    """`lvvactl run` on a scenario; the exhaust valve's trace as a dict of channels."""
-    from lvvactl.cli import main
-    assert main(["run", str(scenario), "--quick", "--no-figure", "--out", str(out)]) == 0
-    data = np.load(out / "trace.npz")
-    names = [str(c) for c in data["channels"]]
-    return {n: data["exhaust"][:, k] for k, n in enumerate(names)}
+def _run_trace(scenario):
+    """The scenario's exhaust valve run as the synthetic records are made (hil/synth.py: the
+    compiled loop without the firmware's shortest-proven-rise refusal, which `lvvactl run`
+    has since issue 21 and which refuses the records' 6 and 8 ms openings at load): the same
+    `hil.run.run_setup` and the same set-up, with the scenario's plant file."""
+    from lvvactl.hil.run import run_setup
+    from lvvactl.hil.scenario import load_scenario
+    from lvvactl.hil.setup import setup_valve
+
+    sc = load_scenario(scenario)
+    v = sc.valve("exhaust")
+    return run_setup(setup_valve(v, sc.path), sc.events_for(v.name), sc.duration_s,
+                     sc.record_every)
 
 
 @pytest.mark.parametrize("effect", ["viscous", "mass", "resistance", "current_gain",
                                     "reluctance"])
-def test_lvvactl_run_with_the_updated_file_reproduces_the_record_better(
+def test_the_updated_file_run_as_the_record_was_made_reproduces_it_better(
         validated, make_csv, tmp_path, effect) -> None:
     from lvvactl.hil.synth import scenario_file
     from lvvactl.identify.records.record import read_record
@@ -238,8 +259,7 @@ def test_lvvactl_run_with_the_updated_file_reproduces_the_record_better(
     seconds = float(rec.t[-1]) + 1e-3
     errs = {}
     for tag, plant in (("before", "exhaust"), ("after", res.updated_path)):
-        sc = scenario_file(tmp_path / f"{tag}.yaml", plant, seconds)
-        tr = _run_trace(sc, tmp_path / tag)
+        tr = _run_trace(scenario_file(tmp_path / f"{tag}.yaml", plant, seconds))
         # the channels as the rig logged them: the trace's sensor readings
         errs[tag] = sum(np.linalg.norm(np.interp(rec.t, tr["t"], tr[f"{ch}_meas"])
                                        - getattr(rec, ch)) / np.linalg.norm(getattr(rec, ch))

@@ -36,7 +36,7 @@ def analyse(rec: Record, model: bal.ModelView, recipe: Recipe) -> Analysis:
     undone = undo_sensors(rec, model)
     sig = prepare(undone, model, recipe)
     rec.notes.extend(n for n in sig.notes if n not in rec.notes)
-    ch = Channels(sig.x, sig.v, sig.a, sig.i, sig.di, sig.u, sig.p, 1.0 / sig.fs)
+    ch = Channels(sig.x, sig.v, sig.a, sig.i, sig.di, sig.u, sig.p, 1.0 / sig.fs, sig.ve)
     raw, terms = residuals(model, ch, model.has_circuit)
     y = {b: sig.par(r) for b, r in raw.items()}
     drive = {b: sig.par(terms[b]["magnetic" if b == "force" else "u"]) for b in raw}

@@ -89,7 +89,7 @@ def _eddy_parts(c: Context, tau: float) -> dict[str, np.ndarray]:
     key = ("eddy", tau)
     if key not in c.sig.cache:
         h = 1.0 / c.sig.fs
-        emf = (c.model.kb or 0.0) * _s(c) * c.sig.v
+        emf = (c.model.kb or 0.0) * _s(c) * c.sig.ve   # the voltage balance's stencil
         lp_di, lp_e = lowpass1(c.sig.di, h, tau), lowpass1(emf, h, tau)
         c.sig.cache[key] = {"lp_di": lp_di, "lp_e": lp_e, "d_lp_di": (c.sig.di - lp_di) / tau,
                             "d_lp_e": (emf - lp_e) / tau}

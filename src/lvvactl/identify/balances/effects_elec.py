@@ -40,7 +40,7 @@ def _u(c: Context, col: np.ndarray) -> np.ndarray | None:
 
 
 def _emf(c: Context) -> np.ndarray:
-    return (c.model.kb or 0.0) * _s(c) * c.sig.v
+    return (c.model.kb or 0.0) * _s(c) * c.sig.ve   # the voltage balance's stencil
 
 
 def _coils(doc: dict) -> range:
@@ -194,7 +194,7 @@ ELECTRICAL = (
     Candidate("reluctance", "position-dependent inductance with its reluctance force",
               (("dL/dx", "H/m"),),
               lambda c, nl: [(0.5 * c.sig.i**2,
-                              _u(c, (c.sig.x - c.sig.seat_m) * c.sig.di + c.sig.v * c.sig.i))],
+                              _u(c, (c.sig.x - c.sig.seat_m) * c.sig.di + c.sig.ve * c.sig.i))],
               17, needs=CIRCUIT, write=_w_reluctance, bounds=_reluctance_bounds,
               declares=("coils[].inductance_slope_H_per_m",),
               physical="the coil's inductance changes with position, pulling with 0.5*i^2*dL/dx"),

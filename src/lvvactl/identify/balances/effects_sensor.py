@@ -25,6 +25,7 @@ from lvvactl.identify.balances.library import (
     set_value,
 )
 from lvvactl.identify.balances.residuals import Channels, residuals
+from lvvactl.identify.balances.signals import derivative, derivative_e
 
 SENSOR = {"x": "position", "i": "current", "u": "voltage", "p": "pressure"}
 OFFSET_KEY = {"current": "offset_A", "voltage": "offset_V"}
@@ -137,10 +138,11 @@ def _interp_cols(c: Context, lam: float):
     out = []
     for sine in (True, False):
         dx = sosfiltfilt(c.sig._sos, np.sin(k * ch.x) if sine else np.cos(k * ch.x))
-        dv = np.gradient(dx, h)
-        da = np.gradient(dv, h)
+        dv = derivative(dx, h)
+        da = derivative(dv, h)
+        dve = derivative_e(dx, h)
         moved = Channels(ch.x - EPS_M * dx, ch.v - EPS_M * dv, ch.a - EPS_M * da, ch.i, ch.di,
-                         ch.u, ch.p, ch.h)
+                         ch.u, ch.p, ch.h, None if ch.ve is None else ch.ve - EPS_M * dve)
         r2, _ = residuals(c.model, moved, "voltage" in c.raw)
         out.append(tuple((c.raw[b] - r2[b]) / EPS_M if b in r2 else None
                          for b in ("force", "voltage")))
@@ -205,7 +207,7 @@ SENSORS = (
               physical="the current channel reads g times the coil current (shunt, amplifier)"),
     Candidate("encoder_scale", "encoder scale error", (("1/g-1", "-"),),
               lambda c, nl: [(-c.forces["inertia"],
-                              _u(c, (m_(c).kb or 0.0) * _kf_s(c) * c.sig.v))], 22,
+                              _u(c, (m_(c).kb or 0.0) * _kf_s(c) * c.sig.ve))], 22,
               write=_w_gain("encoder_scale", "position"), bounds=POSITIVE_SCALE,
               declares=("sensors.position.gain",),
               physical="the encoder's counts are not the length the record assumes"),

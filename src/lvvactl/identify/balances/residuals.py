@@ -50,13 +50,19 @@ class Channels:
     u: np.ndarray | None
     p: np.ndarray | None
     h: float
+    ve: np.ndarray | None = None   # velocity on the voltage balance's stencil (None: v)
+
+    @property
+    def v_e(self) -> np.ndarray:
+        return self.v if self.ve is None else self.ve
 
     def moved(self, channel: str, tau: float) -> Channels:
         """This set with one channel (x, i, u, p) as it was τ later: y(t + τ)."""
         h = self.h
         if channel == "x":
             return dataclasses.replace(self, x=ahead(self.x, tau, h), v=ahead(self.v, tau, h),
-                                       a=ahead(self.a, tau, h))
+                                       a=ahead(self.a, tau, h),
+                                       ve=None if self.ve is None else ahead(self.ve, tau, h))
         if channel == "i":
             return dataclasses.replace(self, i=ahead(self.i, tau, h), di=ahead(self.di, tau, h))
         return dataclasses.replace(self, **{channel: ahead(getattr(self, channel), tau, h)})
@@ -96,7 +102,7 @@ def residuals(m: bal.ModelView, ch: Channels, with_voltage: bool
     res = {"force": bal.force_residual(forces)}
     terms = {"force": forces}
     if with_voltage and ch.u is not None:
-        vt = bal.voltage_terms(m, ch.x, ch.v, ch.i, ch.di, ch.h)
+        vt = bal.voltage_terms(m, ch.x, ch.v_e, ch.i, ch.di, ch.h)
         res["voltage"] = bal.voltage_residual(ch.u, vt)
         terms["voltage"] = {"u": ch.u, **vt}
     return res, terms
@@ -114,7 +120,7 @@ def moved_residuals(m: bal.ModelView, ch: Channels, base: dict[str, np.ndarray],
             out["voltage"] = base["voltage"] + (mv.u - ch.u)
         else:
             out["voltage"] = bal.voltage_residual(mv.u, bal.voltage_terms(
-                m, mv.x, mv.v, mv.i, mv.di, mv.h))
+                m, mv.x, mv.v_e, mv.i, mv.di, mv.h))
     if channel == "x":
         out["force"] = bal.force_residual(bal.force_terms(m, mv.x, mv.v, mv.a, mv.i, mv.p))
     elif channel in ("i", "p"):

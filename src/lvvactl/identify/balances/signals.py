@@ -3,7 +3,10 @@
 The recipe is the one the EMPS benchmark's authors use, generalised by sample rate:
   1. zero-phase 4th-order Butterworth low-pass on position (default cut-off fs/10: the encoder's
      quantisation is real, and differentiating it twice amplifies it by (2πf)²);
-  2. central differences for velocity and acceleration (and for di/dt, du/dt);
+  2. fourth-order central differences for velocity and acceleration (`derivative`: the
+     second-order ones read a 224 Hz dither 0.66 % low in acceleration), second-order ones for
+     the voltage balance: di/dt, du/dt and the back-EMF's velocity (`derivative_e`: the
+     logged voltage is the drive's steps averaged over the period either side);
   3. "parallel" filtering and decimation (default 10): every column of a fit and the residual
      go through the same zero-phase decimator, so a balance that is linear in its terms still
      holds exactly after it, and the decimated samples are far less correlated.
@@ -58,6 +61,8 @@ class Signals:
     p: np.ndarray | None
     x_peak: np.ndarray
     keep: np.ndarray                 # decimated-sample mask
+    ve: np.ndarray | None = None     # velocity on the electrical stencil (derivative_e): the
+    #                                  voltage balance's back-EMF and motional terms
     still: np.ndarray | None = None  # raw-rate: at rest over the filter's reach either side
     weight: np.ndarray | None = None  # raw-rate 1 where the balance counts, 0 elsewhere
     counts: dict[str, int] = field(default_factory=dict)
@@ -67,6 +72,10 @@ class Signals:
     _sos: np.ndarray | None = None
     _dec_sos: np.ndarray | None = None
     cache: dict = field(default_factory=dict)   # columns derived from these signals
+
+    def __post_init__(self) -> None:
+        if self.ve is None:
+            self.ve = self.v
 
     def par(self, col: np.ndarray) -> np.ndarray:
         """Parallel-filtered, decimated column on the kept samples."""
@@ -100,8 +109,28 @@ class Signals:
 
 
 def derivative(y: np.ndarray, h: float) -> np.ndarray:
-    """Central difference (second order inside, one-sided at the two ends)."""
-    return np.gradient(y, h)
+    """Fourth-order central difference (y[k-2] - 8 y[k-1] + 8 y[k+1] - y[k+2]) / 12h inside,
+    np.gradient's second-order differences on the two samples at each end. Its gain on a
+    sine of ωh rad a sample is 1 - (ωh)⁴/30; the second-order one's, sin(ωh)/ωh = 1 - (ωh)²/6,
+    taken twice for the acceleration, read a 224 Hz dither at 10 kHz 0.66 % low, and the
+    moving mass came out 0.66 % high at 12-17σ (helper-34's bench records)."""
+    d = np.gradient(y, h, axis=-1)
+    if y.shape[-1] >= 5:
+        d[..., 2:-2] = (y[..., :-4] - 8.0 * y[..., 1:-3] + 8.0 * y[..., 3:-1] - y[..., 4:]) \
+            / (12.0 * h)
+    return d
+
+
+def derivative_e(y: np.ndarray, h: float) -> np.ndarray:
+    """The voltage balance's difference: second order, (y[k+1] - y[k-1]) / 2h inside. A drive
+    holds its voltage over each period and the logger averages it over the half periods either
+    side of the sample, so integrating u = R·i + L·di/dt + kb·ẋ over [k-1, k+1] gives exactly
+    u[k] = L·(i[k+1] - i[k-1])/2h + kb·(x[k+1] - x[k-1])/2h + (the mean of R·i): this
+    difference of the current and of the position is the one the recorded voltage matches.
+    The back-EMF taken from `derivative`'s fourth-order velocity instead (gain 1 - (ωh)⁴/30
+    against this one's sin(ωh)/ωh) left a 1 % mismatch at 600 Hz and a shorted turn's 0.2 ms
+    time constant came out 0.167 ms (0.183 ms with both second order)."""
+    return np.gradient(y, h, axis=-1)
 
 
 def prepare(rec: Record, model: ModelView, recipe: Recipe | None = None) -> Signals:
@@ -124,12 +153,15 @@ def prepare(rec: Record, model: ModelView, recipe: Recipe | None = None) -> Sign
     x = sosfiltfilt(sos, rec.x)
     v = derivative(x, h)
     a = derivative(v, h)
-    di = derivative(rec.i, h)
-    du = derivative(rec.u, h) if rec.u is not None else None
+    # the voltage balance keeps second-order differences (derivative_e) for di/dt, du/dt and
+    # its own velocity: the voltage samples average a drive's steps over the period either
+    # side, which the wider stencil smears over four samples
+    di = derivative_e(rec.i, h)
+    du = derivative_e(rec.u, h) if rec.u is not None else None
     res = estimate_resolution(rec.x)
     sig = Signals(fs=fs, q=q, cutoff_hz=fc, t=rec.t, x=x, v=v, a=a, i=rec.i, di=di, u=rec.u,
                   du=du, p=rec.p_dif, x_peak=_lift_peak(x, recipe.contact_margin_m),
-                  keep=np.zeros(0, bool), resolution_m=res, _sos=sos)
+                  keep=np.zeros(0, bool), ve=derivative_e(x, h), resolution_m=res, _sos=sos)
     sig.weight, sig.counts = _mask(sig, model, recipe, max(res, model.enc_res))
     # a decimated sample counts if mostly made of samples that count
     sig.keep = sig._filter(sig.weight) >= 0.5

@@ -101,7 +101,9 @@ def _resid_row(row, b: str, r: dict, fs: float) -> None:  # noqa: ANN001
     ax.plot(lags, w["acf_noise_floor"], "k.-", lw=0.8, label="noise floor")
     ax.fill_between(lags, np.array(w["acf_noise_floor"]) - w["acf_bound"],
                     np.array(w["acf_noise_floor"]) + w["acf_bound"], color="0.85")
-    ax.set_title(f"{b}: autocorrelation ({'white' if r['white'] else 'NOT white'})",
+    verdict = ("white" if r["white"] else "NOT white" if r["whiteness"].get("judged", True)
+               else "NOT JUDGED: floor an upper bound")
+    ax.set_title(f"{b}: autocorrelation ({verdict})",
                  fontsize=10)
     ax.set_xlabel("lag [samples]")
     ax.legend(fontsize=8)

@@ -21,8 +21,9 @@ def to_text(doc: dict) -> str:
              f"({doc['model_kind']})",
              f"record: {s['rows']} rows at {s['rate_hz']:g} Hz, {s['duration_s']:g} s; "
              f"channels {', '.join(s['channels'])}",
-             f"recipe: position low-pass {doc['recipe']['cutoff_hz']:g} Hz zero-phase, central "
-             f"differences, parallel decimation by {doc['recipe']['decimate']}; "
+             f"recipe: position low-pass {doc['recipe']['cutoff_hz']:g} Hz zero-phase, "
+             "central differences, parallel decimation by "
+             f"{doc['recipe']['decimate']}; "
              f"{c['kept']} of {c['total']} samples used (rest {c['rest']}, contact "
              f"{c['contact']}, ends {c['ends']})"]
     lines += [f"note: {n}" for n in s["notes"]]
@@ -38,6 +39,10 @@ def to_text(doc: dict) -> str:
                      + "; ".join(f"{b} {white_text(r)}" for b, r in
                                  doc["residual_analysis"].items() if not r["white"])
                      + f" ({doc['stop_reason']}).")
+    elif all(u.get("form") == "not judged" for u in doc["unexplained"]):
+        lines.append("NOTHING FROM THE LIBRARY explains the residual "
+                     f"({doc['stop_reason']}), and whether what is left is noise cannot be "
+                     "judged:")
     else:
         lines.append("NOTHING FROM THE LIBRARY explains the residual "
                      f"({doc['stop_reason']}), but it is not noise:")
@@ -208,6 +213,14 @@ def white_text(r: dict) -> str:
     w = r["whiteness"]
     if r["white"]:
         return f"white (band test {w['statistic']:.1f} < {w['limit']:.1f})"
+    if not w.get("judged", True) and w.get("floor_above_residual"):
+        return (f"NOT JUDGED (the residual {w['residual_rms']:.3g} lies below its noise floor "
+                f"{w['noise_floor_rms']:.3g}: the channels' levels too high to judge by)")
+    if not w.get("judged", True):
+        return (f"NOT JUDGED (band test {w['statistic']:.1f} < {w['limit']:.1f} against the "
+                f"highest floor, {w['statistic_lowest_floor']:.1f} >= {w['limit']:.1f} "
+                f"against the lowest: {', '.join(w['upper_bound_channels'])} noise only an "
+                "upper bound)")
     return f"NOT white (band test {w['statistic']:.1f} >= {w['limit']:.1f})"
 
 

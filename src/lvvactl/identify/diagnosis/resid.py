@@ -33,6 +33,7 @@ import numpy as np
 
 from lvvactl.identify.balances.balance import kf_scale_of
 from lvvactl.identify.balances.filters import chibar2_quantile, normal_quantile, sosfiltfilt
+from lvvactl.identify.balances.signals import derivative, derivative_e
 from lvvactl.identify.diagnosis.structure import PASSBAND, structure
 
 if TYPE_CHECKING:
@@ -43,6 +44,9 @@ LAGS = 25
 BANDS = 16
 REALISATIONS = 6
 ALPHA = 0.01
+# a residual with less than this share of its floor's power says the channels' levels are too
+# high (the floor is not the record's: a declared noise too large); it is not judged white
+FLOOR_ABOVE = 0.5
 
 
 def analyse_residuals(a: Analysis, final: dict[str, np.ndarray], size_min: float = 0.005,
@@ -64,7 +68,9 @@ def analyse_residuals(a: Analysis, final: dict[str, np.ndarray], size_min: float
         struct = structure(e, shapes, sig.t_kept, sig.fs / sig.q, size, b)
         masks = [d.pop("region") for d in struct]
         # an excess above the floor too small to be an effect is said, not named unexplained
-        ok = (white["white"] or white["excess_small"]) and indep["uncorrelated"] and not struct
+        # (an excess measured against a floor above the residual is no measure: not small)
+        ok = ((white["white"] or (white["excess_small"] and not white["floor_above_residual"]))
+              and indep["uncorrelated"] and not struct)
         out["balances"][b] = {"white": white["white"], "uncorrelated": indep["uncorrelated"],
                               "size_min": size, "whiteness": white, "independence": indep,
                               "structure": struct, "clean": ok}
@@ -126,14 +132,15 @@ def _noise(a: Analysis, blocks: list[str], rng: np.random.Generator) -> dict[str
         nx = rng.uniform(-0.5, 0.5, n) * math.sqrt(12.0)   # unit variance, as quantisation
         ni, nu, npr = (rng.normal(0.0, 1.0, n) for _ in range(3))
         gx = sosfiltfilt(sig._sos, nx)
-        vx = np.gradient(gx, h)
-        chains = {"force": {"position": m.mass * np.gradient(vx, h), "current": -m.kf * s * ni}}
+        vx = derivative(gx, h)  # the recipe's own differences (balances/signals.py)
+        chains = {"force": {"position": m.mass * derivative(vx, h), "current": -m.kf * s * ni}}
         if sig.p is not None:
             chains["force"]["pressure"] = m.area * npr
         if "voltage" in blocks:
-            chains["voltage"] = {"position": -(m.kb or 0.0) * s * vx, "voltage": nu,
-                                 "current": -(m.r_eq or 0.0) * ni
-                                 - (m.l_eq or 0.0) * np.gradient(ni, h)}
+            # the voltage balance's own stencil (signals.derivative_e) for ẋ and di/dt
+            chains["voltage"] = {"position": -(m.kb or 0.0) * s * derivative_e(gx, h),
+                                 "voltage": nu, "current": -(m.r_eq or 0.0) * ni
+                                 - (m.l_eq or 0.0) * derivative_e(ni, h)}
         todo = [(b, k, col) for b in blocks for k, col in chains[b].items()]
         # every chain's column through the filter in one call (the same numbers as one by one)
         for (b, k, _col), kept in zip(todo, sig.par_many([c for *_, c in todo]), strict=True):
@@ -159,23 +166,58 @@ def _whiteness(e: np.ndarray, pos: np.ndarray, noise: dict, levels: dict, n: int
     A = np.column_stack([noise[c]["bands"] for c in names])
     var = np.array([levels[c].rms ** 2 for c in names])
     rel = np.array([levels[c].rel_sd for c in names])
-    F = np.maximum(A @ var, 1e-300)
     neff = np.maximum(nb * pos.size / n, 1.0)      # masked samples widen the spectral window
-    level_err = np.sqrt((A * var * rel) ** 2 @ np.ones(len(names))) / F
-    sd = F * np.sqrt(1.0 / neff + 1.0 / (REALISATIONS * neff) + level_err**2)
-    zk = (P - F) / sd
-    stat = float(np.sum(np.maximum(zk, 0.0) ** 2))
     limit = chibar2_quantile(1 - ALPHA, BANDS)
     rms = float(np.sqrt(np.mean(e**2)))
+
+    def against(v: np.ndarray) -> tuple[np.ndarray, np.ndarray, float, float]:
+        """The band floor, z per band, the statistic and the excess [unit RMS] of the
+        residual against channel levels `v` (variances)."""
+        F = np.maximum(A @ v, 1e-300)
+        level_err = np.sqrt((A * v * rel) ** 2 @ np.ones(len(names))) / F
+        sd = F * np.sqrt(1.0 / neff + 1.0 / (REALISATIONS * neff) + level_err**2)
+        zk = (P - F) / sd
+        over = np.maximum(P - F, 0.0)
+        return (F, zk, float(np.sum(np.maximum(zk, 0.0) ** 2)),
+                rms * math.sqrt(float(over[zk > 3.0].sum() / P.sum())))   # significant bands
+
+    F, zk, stat, excess = against(var)
+    # a level estimated over a record whose valve never rests is only an upper bound
+    # (balances/noise.py): the floor lies between the one without those channels (their
+    # quantisation step at most) and this one. "white" only if the residual is white against
+    # the lowest floor; "not white" when it is not against the highest; between, the test
+    # cannot tell model error from noise (helper-34: 0.07 A taken for a current whose
+    # logger had 0.0104 A, 1.95 V for 0.02 V, and an undeclared effect passed as "white")
+    bounded = [c for c in names if "upper bound" in levels[c].source]
+    lowest = np.array([levels[c].resolution ** 2 / 12.0 if c in bounded else var[k]
+                       for k, c in enumerate(names)])
+    stat_lo, excess_lo = stat, excess
+    if bounded:
+        _, _, stat_lo, excess_lo = against(lowest)
+    judged = not bounded or stat >= limit or stat_lo < limit
+    # a floor far above the residual: levels too high (a declared noise 3x the logger's hid
+    # a current ADC's nonlinearity: "white", statistic 0, a wrong gain written: outside
+    # attack); the residual cannot then be judged white, only said below its floor
+    # (against the lowest floor the levels allow: an upper-bound level is no reason)
+    F_lo = np.maximum(A @ lowest, 1e-300)
+    F_sum = float(F_lo.sum())
+    sd_sum = float(np.sqrt(np.sum((F_lo * np.sqrt(1.0 / neff)) ** 2)))
+    above = (float(P.sum()) < FLOOR_ABOVE * F_sum
+             and float(P.sum()) < F_sum - float(normal_quantile(1 - ALPHA)) * sd_sum)
+    if above:
+        judged = False
+    white = judged and stat_lo < limit
     floor = rms * math.sqrt(float(F.sum() / P.sum()))
-    over = np.maximum(P - F, 0.0)
-    excess = rms * math.sqrt(float(over[zk > 3.0].sum() / P.sum()))   # in significant bands
     k = int(np.argmax(zk))
     g = _acov(z0, LAGS)
     gn = np.column_stack([noise[c]["acov"] for c in names]) @ var
-    return {"white": bool(stat < limit), "statistic": stat, "limit": limit,
+    return {"white": bool(white), "judged": bool(judged), "statistic": stat, "limit": limit,
             "relation": "<" if stat < limit else ">=",
-            "excess_small": bool(excess < size), "band_excess": zk.tolist(),
+            "statistic_lowest_floor": stat_lo, "upper_bound_channels": bounded,
+            "floor_above_residual": bool(above),
+            "excess_rms_lowest_floor": excess_lo,
+            # small only if small against the lowest floor the levels allow
+            "excess_small": bool(excess_lo < size), "band_excess": zk.tolist(),
             "worst_band_hz": [fs * PASSBAND * k / BANDS, fs * PASSBAND * (k + 1) / BANDS],
             "excess_rms": excess, "noise_floor_rms": floor, "residual_rms": rms,
             "channel_noise_rms": {c: float(levels[c].rms) for c in names},
@@ -239,14 +281,40 @@ def _verdict(b: str, white: dict, indep: dict, struct: list[dict], drive: float)
                 **({"direction": s["direction"]} if "direction" in s else {}),
                 "text": text}
     rms = white["residual_rms"]
+    if not white["judged"] and white.get("floor_above_residual"):
+        levels = ", ".join(f"{k} {v:.3g}" for k, v in white["channel_noise_rms"].items())
+        text = (f"unexplained: whether the {b} residual ({rms:.3g} {u} RMS) is noise cannot be "
+                f"judged: it lies below the noise floor its channels' levels make "
+                f"({white['noise_floor_rms']:.3g} {u}; {levels}), which are then too high to "
+                "judge by; check the noise the column map declares (`noise:`)")
+        return {"balance": b, "share": 0.0, "signal": "time", "form": "not judged", "at": 0.0,
+                "unit": "", "rms": 0.0, "where": "over the record", "text": text}
+    if not white["judged"]:
+        # what is certainly left: the excess over the highest floor the levels allow (often 0)
+        chans = ", ".join(white["upper_bound_channels"])
+        text = (f"unexplained: whether the {b} residual ({rms:.3g} {u} RMS) is noise cannot be "
+                f"judged: its noise floor is only an upper bound ({chans} noise estimated over "
+                "the whole record, the valve being still too little; white against that floor "
+                f"({white['statistic']:.1f} < {white['limit']:.1f}), not against the floor "
+                f"without it ({white['statistic_lowest_floor']:.1f} >= {white['limit']:.1f})); "
+                "declare the channels' noise in the column map (`noise:`)")
+        return {"balance": b, "share": (white["excess_rms"] / rms) ** 2, "signal": "time",
+                "form": "not judged", "at": 0.0, "unit": "", "rms": white["excess_rms"],
+                "where": "over the record", "text": text}
     if not white["white"]:
         share = (white["excess_rms"] / rms) ** 2
         lo, hi = white["worst_band_hz"]
         where = f"at {lo:.4g}-{hi:.4g} Hz"
-        text = (f"unexplained: {100 * share:.0f} % of the {b} residual energy above the noise "
-                f"floor ({white['excess_rms']:.3g} {u} RMS, "
-                f"{100 * white['excess_rms'] / max(drive, 1e-300):.2g} % of the drive), "
-                f"correlated with time, {where}")
+        how = (f"{100 * share:.0f} % of the {b} residual energy above the noise floor "
+               f"({white['excess_rms']:.3g} {u} RMS, "
+               f"{100 * white['excess_rms'] / max(drive, 1e-300):.2g} % of the drive)")
+        if white["upper_bound_channels"]:  # the floor lies between two: so does the excess
+            top = white["excess_rms_lowest_floor"]
+            how = (f"{100 * share:.0f}-{100 * (top / rms) ** 2:.0f} % of the {b} residual "
+                   f"energy above the noise floor ({white['excess_rms']:.3g}-{top:.3g} {u} "
+                   f"RMS; the floor's {', '.join(white['upper_bound_channels'])} noise only an "
+                   "upper bound)")
+        text = f"unexplained: {how}, correlated with time, {where}"
         return {"balance": b, "share": share, "signal": "time", "form": "above the floor",
                 "at": 0.5 * (lo + hi), "unit": "Hz", "rms": white["excess_rms"],
                 "where": where, "text": text}

@@ -91,9 +91,17 @@ class TrialSearch:
         z = float(np.max(np.abs(th) / np.maximum(sd, 1e-300)))
         # its size is what it changes in the model's prediction, not its own column's size: a
         # term that mostly trades off against those already chosen changes little
-        effect = max(float(np.sqrt(np.mean((fit.pred[b] - ref.pred[b]) ** 2)))
-                     / max(self.drive[b], 1e-300) for b in touched) if touched else 0.0
-        return Trial(cand, nl, X, fit, gains, score, effect, z, gain)
+        sizes = {b: float(np.sqrt(np.mean((fit.pred[b] - ref.pred[b]) ** 2)))
+                 / max(self.drive[b], 1e-300) for b in touched}
+        effect = max(sizes.values()) if touched else 0.0
+        # a nonlinear value is the shape of the effect where it is one: a balance it changes
+        # by less than an effect's size (min_effect of the drive) only fits that balance's
+        # leftover with it. A shorted turn's force columns (0.08 % of the drive, c·M/R2 at
+        # z = 2) took 1 % of the force residual and pulled τ2 from 0.180 to 0.172 ms (truth
+        # 0.2) once the acceleration's differences no longer hid that leftover
+        big = [b for b in touched if sizes[b] >= self.crit.min_effect]
+        nl_score = sum(max(gains[b], 0.0) for b in big) if ok and big else score
+        return Trial(cand, nl, X, fit, gains, score, effect, z, gain, nl_score=nl_score)
 
     def _best_nl(self, cand: Candidate, chosen: list[Trial], ref: Fit) -> Trial:
         if cand.nonlinear is None:
@@ -110,14 +118,14 @@ class TrialSearch:
             return max(zip(ok, trials, strict=True), key=lambda p: (p[0], p[1].score))[1]
         # the best value whose fit is physical, if any is
         ok = [not self._own_bounds(t) for t in trials]
-        k = int(np.argmax([t.score if ok[j] or not any(ok) else -np.inf
+        k = int(np.argmax([t.nl_score if ok[j] or not any(ok) else -np.inf
                            for j, t in enumerate(trials)]))
         if nl.points is not None and 0 < k < len(grid) - 1:
             # a grid made coarse for its columns' cost: its half-steps about the best point
             # too, so the parabola below runs over spacings it can follow
             grid, trials, ok, k = self._halve(cand, grid, trials, ok, k, chosen, ref)
         if 0 < k < len(grid) - 1:  # parabola through the three best points (log grid: in log)
-            s = [trials[j].score for j in (k - 1, k, k + 1)]
+            s = [trials[j].nl_score for j in (k - 1, k, k + 1)]
             den = s[0] - 2 * s[1] + s[2]
             if den < 0:
                 step = 0.5 * (s[0] - s[2]) / den
@@ -126,7 +134,7 @@ class TrialSearch:
                 else:
                     best = float(grid[k] + step * (grid[1] - grid[0]))
                 t = self._trial(cand, best, chosen, ref)
-                if t.score >= trials[k].score and (not self._own_bounds(t) or not ok[k]):
+                if t.nl_score >= trials[k].nl_score and (not self._own_bounds(t) or not ok[k]):
                     return t
         return trials[k]
 
@@ -142,7 +150,7 @@ class TrialSearch:
         tr = [trials[k - 1], self._trial(cand, mid[0], chosen, ref), trials[k],
               self._trial(cand, mid[1], chosen, ref), trials[k + 1]]
         good = [not self._own_bounds(t) for t in tr]
-        j = int(np.argmax([t.score if good[m] or not any(good) else -np.inf
+        j = int(np.argmax([t.nl_score if good[m] or not any(good) else -np.inf
                            for m, t in enumerate(tr)]))
         return g, tr, good, j
 

@@ -43,6 +43,8 @@ class Trial:
     z: float = 0.0
     gain: float = 0.0            # its largest block gain: what must pass min_gain
     nl_sigma: float | None = None  # jackknife standard error of the nonlinear value
+    nl_score: float = 0.0        # the score over the blocks it is an effect in: what a
+    #                              nonlinear value is searched on (search._best_nl)
 
 
 @dataclass
