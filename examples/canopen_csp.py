@@ -96,7 +96,8 @@ def pp_opening(node: canopen.RemoteNode, lift: int, rise_s: float, hold_s: float
 
 def csp_opening(net: canopen.Network, node: canopen.RemoteNode, rpdo: canopen.pdo.PdoMap,
                 tpdo: Tpdo4, points: list[int], period_s: float, lockstep: bool,
-                hold_from: int, hold_to: int, stall: tuple[int, float] | None = None) -> dict:
+                hold_from: int, hold_to: int, stall: tuple[int, float] | None = None,
+                gaps: tuple[float, ...] = ()) -> dict:
     node.sdo[0x6060].raw = 8
     rpdo["Controlword"].raw = 0x0F
     first = len(tpdo.samples)
@@ -116,7 +117,7 @@ def csp_opening(net: canopen.Network, node: canopen.RemoteNode, rpdo: canopen.pd
         else:
             # sleep, not spin: on a small machine a spinning master takes the CPU the
             # drive's and the plant's loops need (a spin here faulted the drive, 1 run of 3)
-            next_at += period_s
+            next_at += gaps[k % len(gaps)] if gaps else period_s
             time.sleep(max(0.0, next_at - time.perf_counter()))
     tpdo.wait_past(tpdo.count, 0.2)
     got = tpdo.samples[first:]
@@ -156,11 +157,19 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--period-ms", type=int, default=1, help="interpolation period (0x60C2)")
     p.add_argument("--stall", type=lambda s: tuple(float(x) for x in s.split(":")),
                    help="K:MS: sleep MS before the K-th set-point (a master late there)")
+    p.add_argument("--jitter", type=lambda s: tuple(float(x) for x in s.split(",")),
+                   default=(), help="MS,MS,...: the SYNC gaps, repeated (their mean must be "
+                   "the period): the late-then-burst rhythm of a master on a loaded machine, "
+                   "e.g. 1.75,0.25,1")
     p.add_argument("--lockstep", action="store_true",
                    help="wait for the drive's TPDO4 after each SYNC (a lockstep plant)")
     args = p.parse_args(argv)
     logging.getLogger("canopen").setLevel(logging.ERROR)
     period = args.period_ms / 1000
+    if args.jitter and (min(args.jitter) < 0
+                        or abs(sum(args.jitter) / len(args.jitter) - args.period_ms) > 1e-6):
+        p.error(f"--jitter {args.jitter}: gaps must be >= 0 with a mean of the period "
+                f"({args.period_ms} ms)")
     bus = can.Bus(interface=args.interface, channel=args.channel)
     net = canopen.Network(bus)
     net.connect()
@@ -211,7 +220,8 @@ def main(argv: list[str] | None = None) -> int:
         summary["csp"] = csp_opening(net, node, rpdo, tpdo, points, period, args.lockstep,
                                      hold_from, hold_to,
                                      None if args.stall is None else
-                                     (int(args.stall[0]), args.stall[1] / 1000))
+                                     (int(args.stall[0]), args.stall[1] / 1000),
+                                     tuple(g / 1000 for g in args.jitter))
         say(step="csp", **summary["csp"])
         lifts = summary["pp"]["lift"], summary["csp"]["lift"]
         summary["lift_ratio"] = lifts[1] / lifts[0] if lifts[0] and lifts[1] else None

@@ -1377,7 +1377,8 @@ def test_csp_a_late_set_point_is_extrapolated_one_period_and_a_burst_never_jumps
     """The drive's clock times the interpolation from each SYNC's arrival, from where the
     reference is (CiA 402 CSP as drives do it: a late set-point is extrapolated along the last
     segment for at most one interpolation period, then held; never past 0x607D). Two SYNCs in
-    one period (a late master catching up) move the reference on from where it is, its speed
+    one period (a late master catching up): the second's segment takes the next period (a
+    set-point waits at most one); more: the reference moves on from where it is, its speed
     bounded (twice the proven mean speed), never a jump. Before: a late SYNC held the
     reference at the last set-point at once (the valve braked, then lagged: the real-time CSP
     test 2.4 % short in 2 of 6 runs) and a burst jumped it a whole set-point in no time."""
@@ -1411,9 +1412,11 @@ def test_csp_a_late_set_point_is_extrapolated_one_period_and_a_burst_never_jumps
         _run(node, v, range(j, j + 1), ref())
         refs.append(ref())
     k += 4
-    # from where it is, not from 1200 at once; then on at the master's speed (0.1 mm a
-    # period), not the catch-up's twice that (which ran on past a hold's set-point)
-    assert refs == [1100, 1300, 1400, 1400], refs
+    # each in its own period (the second waits for the next slot: the drive keeps its
+    # rhythm; run at once, two segments in one period and none in the next overshot the
+    # lift by up to 107 counts in real time), from where it is, not from 1200 at once; then
+    # on at the master's speed (0.1 mm a period) for the late one's period
+    assert refs == [1100, 1200, 1300, 1400], refs
     # a late master's burst: set-points 0.5 mm apart, each followable, 2 mm ahead in all
     for x in range(1800, 3301, 500):
         _sync(bus, x)
@@ -1428,6 +1431,38 @@ def test_csp_a_late_set_point_is_extrapolated_one_period_and_a_burst_never_jumps
     for j in range(k, k + 3):  # late at the software limit: the extrapolation stops there
         _run(node, v, range(j, j + 1), ref())
         assert ref() == 3000
+
+
+def test_csp_a_master_sending_too_fast_waits_at_most_a_period_and_a_landing_drops_the_rest(rig):
+    """A master whose SYNCs come twice a period (its clock fast, or catching up for a while):
+    no set-point waits more than one period for its slot (the queue never grows: the
+    reference is never more than two periods behind the newest set-point), and a set-point on
+    the seat drops those still waiting (the landing is the firmware's close; a set-point
+    queued before it is not run after it and the valve not opened again)."""
+    from lvvactl.controller import cascade
+    from lvvactl.controller.node import CSP_ACTION
+
+    node, co, bus = rig
+    v = node.valves[2]
+    s = v.state[0]
+    _csp(bus)
+    ref = lambda: round(s[cascade.X_REF] / v.consts.enc_res)  # noqa: E731
+    k, x = 0, 100  # off the seat band (a set-point there is a landing)
+    for _ in range(10):  # two set-points a period, 10 counts apart: the master's 20 um/ms
+        for _ in range(2):
+            x += 10
+            _sync(bus, x)
+        waiting = [p[0] for p in v.pending if p[1] == CSP_ACTION]
+        assert waiting and max(waiting) <= v.tick + 2, (v.tick, waiting)
+        _run(node, v, range(k, k + 1), ref())
+        k += 1
+    assert x - ref() <= 2 * 20 + 1 and not v.flags, (x, ref())
+    _sync(bus, x + 10)
+    _sync(bus, 0)  # the landing, with a set-point still waiting for its slot
+    assert not [p for p in v.pending if p[1] == CSP_ACTION]
+    for j in range(k, k + 60):  # the valve where its reference is
+        _run(node, v, range(j, j + 1), ref())
+    assert ref() <= 0 and v.mode == cascade.SEATED and not v.flags, (ref(), v.mode)
 
 
 def test_csp_in_lockstep_takes_one_sync_a_period_however_fast_the_master_sends():

@@ -287,7 +287,8 @@ def sync_lateness(csp: dict, period_ms: float = 1.0) -> dict:
 
 
 @pytest.mark.slow
-def test_a_canopen_master_drives_csp_in_real_time(tmp_path, multicast):
+@pytest.mark.parametrize("jitter", [None, "1.75,0.25,1"])
+def test_a_canopen_master_drives_csp_in_real_time(tmp_path, multicast, jitter):
     """As in lockstep, the SYNC on the master's wall clock (1 ms, a sleeping Python loop) and
     the drive in real time, interpolating on its own clock from each SYNC's arrival and
     extrapolating a late one for a period (cascade.csp). Before, a late SYNC held the
@@ -303,9 +304,18 @@ def test_a_canopen_master_drives_csp_in_real_time(tmp_path, multicast):
     of the hold sent at once) or of the controller (commands missed: the guard took the
     valve, EMCY 0x5400). Such a run is still held to 2 %; if it misses it, it says so (xfail,
     with the lateness measured) after the checks that hold whatever the timing: no
-    overshoot, seated at the end, no fault of the drive's own."""
+    overshoot, seated at the end, no fault of the drive's own.
+
+    `jitter`: the master sends its SYNCs late, then in a burst (gaps 1.75, 0.25, 1 ms: the
+    rhythm a CI run's master had under load). The drive keeps one set-point a period (a
+    burst's second waits for the next). Before, both ran in one period and none in the next:
+    the valve overshot by 45 counts (2 of 4 runs here, quiet) and 107 in CI (the 100 allowed);
+    after, at most 2 in 8 runs with this rhythm and 5 in 10 loaded ones (two busy loops on
+    the two cores). So with the rhythm and nothing else late, at most the position window
+    0x6067 (20 counts) past the lift."""
+    extra = ("--hold-ms", "40") + (("--jitter", jitter) if jitter else ())
     summary, ctrl = run_master(tmp_path, f"udp_multicast:{GROUP}", "udp_multicast", GROUP,
-                               script=CSP, extra=("--hold-ms", "40"))
+                               script=CSP, extra=extra)
     plant = json.loads((tmp_path / "plant.json").read_text())
     late = sync_lateness(summary["csp"])
     # the controller stalled past the drive's watchdog (one missed command, at the run's
@@ -313,9 +323,18 @@ def test_a_canopen_master_drives_csp_in_real_time(tmp_path, multicast):
     taken = plant["drive_guard"]["exhaust"]["trips"]
     try:
         check_csp(summary, ctrl)
-    except AssertionError:
+        if jitter and late["late"] == 0 and taken == 0:
+            assert summary["csp"]["lift_max"] <= 5000 + 20, summary["csp"]
+    except AssertionError as exc:
+        # what the host did meanwhile, for the next one who reads a failure here: the plant's
+        # account of the controller's answers (late, missed) and the trace around the top
+        rt, trace = plant["realtime"], summary["csp"]["trace"]
+        top = trace.index(max(trace))
+        host = {"late_commands": rt["late_commands"], "missed": rt["missed_deadlines"],
+                "late_at": rt["late_at"][:10], "trace_at_top": trace[max(0, top - 6):top + 6],
+                "gaps_at_top_us": summary["csp"]["sync_gaps_us"][max(0, top - 7):top + 5]}
         if late["late"] == 0 and taken == 0:
-            raise  # the drive had its set-points on time: its own doing
+            raise AssertionError(f"{exc}\n{host}") from exc  # set-points on time: its own
         csp = summary["csp"]
         assert csp["lift_max"] <= 5000 + 100 and csp["end"] <= 20, (csp, late)
         assert set(summary.get("emcy", [])) <= {"0x5400"}, (summary, late)  # the guard's

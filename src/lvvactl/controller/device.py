@@ -126,6 +126,9 @@ class Device:
         # (m/s); lockstep: the tick the next SYNC's set-point is due at (the loop waits there)
         self.csp_last: tuple[float, float] | None = None
         self.csp_until: int | None = None
+        # real time: the tick the last set-point's segment started at (the drive's own
+        # rhythm, one set-point a period: a burst's second takes the next period's slot)
+        self.csp_slot: int | None = None
         self.csp_jumps = 0  # set-points refused as a following error (a jump too large)
         # lockstep, mode 8: SYNCs that came before the period of the last one had run, each
         # with its synchronous RPDO's data (or None) and 0x607A as they were then; taken one a
@@ -495,6 +498,23 @@ class Device:
     def csp_stop(self) -> None:
         self.csp_last = None
         self.csp_until = None
+        self.csp_slot = None
+
+    def _csp_start(self, period: int) -> int:
+        """The tick a real-time set-point's segment starts at: the next, unless the last
+        started less than a period before it; then that one's next slot, one period after
+        it, and at most one period later than the next tick (a set-point waits at most a
+        period: the drive keeps its own rhythm through the SYNCs' jitter, as a drive locked
+        to SYNC does, and a master whose clock runs fast is not queued without bound).
+        Before, each set-point started at the tick after its SYNC came: a master on a loaded
+        machine (SYNC gaps 1.75, 0.25, 1 ms) had two segments run in one period and none in
+        the next, and the valve overshot the lift by 45-107 counts (a CI run: 107 against
+        the 100 allowed)."""
+        start = self.v.tick + 1
+        if self.csp_slot is not None:
+            start = min(max(start, self.csp_slot + period), self.v.tick + 1 + period)
+        self.csp_slot = start
+        return start
 
     def csp_sync(self, target: int | None = None) -> None:
         """A SYNC in mode 8, operation enabled: the target 0x607A (the master's RPDO, actuated
@@ -549,6 +569,9 @@ class Device:
             return
         if x1 <= c.seat_band:
             self.csp_last = None
+            self.csp_slot = None
+            # a set-point still waiting for its slot is not run after the landing
+            v.pending[:] = [p for p in v.pending if p[1] != CSP_ACTION]
             if moving:  # the landing: the firmware's own close, slowly
                 rise = (max(x0, 0.0) + c.landing_depth) / cascade.LANDING_SPEED_M_PER_S
                 node.queue_now(v, cascade.CLOSE_ACTION, 0.0,
@@ -558,7 +581,8 @@ class Device:
         # (only a set-point on the seat lands the valve, and then slowly: above)
         bounds = (v_max, speed, (speed - v0) / t_seg, max(lo * c.enc_res, c.seat_band),
                   min(hi * c.enc_res, c.pos_limit))
-        v.pending.append((v.tick + 1, CSP_ACTION, x1, t_seg, bounds))
+        start = v.tick + 1 if node.lockstep else self._csp_start(period)
+        v.pending.append((start, CSP_ACTION, x1, t_seg, bounds))
         v.pending.sort(key=lambda p: p[0])
         self.csp_last = (x1, speed)
 
