@@ -1378,7 +1378,7 @@ def test_csp_a_late_set_point_is_extrapolated_one_period_and_a_burst_never_jumps
     reference is (CiA 402 CSP as drives do it: a late set-point is extrapolated along the last
     segment for at most one interpolation period, then held; never past 0x607D). Two SYNCs in
     one period (a late master catching up): the second's segment takes the next period (a
-    set-point waits at most one); more: the reference moves on from where it is, its speed
+    set-point waits at most three); more: the reference moves on from where it is, its speed
     bounded (twice the proven mean speed), never a jump. Before: a late SYNC held the
     reference at the last set-point at once (the valve braked, then lagged: the real-time CSP
     test 2.4 % short in 2 of 6 runs) and a burst jumped it a whole set-point in no time."""
@@ -1433,12 +1433,15 @@ def test_csp_a_late_set_point_is_extrapolated_one_period_and_a_burst_never_jumps
         assert ref() == 3000
 
 
-def test_csp_a_master_sending_too_fast_waits_at_most_a_period_and_a_landing_drops_the_rest(rig):
+def test_csp_a_master_sending_too_fast_waits_a_bounded_time_and_the_landing_comes_last(rig):
     """A master whose SYNCs come twice a period (its clock fast, or catching up for a while):
-    no set-point waits more than one period for its slot (the queue never grows: the
-    reference is never more than two periods behind the newest set-point), and a set-point on
-    the seat drops those still waiting (the landing is the firmware's close; a set-point
-    queued before it is not run after it and the valve not opened again)."""
+    no set-point waits more than `CSP_BUFFER_PERIODS` for its slot (the queue never grows:
+    the reference is never more than that and one period behind the newest set-point), and
+    a set-point on the seat is the landing (the firmware's own close, once) in its slot after
+    those still waiting: no set-point runs after it, and the valve seats with no fault.
+    Before (a landing at once, closing from a reference three periods behind at the speed
+    planned from the last set-point): a following error at the close, 2 real-time runs in
+    3."""
     from lvvactl.controller import cascade
     from lvvactl.controller.node import CSP_ACTION
 
@@ -1453,13 +1456,17 @@ def test_csp_a_master_sending_too_fast_waits_at_most_a_period_and_a_landing_drop
             x += 10
             _sync(bus, x)
         waiting = [p[0] for p in v.pending if p[1] == CSP_ACTION]
-        assert waiting and max(waiting) <= v.tick + 2, (v.tick, waiting)
+        assert waiting and max(waiting) <= v.tick + 1 + device.CSP_BUFFER_PERIODS, waiting
         _run(node, v, range(k, k + 1), ref())
         k += 1
-    assert x - ref() <= 2 * 20 + 1 and not v.flags, (x, ref())
+    assert x - ref() <= (device.CSP_BUFFER_PERIODS + 1) * 20 + 1 and not v.flags, (x, ref())
     _sync(bus, x + 10)
-    _sync(bus, 0)  # the landing, with a set-point still waiting for its slot
-    assert not [p for p in v.pending if p[1] == CSP_ACTION]
+    _sync(bus, 0)  # the landing, with set-points still waiting for their slots
+    _sync(bus, 0)  # and another: one close
+    closes = [p[0] for p in v.pending if p[1] == cascade.CLOSE_ACTION]
+    assert len(closes) == 1, v.pending
+    # (in the same tick the close, queued after, is taken last)
+    assert all(p[0] <= closes[0] for p in v.pending if p[1] == CSP_ACTION), v.pending
     for j in range(k, k + 60):  # the valve where its reference is
         _run(node, v, range(j, j + 1), ref())
     assert ref() <= 0 and v.mode == cascade.SEATED and not v.flags, (ref(), v.mode)

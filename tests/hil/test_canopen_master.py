@@ -287,7 +287,7 @@ def sync_lateness(csp: dict, period_ms: float = 1.0) -> dict:
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("jitter", [None, "1.75,0.25,1"])
+@pytest.mark.parametrize("jitter", [None, "1.75,0.25,1", "3,0,0,1"])
 def test_a_canopen_master_drives_csp_in_real_time(tmp_path, multicast, jitter):
     """As in lockstep, the SYNC on the master's wall clock (1 ms, a sleeping Python loop) and
     the drive in real time, interpolating on its own clock from each SYNC's arrival and
@@ -306,13 +306,21 @@ def test_a_canopen_master_drives_csp_in_real_time(tmp_path, multicast, jitter):
     with the lateness measured) after the checks that hold whatever the timing: no
     overshoot, seated at the end, no fault of the drive's own.
 
-    `jitter`: the master sends its SYNCs late, then in a burst (gaps 1.75, 0.25, 1 ms: the
-    rhythm a CI run's master had under load). The drive keeps one set-point a period (a
-    burst's second waits for the next). Before, both ran in one period and none in the next:
-    the valve overshot by 45 counts (2 of 4 runs here, quiet) and 107 in CI (the 100 allowed);
-    after, at most 2 in 8 runs with this rhythm and 5 in 10 loaded ones (two busy loops on
-    the two cores). So with the rhythm and nothing else late, at most the position window
-    0x6067 (20 counts) past the lift."""
+    `jitter`: the master sends its SYNCs late, then in a burst: gaps 1.75, 0.25, 1 ms (the
+    rhythm of a CI run's master under load), or 3, 0, 0, 1 ms (3 ms late, then the rest at
+    once: a CI run with the VM beside it). The drive keeps one set-point a period, a burst's
+    waiting for their slots (up to three periods); it feeds forward no faster than its
+    reference moves; it extrapolates a late set-point slowing as the master's did; and the
+    landing's close starts from the seat band's top. Before: a burst's set-points ran in one
+    period and none in the next, the valve 45 counts past the lift (2 of 4 runs here, quiet)
+    and 107 in CI; with SYNCs late the reference moved at 0.6 of the speed fed forward, the
+    valve 1.2 mm ahead of it and up to 1.1 mm past the lift (3,0,0,1: 4 of 9 runs past 100
+    counts; CI 302); the linear extrapolation of the rise's last set-point ran the reference
+    47 counts past (the valve 81, up to 185); a landing closed from a reference three periods
+    behind, a following error (2 of 3 runs). After, the final form: 18 runs (6 of each case)
+    at most 4999 counts, 12 with two busy loops on the two cores at most 4998 (one with the
+    controller stalled past the drive guard). With the 1.75 rhythm and nothing else late, at
+    most the position window 0x6067 (20 counts) past the lift."""
     extra = ("--hold-ms", "40") + (("--jitter", jitter) if jitter else ())
     summary, ctrl = run_master(tmp_path, f"udp_multicast:{GROUP}", "udp_multicast", GROUP,
                                script=CSP, extra=extra)
@@ -336,7 +344,7 @@ def test_a_canopen_master_drives_csp_in_real_time(tmp_path, multicast, jitter):
         if late["late"] == 0 and taken == 0:
             raise AssertionError(f"{exc}\n{host}") from exc  # set-points on time: its own
         csp = summary["csp"]
-        assert csp["lift_max"] <= 5000 + 100 and csp["end"] <= 20, (csp, late)
+        assert csp["lift_max"] <= 5000 + 100 and csp["end"] <= 20, (csp, late, host)
         assert set(summary.get("emcy", [])) <= {"0x5400"}, (summary, late)  # the guard's
         pytest.xfail(f"the host, not the drive: {late['late']} of {late['of']} SYNCs late "
                      f"(gap over 2 ms, longest {late['max_ms']:.1f} ms), the drive guard "

@@ -204,10 +204,10 @@ def csp(s: np.ndarray, si: np.ndarray, c: CtrlConsts, x1: float, period: float,
     second difference: the master's own, not the reference's change of speed, which a
     jittered SYNC makes a spike of: 4 A every other tick, the valve 0.8 mm past its lift in
     real time) the acceleration feed-forward. If the next set-point is late the reference
-    goes on at the master's own speed (`v_set`: the last two set-points') for at most one
-    more period, never outside [`lo`, `hi`], then holds (`_csp_reference`); at the
-    reference's speed, a segment catching up on a burst ran on past the hold's set-point
-    (5474 counts for 5000, real time). From where the reference is, not from the last
+    goes on at the master's own speed (`v_set`: the last two set-points'), slowing as they
+    did (`accel`, never speeding up), for at most one more period, never outside [`lo`,
+    `hi`], then holds (`_csp_reference`); at the reference's speed, a segment catching up
+    on a burst ran on past the hold's set-point (5474 counts for 5000, real time). From where the reference is, not from the last
     set-point: a SYNC a master sent late, or two in one period (a late master catching up),
     left the reference at a set-point it had not reached, and it jumped there.
     The firmware's safety gates are the caller's (controller/device.py: the limits, the jump
@@ -238,10 +238,20 @@ def csp(s: np.ndarray, si: np.ndarray, c: CtrlConsts, x1: float, period: float,
     s[CSP_A] = accel
     # where a late set-point's extrapolation ends: one period on, inside the limits, and
     # never back (a set-point already outside them is not pulled in by the extrapolation)
+    # at the master's speed, slowing as the master's set-points slow (their second
+    # difference) until it would stop, never speeding up: at the master's speed alone, a
+    # set-point late as the rise ended ran the reference 47 counts past the lift (the valve
+    # 81) where the master's next set-point stopped
     s[CSP_VE] = v_set
-    s[CSP_XE] = max(min(x1 + v_set * period, max(hi, x1)), min(lo, x1))
+    tau = period
+    if v_set * accel < 0.0:
+        tau = min(period, -v_set / accel)
+    slows = accel if v_set * accel < 0.0 else 0.0
+    xe = x1 + v_set * tau + 0.5 * slows * tau * tau
+    s[CSP_XE] = max(min(xe, max(hi, x1)), min(lo, x1))
     # ... reached then (from the segment's start): until then the reference still moves
-    s[CSP_TE] = duration + (abs(s[CSP_XE] - x1) / abs(v_set) if v_set != 0.0 else 0.0)
+    s[CSP_TE] = duration + (tau if s[CSP_XE] == xe else
+                            abs(s[CSP_XE] - x1) / abs(v_set) if v_set != 0.0 else 0.0)
     s[CLOSE_AT] = NEVER
     si[MODE] = OPENING
     si[CSP] = 1
@@ -255,16 +265,30 @@ def _csp_reference(s: np.ndarray, t: float) -> tuple[float, float, float]:
     held."""
     end = s[TJ_T0] + s[TJ_T]
     if t < end:
-        # the velocity feed-forward is the master's speed (the set-points'), not the
-        # segment's: one catching up on a burst at twice it, fed forward, flung the valve
-        # 0.45 mm past its lift as the rise ended (1 real-time run in 10); the position loop
-        # takes the difference (on time, as in lockstep, the two are the same)
+        # the velocity feed-forward is the slower of the master's speed (the set-points')
+        # and the segment's, in the segment's direction (else none; the acceleration's
+        # scaled alike): at the segment's, one catching up on a burst at twice the
+        # master's flung the valve 0.45 mm past its lift as the rise ended (1 real-time run
+        # in 10); at the master's, a master whose SYNCs came late (a rise of 20 set-points
+        # sent over 33 ms) had the reference move at 0.6 of the speed fed forward, and the
+        # valve ran 1.2 mm ahead of it, 1.1 mm past its lift (CI: 0.3 mm). The position
+        # loop takes the difference (on time, as in lockstep, the three are the same)
         v = (s[TJ_X1] - s[TJ_X0]) / s[TJ_T]
-        return s[TJ_X0] + v * (t - s[TJ_T0]), s[CSP_VE], s[CSP_A]
+        ve = s[CSP_VE]
+        if v * ve <= 0.0:
+            return s[TJ_X0] + v * (t - s[TJ_T0]), 0.0, 0.0
+        if abs(v) < abs(ve):
+            return s[TJ_X0] + v * (t - s[TJ_T0]), v, s[CSP_A] * (v / ve)
+        return s[TJ_X0] + v * (t - s[TJ_T0]), ve, s[CSP_A]
     if t <= s[TJ_T0] + s[CSP_TE] + 1e-9:  # up to its end it moves (a segment taken then
         ve = s[CSP_VE]                      # starts at its speed, not at rest)
-        x = s[TJ_X1] + ve * (t - end)
-        return (min(x, s[CSP_XE]) if ve > 0.0 else max(x, s[CSP_XE])), ve, 0.0
+        a = s[CSP_A] if ve * s[CSP_A] < 0.0 else 0.0  # slowing as the master's did
+        tau = t - end
+        v = ve + a * tau
+        if v * ve <= 0.0:
+            return s[CSP_XE], 0.0, 0.0
+        x = s[TJ_X1] + ve * tau + 0.5 * a * tau * tau
+        return (min(x, s[CSP_XE]) if ve > 0.0 else max(x, s[CSP_XE])), v, a
     return s[CSP_XE], 0.0, 0.0
 
 

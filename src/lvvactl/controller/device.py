@@ -100,6 +100,11 @@ _NMT_OF = {"INITIALISING": NmtState.BOOT_UP, "PRE-OPERATIONAL": NmtState.PRE_OPE
 log = logging.getLogger(__name__)
 
 
+# real time, mode 8: the most periods a set-point waits for its slot (a master up to three
+# periods late, then all at once, still has each run in its own period; a master on time
+# meets no delay: the buffer fills only in a burst, and a late set-point empties it)
+CSP_BUFFER_PERIODS = 3
+
 class Device:
     """One valve's controller as a CiA 402 device (node-id 0x10 + valve)."""
 
@@ -503,16 +508,18 @@ class Device:
     def _csp_start(self, period: int) -> int:
         """The tick a real-time set-point's segment starts at: the next, unless the last
         started less than a period before it; then that one's next slot, one period after
-        it, and at most one period later than the next tick (a set-point waits at most a
-        period: the drive keeps its own rhythm through the SYNCs' jitter, as a drive locked
-        to SYNC does, and a master whose clock runs fast is not queued without bound).
-        Before, each set-point started at the tick after its SYNC came: a master on a loaded
-        machine (SYNC gaps 1.75, 0.25, 1 ms) had two segments run in one period and none in
-        the next, and the valve overshot the lift by 45-107 counts (a CI run: 107 against
-        the 100 allowed)."""
+        it, and at most `CSP_BUFFER_PERIODS` later than the next tick (the drive keeps its
+        own rhythm through the SYNCs' jitter, as a drive locked to SYNC does; a master whose
+        clock runs fast is not queued without bound). Before, each set-point started at the
+        tick after its SYNC came: a master on a loaded machine (SYNC gaps 1.75, 0.25, 1 ms)
+        had two segments run in one period and none in the next, and the valve overshot the
+        lift by 45-107 counts (a CI run: 107 against the 100 allowed); with a buffer of one
+        period, a master 3 ms late and then four at once still had three run in one period
+        (122 counts past)."""
         start = self.v.tick + 1
         if self.csp_slot is not None:
-            start = min(max(start, self.csp_slot + period), self.v.tick + 1 + period)
+            start = min(max(start, self.csp_slot + period),
+                        self.v.tick + 1 + CSP_BUFFER_PERIODS * period)
         self.csp_slot = start
         return start
 
@@ -569,13 +576,30 @@ class Device:
             return
         if x1 <= c.seat_band:
             self.csp_last = None
+            closing = any(p[1] == cascade.CLOSE_ACTION for p in v.pending)
+            if moving and not closing:
+                # the landing: the firmware's own close, slowly. In real time the master's
+                # descent first runs on to the seat band's top, in its slot after the
+                # set-points still waiting for theirs, and the close starts a period later
+                # from there. Closed at once, it started from a reference up to three periods
+                # behind the set-points (0.6 mm up) at the landing speed, and the valve, still
+                # coming down at the master's speed, was braked so hard it rose 0.6 mm back
+                # up: a following error, EMCY 0x8611 (2 real-time runs in 3)
+                x_from = max(x0, 0.0)
+                start = v.tick + 1
+                if not node.lockstep:
+                    x_from = c.seat_band
+                    to_seat = (x_from - x0) / t_seg
+                    slot = self._csp_start(period)
+                    v.pending.append((slot, CSP_ACTION, x_from, t_seg,
+                                      (v_max, to_seat, (to_seat - v0) / t_seg, x_from,
+                                       min(hi * c.enc_res, c.pos_limit))))
+                    start = slot + period
+                rise = (x_from + c.landing_depth) / cascade.LANDING_SPEED_M_PER_S
+                v.pending.append((start, cascade.CLOSE_ACTION, 0.0,
+                                  min(max(rise, t_seg), c.fault_close_time), None))
+                v.pending.sort(key=lambda p: p[0])
             self.csp_slot = None
-            # a set-point still waiting for its slot is not run after the landing
-            v.pending[:] = [p for p in v.pending if p[1] != CSP_ACTION]
-            if moving:  # the landing: the firmware's own close, slowly
-                rise = (max(x0, 0.0) + c.landing_depth) / cascade.LANDING_SPEED_M_PER_S
-                node.queue_now(v, cascade.CLOSE_ACTION, 0.0,
-                               min(max(rise, t_seg), c.fault_close_time))
             return
         # a late set-point's extrapolation stays inside the software limits and off the seat
         # (only a set-point on the seat lands the valve, and then slowly: above)
