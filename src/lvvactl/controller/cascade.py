@@ -196,23 +196,22 @@ def move(s: np.ndarray, si: np.ndarray, c: CtrlConsts, action: int, lift: float,
 @njit(cache=True)
 def csp(s: np.ndarray, si: np.ndarray, c: CtrlConsts, x1: float, period: float,
         v_max: float, v_set: float, accel: float, lo: float, hi: float) -> bool:
-    """A cyclic synchronous position set-point (CiA 402 mode 8), taken now (the tick after its
-    SYNC came: the drive's own clock). The reference runs in a straight line from where it is
-    now (on the last segment, or its extrapolation; leaving the seat or a move of the
-    generator's, from where the reference is) to `x1` over one interpolation `period`, at
-    most at `v_max` (a segment further than that takes longer); `accel` (the set-points'
-    second difference: the master's own, not the reference's change of speed, which a
-    jittered SYNC makes a spike of: 4 A every other tick, the valve 0.8 mm past its lift in
-    real time) the acceleration feed-forward. If the next set-point is late the reference
-    goes on at the master's own speed (`v_set`: the last two set-points'), slowing as they
-    did (`accel`, never speeding up), for at most one more period, never outside [`lo`,
-    `hi`], then holds (`_csp_reference`); at the reference's speed, a segment catching up
-    on a burst ran on past the hold's set-point (5474 counts for 5000, real time). From where the reference is, not from the last
-    set-point: a SYNC a master sent late, or two in one period (a late master catching up),
-    left the reference at a set-point it had not reached, and it jumped there.
-    The firmware's safety gates are the caller's (controller/device.py: the limits, the jump
-    a valve cannot follow); False (and flagged) for a set-point outside the stroke or in
-    FAULT."""
+    """A cyclic synchronous position set-point (CiA 402 mode 8), taken now (the tick after its SYNC
+    came: the drive's own clock). The reference runs in a straight line from where it is now (on
+    the last segment, or its extrapolation; leaving the seat or a move of the generator's, from
+    where the reference is) to `x1` over one interpolation `period`, at most at `v_max` (a
+    segment further than that takes longer); `accel` (the set-points' second difference: the
+    master's own, not the reference's change of speed, which a jittered SYNC makes a spike of: 4
+    A every other tick, the valve 0.8 mm past its lift in real time) the acceleration
+    feed-forward. If the next set-point is late the reference goes on at the master's own speed
+    (`v_set`: the last two set-points'), slowing as they did (`accel`, never speeding up), for
+    at most one more period, never outside [`lo`, `hi`], then holds (`_csp_reference`); at the
+    reference's speed, a segment catching up on a burst ran on past the hold's set-point (5474
+    counts for 5000, real time). From where the reference is, not from the last set-point: a
+    SYNC a master sent late, or two in one period (a late master catching up), left the
+    reference at a set-point it had not reached, and it jumped there.
+    The firmware's safety gates are the caller's (controller/device.py: the limits, the jump a
+    valve cannot follow); False (and flagged) for a set-point outside the stroke or in FAULT."""
     if si[MODE] == FAULT:
         return False
     if not (0.0 < x1 <= c.pos_limit) or period <= 0.0 or v_max <= 0.0:
