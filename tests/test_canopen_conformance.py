@@ -1421,7 +1421,9 @@ def test_csp_a_late_set_point_is_extrapolated_one_period_and_a_burst_never_jumps
     for x in range(1800, 3301, 500):
         _sync(bus, x)
     refs = []
-    for j in range(k, k + 12):
+    for j in range(k, k + 12):  # the master holds its target, past the software limit: the
+        if j >= k + 4:          # reference brakes to the limit on the way (helper-38)
+            _sync(bus, 3300)
         _run(node, v, range(j, j + 1), ref())
         refs.append(ref())
     k += 12

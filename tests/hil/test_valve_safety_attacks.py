@@ -164,6 +164,25 @@ def test_a_cyclic_set_point_ramp_neither_slams_the_seat_nor_reaches_the_stop(rig
     assert any(d.startswith("1186") for _, d in r.emcys(N)), r.emcys(N)
 
 
+@pytest.mark.parametrize("limit,lift", [(2000, 5000), (4000, 6000)])
+def test_a_cyclic_ramp_past_the_software_limit_is_stopped_at_it(rig, limit, lift):
+    """CSP, 0x607D max lowered (helper-38, outside attack): the master's ramp at 0.3 m/s runs
+    past it. The set-points are clipped to it (CiA 402) and, on the way, slowed so that the
+    reference can brake to it at the proven deceleration: it comes to rest there. Before: the
+    reference stopped dead at the clip and the valve ran on to 2.88-2.90 mm (limit 2 mm) and
+    4.73 mm (limit 4 mm), no EMCY, and came back onto its seat at 0.31 m/s."""
+    r = rig; r.tick(30); assert r.sdo_w(N, 0x6060, 0, 8, 1) == 0
+    assert r.sdo_w(N, 0x607D, 2, limit, 4) == 0
+    c = 300  # counts a period at 1 kHz: 0.3 m/s up; down at 20 (a fast descent onto the
+    # seat is not braked yet: left, README)
+    for t in list(range(0, lift, c)) + [lift] * 40 + list(range(limit, 0, -20)) + [0] * 80:
+        r.sdo_w(N, 0x607A, 0, int(t), 4, ticks=0); r.sync(1)
+    # at the limit (after: 2.0005 and 3.9994 mm), never on towards the master's lift
+    assert r.xmax[n] < limit * 1e-6 + 2e-5, r.report()
+    assert not r.emcys(N), r.emcys(N)  # held, not a fault
+    assert r.seat_v_min[n] >= -SEAT_V_MAX, r.report()
+
+
 def test_gains_written_by_a_master_are_judged_on_short_holds_too(rig):
     """Before: Pp (0x2382.1) = 80e6 taken, and a 9.2 mm opening at the 16 ms it raised the
     shortest rise to, with a 2 ms hold, landed at 0.077 m/s."""

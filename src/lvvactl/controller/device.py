@@ -134,6 +134,7 @@ class Device:
         # real time: the tick the last set-point's segment started at (the drive's own
         # rhythm, one set-point a period: a burst's second takes the next period's slot)
         self.csp_slot: int | None = None
+        self.csp_target = 0.0  # the master's last set-point (m), clipped to 0x607D only
         self.csp_jumps = 0  # set-points refused as a following error (a jump too large)
         # lockstep, mode 8: SYNCs that came before the period of the last one had run, each
         # with its synchronous RPDO's data (or None) and 0x607A as they were then; taken one a
@@ -554,11 +555,14 @@ class Device:
             x0, v0 = (max(s[cascade.X_EST], 0.0) if v.mode == cascade.SEATED
                       else s[cascade.X_REF]), 0.0
         t_seg = period * c.dt
-        speed = (x1 - x0) / t_seg
+        # the jump is judged between the master's own set-points (a braked one, below, is
+        # not the master's: the next would look like a jump from it)
+        xg = self.csp_target if self.csp_last is not None and moving else x0
+        target = x1
         # the fastest a segment is followed (the gate's own bound on the master's set-points),
         # for the reference catching up on two set-points in one period (cascade.csp)
         v_max = min(2 * v.move_speed_max, c.follow_limit / t_seg)
-        if abs(x1 - x0) > c.follow_limit or abs(speed) > 2 * v.move_speed_max:
+        if abs(x1 - xg) > c.follow_limit or abs(x1 - xg) / t_seg > 2 * v.move_speed_max:
             self.csp_jumps += 1
             self.csp_last = None
             node.latch(v, faults.FOLLOWING_ERROR)
@@ -567,8 +571,22 @@ class Device:
         # can brake from, at the deceleration it is proven at (the standard opening's mean
         # speed over half its rise). Before (outside attack): a 0.6 m/s ramp up reached the
         # open stop (9.53 mm) with no EMCY before it
+        speed = (x1 - x0) / t_seg
         brake = (2.0 * v.move_speed_max / v.rise_judged if v.rise_judged > 0.0
                  else math.inf)
+        top = hi * c.enc_res
+        if speed > 0.0 and top < c.pos_limit and math.isfinite(brake):
+            # the software limit 0x607D below the stroke's: the set-points are clipped to it
+            # (CiA 402) and, on the way, slowed so the reference can brake to it at the
+            # proven deceleration (the longest segment from x0 whose speed is brakeable in
+            # what is left): it comes to rest at the limit. Clipped only, the reference
+            # stopped dead there and the valve ran on (outside attack, helper-38: 0x607D at
+            # 2 mm, a 0.3 m/s ramp: 2.33-2.90 mm, no EMCY, then the seat at 0.25-0.31 m/s)
+            k = brake * t_seg * t_seg
+            reach = -k + math.sqrt(k * k + 2.0 * k * max(top - x0, 0.0))
+            if x1 - x0 > reach:
+                x1 = x0 + reach if top - (x0 + reach) > c.enc_res else top
+                speed = (x1 - x0) / t_seg
         if speed > 0.0 and speed > math.sqrt(2.0 * brake * max(c.pos_limit - x1, 0.0)):
             self.csp_jumps += 1
             self.csp_last = None
@@ -609,6 +627,7 @@ class Device:
         v.pending.append((start, CSP_ACTION, x1, t_seg, bounds))
         v.pending.sort(key=lambda p: p[0])
         self.csp_last = (x1, speed)
+        self.csp_target = target
 
     def start_move(self, target: int, go: bool = True) -> None:
         """Profile position: latch the set-point (bit 12), clipped to the software position
