@@ -55,7 +55,7 @@ def test_sdo_bad_writes_get_the_cia301_abort_and_change_nothing(rig):
     node, co, m, _, _ = rig
     before = m.sdo[0x607A].raw
     assert _abort(lambda: setattr(m.sdo[0x607A], "raw", 20000)) == 0x06090031  # HighLimit
-    assert _abort(lambda: setattr(m.sdo[0x607A], "raw", -5)) == 0x06090032  # LowLimit 0
+    assert _abort(lambda: setattr(m.sdo[0x607A], "raw", -20000)) == 0x06090032  # LowLimit
     assert m.sdo[0x607A].raw == before
     # inside the EDS's range but past the exhaust gains' position limit (9.2 mm = 9200
     # counts): taken, and a move there goes to the software limit 0x607D (CiA 402 clips:

@@ -183,6 +183,38 @@ def test_a_cyclic_ramp_past_the_software_limit_is_stopped_at_it(rig, limit, lift
     assert r.seat_v_min[n] >= -SEAT_V_MAX, r.report()
 
 
+@pytest.mark.parametrize("target", ["actual", "stale"])
+def test_csp_re_enabled_after_a_disable_mid_rise_holds_the_valve_where_it_is(rig, target):
+    """CSP: a 7.5 mm opening, operation disabled (controlword 0x07) mid-rise, the valve closed
+    and held; re-enabled (0x06, 0x07, 0x0F) and SYNCs again, with the target the master
+    writes = position actual (-8 counts: the valve pressed into its seat) or with the target
+    it left before the disable (5.1 mm). Before (helper-38, 10 of 10 runs): -8 refused
+    (0x06090032, below 0x607A's LowLimit 0), so the old 5.1 mm target was taken at the first
+    SYNC: a jump from the seat, EMCY 0x8611, and again after every reset."""
+    r = rig; r.tick(30); assert r.sdo_w(N, 0x6060, 0, 8, 1) == 0
+    tau = [k / 25 for k in range(1, 26)]
+    pts = [0] * 5 + [round(7500 * (10 * t**3 - 15 * t**4 + 6 * t**5)) for t in tau]
+    for t in pts[:20]:
+        r.sdo_w(N, 0x607A, 0, t, 4, ticks=0); r.sync(1)
+    assert r.x(n) > 4e-3 and not r.emcys(N)
+    assert r.sdo_w(N, 0x6040, 0, 0x07, 2, ticks=0) == 0
+    for _ in range(400):
+        r.sync(1)
+    assert r.x(n) < 1e-4 and r.seat_v_min[n] >= -SEAT_V_MAX, r.report()  # closed, held
+    for cw in (0x06, 0x07, 0x0F):
+        assert r.sdo_w(N, 0x6040, 0, cw, 2) == 0
+    actual = r.sdo_r(N, 0x6064, 0)
+    for _ in range(30):
+        if target == "actual":
+            assert r.sdo_w(N, 0x607A, 0, actual, 4, ticks=0) == 0
+        r.sync(1)
+    assert not r.emcys(N), r.emcys(N)
+    assert r.sdo_r(N, 0x6041, 0) & 0x6F == 0x27 and r.x(n) < 1e-4  # operation enabled, seated
+    for t in pts + [7500] * 20:  # and it opens again
+        r.sdo_w(N, 0x607A, 0, t, 4, ticks=0); r.sync(1)
+    assert abs(r.x(n) - 7.5e-3) < 1e-4 and not r.emcys(N), (r.x(n), r.emcys(N))
+
+
 def test_gains_written_by_a_master_are_judged_on_short_holds_too(rig):
     """Before: Pp (0x2382.1) = 80e6 taken, and a 9.2 mm opening at the 16 ms it raised the
     shortest rise to, with a 2 ms hold, landed at 0.077 m/s."""

@@ -270,6 +270,8 @@ class Device:
                 raise SdoAbortedError(PARAM_INVALID)  # not a mode 0x6502 lists (CiA 402)
             self.put(0x6061, 0, int(value))  # the mode applies at once: display = mode
             self.csp_stop()
+            if self.machine.enabled:
+                self.csp_hold_here()
             self.side.dirty = True
         elif index == 0x60C2:
             other = self.get(0x60C2, 2 if subindex == 1 else 1)
@@ -483,6 +485,8 @@ class Device:
         if before is State.OPERATION_ENABLED and m.state is not before:
             self.side.close(v)  # out of operation enabled: the valve is closed and held
             self.csp_stop()
+        if m.state is State.OPERATION_ENABLED and before is not m.state:
+            self.csp_hold_here()
         if not cw & cia402.CW_NEW_SETPOINT:
             self.setpoint_ack = False
         pp = m.enabled and self.mode == objects.MODE_PROFILE_POSITION
@@ -500,6 +504,16 @@ class Device:
         """The interpolation period 0x60C2 in control ticks (a whole number: checked when
         written)."""
         return max(1, round(self.get(0x60C2, 1) * 10.0**self.get(0x60C2, 2) / self.v.consts.dt))
+
+    def csp_hold_here(self) -> None:
+        """Entering mode 8 operation enabled: the target 0x607A is where the valve is (inside
+        0x607D), so a SYNC before the master's first set-point holds it there. Before
+        (outside attack, helper-38): the target the master had left before a disable (5.1 mm)
+        was taken at the first SYNC after the re-enable, a jump from the seat: a following
+        error, 10 of 10 runs."""
+        if self.mode == objects.MODE_CSP:
+            lo, hi = self.get(0x607D, 1), self.get(0x607D, 2)
+            self.put(0x607A, 0, min(max(int(self.v.last_counts), lo), hi))
 
     def csp_stop(self) -> None:
         self.csp_last = None

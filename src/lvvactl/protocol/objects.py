@@ -393,10 +393,12 @@ def dictionary() -> list[Obj | Rec]:
         _var(0x6068, "Position window time", UNSIGNED16, "rw", 10, 0, 60000,
              unit="ms; target reached once inside 0x6067 this long (Copley's move done); "
              "10 ms assumed", limits="0 (at once) to a minute, as 0x2112"),
-        _var(0x607A, "Target position", INTEGER32, "rw", 0, 0, 16383, pdo=True,
+        _var(0x607A, "Target position", INTEGER32, "rw", 0, -16383, 16383, pdo=True,
              unit="encoder counts from the seat; a move goes at most to the software limits "
              "(0x607D), a target beyond them is clipped (CiA 402)",
-             limits="the seat to the trigger frame's largest lift (14 bits, 16.383 mm)"),
+             limits="the trigger frame's largest lift (14 bits, 16.383 mm) either side of the "
+             "seat: below it, as a valve pressed into its seat reads (0x6064 -8), clipped to "
+             "0x607D's minimum (a master's target = position actual was refused, helper-38)"),
         _rec(0x607D, "Software position limit", [
             ("Min position limit", INTEGER32, "rw", 0, 0, 16383, False, "encoder counts",
              STROKE_SRC),
