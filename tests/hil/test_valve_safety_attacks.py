@@ -215,6 +215,27 @@ def test_csp_re_enabled_after_a_disable_mid_rise_holds_the_valve_where_it_is(rig
     assert abs(r.x(n) - 7.5e-3) < 1e-4 and not r.emcys(N), (r.x(n), r.emcys(N))
 
 
+@pytest.mark.parametrize("burst", [2, 4, 5, 6])
+def test_csp_bursts_after_a_late_master_follow_without_a_fault(rig, burst):
+    """CSP: the master's min-jerk opening (5 mm in 20 ms, held, closed) sent `burst` periods
+    late, then `burst` set-points with their SYNCs at once, all the way. Before (helper-38,
+    real time): a burst of 5 was a following error before the valve moved in 5 of 6 runs,
+    of 6 in 3 of 3: while the first set-point waited for its slot the valve was still
+    seated, and each later one was judged a jump from the seat (0.8 m/s)."""
+    r = rig; r.tick(30); assert r.sdo_w(N, 0x6060, 0, 8, 1) == 0
+    tau = [k / 20 for k in range(1, 21)]
+    up = [round(5000 * (10 * t**3 - 15 * t**4 + 6 * t**5)) for t in tau]
+    pts = [0] * 5 + up + [5000] * 40 + [5000 - x for x in up] + [0] * 60
+    for i in range(0, len(pts), burst):
+        r.tick(burst - 1)
+        for x in pts[i:i + burst]:
+            r.sdo_w(N, 0x607A, 0, x, 4, ticks=0); r.sync(0)
+        r.tick(1)
+    assert not [d for _, d in r.emcys(N) if not d.startswith("0000")], r.emcys(N)
+    assert 4.95e-3 < r.xmax[n] < 5.02e-3 and r.seat_v_min[n] >= -SEAT_V_MAX, r.report()
+    assert r.x(n) < 1e-4  # seated at the end
+
+
 def test_gains_written_by_a_master_are_judged_on_short_holds_too(rig):
     """Before: Pp (0x2382.1) = 80e6 taken, and a 9.2 mm opening at the 16 ms it raised the
     shortest rise to, with a 2 ms hold, landed at 0.077 m/s."""

@@ -562,7 +562,12 @@ class Device:
         lo, hi = self.get(0x607D, 1), self.get(0x607D, 2)
         x1 = min(max(self.get(0x607A) if target is None else target, lo), hi) * c.enc_res
         s, si = v.state
-        moving = v.mode in (cascade.OPENING, cascade.OPEN)
+        # on the way: opening or open, or a set-point of this move still waiting for its slot
+        # (the valve not yet off its seat: judged from the seat, each later set-point of a
+        # burst looked like a jump from it, and a burst of 6 after 5 ms was a following
+        # error before the valve moved; helper-38, 5 of 6 runs at 5, 3 of 3 at 6)
+        moving = v.mode in (cascade.OPENING, cascade.OPEN) or any(
+            p[1] == CSP_ACTION for p in v.pending)
         if self.csp_last is not None and moving:
             x0, v0 = self.csp_last
         else:
