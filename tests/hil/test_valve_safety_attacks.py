@@ -236,6 +236,29 @@ def test_csp_bursts_after_a_late_master_follow_without_a_fault(rig, burst):
     assert r.x(n) < 1e-4  # seated at the end
 
 
+@pytest.mark.parametrize("pace", [0.8, 0.95, 1.1])
+def test_csp_a_master_whose_clock_runs_fast_or_slow_opens_and_lands_without_a_fault(rig, pace):
+    """CSP: four openings (5 mm in 20 ms, held, closed) from a master whose period is `pace`
+    of the drive's (its clock 20 % or 5 % fast, 10 % slow). Before (helper-38, real time): a
+    following error on the first or third opening at 5-20 % fast: after the landing was
+    queued, the master's next set-point on the seat was judged a jump from a reference still
+    periods behind."""
+    r = rig; r.tick(30); assert r.sdo_w(N, 0x6060, 0, 8, 1) == 0
+    tau = [k / 20 for k in range(1, 21)]
+    up = [round(5000 * (10 * t**3 - 15 * t**4 + 6 * t**5)) for t in tau]
+    pts = ([0] * 5 + up + [5000] * 40 + [5000 - x for x in up] + [0] * 60) * 4
+    t_master, k = 0.0, 0
+    for x in pts:
+        while k + 1 <= t_master:
+            r.tick(1); k += 1
+        r.sdo_w(N, 0x607A, 0, x, 4, ticks=0); r.sync(0)
+        t_master += pace
+    r.tick(30)
+    assert not r.emcys(N), r.emcys(N)
+    assert 4.95e-3 < r.xmax[n] < 5.02e-3 and r.seat_v_min[n] >= -SEAT_V_MAX, r.report()
+    assert r.x(n) < 1e-4
+
+
 def test_gains_written_by_a_master_are_judged_on_short_holds_too(rig):
     """Before: Pp (0x2382.1) = 80e6 taken, and a 9.2 mm opening at the 16 ms it raised the
     shortest rise to, with a 2 ms hold, landed at 0.077 m/s."""

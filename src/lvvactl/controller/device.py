@@ -562,6 +562,11 @@ class Device:
         lo, hi = self.get(0x607D, 1), self.get(0x607D, 2)
         x1 = min(max(self.get(0x607A) if target is None else target, lo), hi) * c.enc_res
         s, si = v.state
+        if x1 <= c.seat_band and any(p[1] == cascade.CLOSE_ACTION for p in v.pending):
+            # the landing is the firmware's already: the master's later set-points on the seat
+            # are its own (judged as a jump from a reference still periods behind, one was a
+            # following error: a master 5 % fast, helper-38)
+            return
         # on the way: opening or open, or a set-point of this move still waiting for its slot
         # (the valve not yet off its seat: judged from the seat, each later set-point of a
         # burst looked like a jump from it, and a burst of 6 after 5 ms was a following
