@@ -618,8 +618,7 @@ class Device:
             return
         if x1 <= c.seat_band:
             self.csp_last = None
-            closing = any(p[1] == cascade.CLOSE_ACTION for p in v.pending)
-            if moving and not closing:
+            if moving:  # (a landing already queued returned above)
                 # the landing: the firmware's own close, slowly. In real time the master's
                 # descent first runs on to the seat band's top, in its slot after the
                 # set-points still waiting for theirs, and the close starts a period later
