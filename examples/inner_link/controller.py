@@ -10,6 +10,9 @@ from lvvactl. It closes the loop on one emulated drive:
   real time the plant keeps the last command when one is late;
 * opens the valve every `--period` seconds along a cosine profile (lift, rise time, hold) with
   a position-velocity PI cascade and acceleration feed-forward, and closes it again;
+* when the drive reports a fault (its own guard took the valve home: this loop answered too
+  late, e.g. held by the machine for a few milliseconds), holds the valve seat-ward with fault
+  reset set until the drive hands it back, then waits for the next cycle to open again;
 * stops when the plant's drive says STOPPED (the end of the plant's run).
 
 Run, in two shells (udp_multicast needs a multicast route on lo, see tools/netns-run.sh):
@@ -85,6 +88,7 @@ def main(argv: list[str] | None = None) -> int:
         heartbeat()
         last_beat, last_rx = time.monotonic(), time.monotonic()
         x_prev, integral, ticks, wraps, seq_prev = None, 0.0, 0, 0, None
+        faults, rejoining = 0, False  # after a fault: seated until the next cycle begins
         while True:
             now = time.monotonic()
             if now - last_beat >= HEARTBEAT_EVERY_S:
@@ -98,7 +102,8 @@ def main(argv: list[str] | None = None) -> int:
                 continue
             if msg.arbitration_id == drive_beat.frame_id and len(msg.data) == 1:
                 if msg.data[0] == NMT_STOPPED:
-                    print(f"controller: plant stopped after {ticks} ticks", file=sys.stderr)
+                    print(f"controller: plant stopped after {ticks} ticks, {faults} drive "
+                          "faults reset", file=sys.stderr)
                     return 0
                 continue
             if msg.arbitration_id != fb.frame_id or len(msg.data) != fb.length:
@@ -114,7 +119,23 @@ def main(argv: list[str] | None = None) -> int:
             x = f["encoder_counts"] * a.resolution_m
             v = 0.0 if x_prev is None else (x - x_prev) / dt
             x_prev = x
-            xr, vr, ar = reference(t, a.lift_m, a.open_at_s, a.rise_s, a.hold_s)
+            if f["status_fault"]:
+                # the drive's guard has the valve and closes it; it hands it back only to a
+                # command that holds it seated (zero or seat-ward) with fault reset set, once
+                # landed. The loop's state is from before the fault: start it afresh
+                if not rejoining:
+                    faults += 1
+                rejoining, integral = True, 0.0
+                bus.send(can.Message(arbitration_id=cmd.frame_id, is_extended_id=False,
+                                     data=cmd.encode({"seq": seq, "current_command": 0.0,
+                                                      "enable": 1, "fault_reset": 1})))
+                continue
+            if rejoining and t < a.open_at_s:
+                rejoining = False  # a new cycle: open as usual
+            if rejoining:
+                xr, vr, ar = 0.0, 0.0, 0.0  # handed back mid-cycle: hold it seated
+            else:
+                xr, vr, ar = reference(t, a.lift_m, a.open_at_s, a.rise_s, a.hold_s)
             v_err = vr + kp * (xr - x) - v
             current = ka * ar + kv * v_err + integral
             if abs(current) < i_max:  # anti-windup: integrate only inside the limit

@@ -7,10 +7,16 @@ from __future__ import annotations
 
 import ast
 import json
+import os
+import signal
 import subprocess
 import sys
+import threading
+import time
 from pathlib import Path
 
+import can
+import cantools
 import numpy as np
 import pytest
 from support import commands_on_time, fifo_args, need_multicast
@@ -38,7 +44,12 @@ def test_the_example_imports_nothing_of_lvvactl():
     assert "lvvactl" not in names and {"can", "cantools"} <= names
 
 
-def _run(tmp_path: Path, realtime: bool, seconds: float) -> tuple[dict, dict]:
+def _run(tmp_path: Path, realtime: bool, seconds: float, freeze_s: float = 0.0
+         ) -> tuple[dict, dict, str]:
+    """The plant and the example on one bus; `freeze_s` > 0: the example is stopped
+    (SIGSTOP) for that long once the valve is half open on its first rise, as the machine
+    holding it would, then continued. Returns the plant's report, its trace and the
+    example's stderr."""
     rt = ["--realtime", *fifo_args()] if realtime else []
     plant = subprocess.Popen(
         [sys.executable, "-m", "lvvactl.cli", "plant", *rt, "--bus", BUS, "--scenario",
@@ -47,13 +58,56 @@ def _run(tmp_path: Path, realtime: bool, seconds: float) -> tuple[dict, dict]:
     # in real time the example answers under SCHED_FIFO above the plant, as lvvactl's
     # controller does (a loop time-sliced away for milliseconds misses its commands)
     chrt = ["chrt", "-f", "60"] if realtime and fifo_args() else []
-    ctrl = subprocess.run([*chrt, sys.executable, str(EXAMPLE), "--bus", BUS, "--node", "2",
-                           "--lift-m", str(LIFT_M), "--timeout-s", "60"],
-                          capture_output=True, text=True, timeout=120)
+    watch = _Freezer(freeze_s) if freeze_s > 0 else None
+    ctrl = subprocess.Popen([*chrt, sys.executable, str(EXAMPLE), "--bus", BUS, "--node", "2",
+                             "--lift-m", str(LIFT_M), "--timeout-s", "60"],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    if watch is not None:
+        watch.start(ctrl.pid)
+    _, ctrl_err = ctrl.communicate(timeout=120)
     out, err = plant.communicate(timeout=120)
+    if watch is not None:
+        watch.join()
     assert plant.returncode == 0, err
-    assert ctrl.returncode == 0, ctrl.stderr
-    return json.loads(out), load_traces(tmp_path / "t.npz")["exhaust"]
+    assert ctrl.returncode == 0, ctrl_err
+    return json.loads(out), load_traces(tmp_path / "t.npz")["exhaust"], ctrl_err
+
+
+class _Freezer:
+    """Listens on the bus as any node may and stops the example's process for `seconds` when
+    the drive's feedback first shows the valve past half its lift."""
+
+    def __init__(self, seconds: float):
+        self.seconds, self.frozen_at_counts = seconds, None
+        db = cantools.database.load_file(ROOT / "src" / "lvvactl" / "protocol" / "lvva.dbc")
+        self.fb = db.get_message_by_name("DRIVE_FEEDBACK_2")
+        self.bus = can.Bus(interface="udp_multicast", channel=GROUP, receive_own_messages=False)
+        self.thread: threading.Thread | None = None
+
+    def start(self, pid: int) -> None:
+        self.thread = threading.Thread(target=self._watch, args=(pid,), daemon=True)
+        self.thread.start()
+
+    def _watch(self, pid: int) -> None:
+        deadline = time.monotonic() + 60.0
+        try:
+            while time.monotonic() < deadline:
+                msg = self.bus.recv(0.1)
+                if msg is None or msg.arbitration_id != self.fb.frame_id:
+                    continue
+                counts = self.fb.decode(msg.data)["encoder_counts"]
+                if counts > 0.5 * LIFT_M / 1e-6:
+                    os.kill(pid, signal.SIGSTOP)
+                    time.sleep(self.seconds)
+                    os.kill(pid, signal.SIGCONT)
+                    self.frozen_at_counts = counts
+                    return
+        finally:
+            self.bus.shutdown()
+
+    def join(self) -> None:
+        assert self.thread is not None
+        self.thread.join(timeout=10)
 
 
 def _cycles(tr: dict) -> list[np.ndarray]:
@@ -62,7 +116,7 @@ def _cycles(tr: dict) -> list[np.ndarray]:
 
 
 def test_lockstep_the_example_opens_and_closes_the_valve(tmp_path):
-    report, tr = _run(tmp_path, realtime=False, seconds=0.3)
+    report, tr, _ = _run(tmp_path, realtime=False, seconds=0.3)
     counters = report["counters"]
     assert counters["missed"] == 0 and counters["late"] == 0  # every tick had its command
     for x in _cycles(tr):
@@ -89,22 +143,68 @@ def _on_time(report: dict, rises: np.ndarray) -> np.ndarray:
     return commands_on_time(report, rises, 1e-3, *RISE_SPAN_S)
 
 
+def _trips_at_the_machine(report: dict) -> int:
+    """The drive guard's trips in a real-time run, each checked to have a cause outside the
+    loop: commands missing or late in the ticks before it (the example held by the machine)
+    or the plant's own process held ("stall"). A trip with neither is a bug, not the machine:
+    the test fails on it."""
+    guard = report["drive_guard"]["exhaust"]
+    bad = set(report["missed_command_ticks"]) | set(report["late_command_ticks"])
+    for trip in guard["first_trips"]:
+        near = bad & set(range(trip["tick"] - guard["watchdog_ticks"] - 1, trip["tick"] + 1))
+        assert trip["reason"] == "stall" or near, (trip, sorted(bad)[:20])
+    return guard["trips"]
+
+
 def test_realtime_the_example_keeps_up(tmp_path):
+    why = []
     for attempt in range(ATTEMPTS):  # each a new measurement, its own folder
         folder = tmp_path / f"run{attempt}"
         folder.mkdir()
-        report, tr = _run(folder, realtime=True, seconds=1.0)
+        report, tr, _ = _run(folder, realtime=True, seconds=1.0)
+        if _trips_at_the_machine(report):
+            # held by the machine past the drive's 2 ms watchdog (one CI run: the valve closed
+            # by the guard at 0.5 s): its openings are not the lockstep ones; the safe close
+            # and the example's way back are test_realtime_a_frozen_example_... 's
+            why.append(f"the drive guard tripped {report['drive_guard']['exhaust']['trips']}x")
+            continue
         rises = _rises(tr)
         assert len(rises) == len(_cycles(tr)) == 10, rises  # it opened every cycle
         ok = _on_time(report, rises)
         if ok.sum() >= ON_TIME_MIN:
             break
+        why.append(f"a command came late in {10 - ok.sum()} of 10 rises")
     else:
-        pytest.fail(f"a command came late in {10 - ok.sum()} of 10 rises in each of "
-                    f"{ATTEMPTS} runs: the machine kept the example from answering on time")
+        pytest.fail(f"in each of {ATTEMPTS} runs the machine kept the example from answering "
+                    f"on time: {'; '.join(why)}")
     t, x = tr["t"], tr["x"]
     peaks = np.array([x[(t >= a) & (t < a + RISE_SPAN_S[1])].max() for a in rises])
     # with every command of its rise on time an opening is the lockstep one: its lift as there
     assert peaks[ok] == pytest.approx(LIFT_M, rel=0.03), (peaks, ok)
     assert all(c[-1] < 1e-4 for c in _cycles(tr))  # seated again before the next cycle
     assert report["counters"]["missed"] / report["ticks"] < 0.05, report["counters"]
+
+
+FREEZE_S = 0.02  # ten times the drive's watchdog: the guard must take the valve
+
+
+def test_realtime_a_frozen_example_loses_the_valve_safely_and_gets_it_back(tmp_path):
+    """The example held 20 ms mid-rise (SIGSTOP, as a stalled machine would): the drive's guard
+    closes the valve without going past its lift, the example sees the fault, resets it with the
+    valve seated, and opens again from the next cycle on."""
+    report, tr, err = _run(tmp_path, realtime=True, seconds=1.0, freeze_s=FREEZE_S)
+    guard = report["drive_guard"]["exhaust"]
+    assert guard["trips"] >= 1 and guard["first_trips"][0]["reason"] in ("watchdog", "approach")
+    assert guard["handbacks"] == guard["trips"] and not guard["tripped"], guard
+    assert _trips_at_the_machine(report) >= 1  # the freeze is seen as the commands missing
+    assert f"{guard['trips']} drive faults reset" in err, err
+    x = tr["x"]
+    trip_t = guard["first_trips"][0]["tick"] * 1e-3
+    # the guard brakes from mid-rise: the valve never goes past the lift it was rising to
+    assert x.max() < LIFT_M + 0.5e-3, x.max()
+    # it opens again: every cycle after the one it was frozen in rises past half its lift
+    rises = _rises(tr)
+    later = [k for k in range(int(trip_t / 0.1) + 1, 10)]
+    assert later and all(np.any((rises >= k * 0.1) & (rises < (k + 1) * 0.1)) for k in later), \
+        (trip_t, rises)
+    assert all(c[-1] < 1e-4 for c in _cycles(tr))  # seated again at the end of each cycle
