@@ -136,6 +136,11 @@ class Device:
         self.csp_slot: int | None = None
         self.csp_target = 0.0  # the master's last set-point (m), clipped to 0x607D only
         self.csp_jumps = 0  # set-points refused as a following error (a jump too large)
+        self.csp_braked = 0  # set-points slowed on a descent too fast to land from
+        # computed here, not at the first descent: 401 profile samples took a real-time
+        # controller 2-3 ms there, and the drive's watchdog took the valve (EMCY 0x5400)
+        self._seat_brake: tuple[cascade.CtrlConsts, float] | None = None
+        self.seat_brake()
         # lockstep, mode 8: SYNCs that came before the period of the last one had run, each
         # with its synchronous RPDO's data (or None) and 0x607A as they were then; taken one a
         # period, each when its period starts (CanopenSide.after_step)
@@ -429,6 +434,7 @@ class Device:
             raise SdoAbortedError(PARAM_INVALID)
         # new gains are proven at the judge's standard opening only: no shorter rise
         self.v.consts = new._replace(rise_min=max(new.rise_min, self.v.rise_judged))
+        self.seat_brake()  # for the new constants, now (seated), not in the next descent
 
     def _consumer_entry(self, sub: int, value: int) -> None:
         """0x1016 sub `sub` = `value` (node-id in bits 16-23, time in ms below): a peer
@@ -446,6 +452,24 @@ class Device:
                 entry = self.get(0x1016, other)
                 if entry >> 16 & 0xFF == peer and entry & 0xFFFF:
                     raise SdoAbortedError(INCOMPATIBLE)
+
+    def seat_brake(self) -> float:
+        """The deceleration [m/s²] a CSP descent onto the seat is braked at: the peak of the
+        firmware's own standard close (the judged opening's lift, `move_speed_max` ·
+        `rise_judged`, over `rise_judged`, the profile shaped as the trajectory generator
+        shapes it), which the gains judge proved this valve lands from
+        (hil/gains_judge.py). Unjudged (no rise), none: every descent is followed."""
+        v, c = self.v, self.v.consts
+        if v.rise_judged <= 0.0 or not math.isfinite(v.move_speed_max):
+            return math.inf
+        if self._seat_brake is None or self._seat_brake[0] is not c:
+            lift, rise = v.move_speed_max * v.rise_judged, v.rise_judged
+            peak = max(abs(cascade.evaluate_shaped(
+                lift, 0.0, 0.0, rise, c.cruise_fraction, c.jerk_fraction,
+                c.crack_lift_fraction, c.crack_time_fraction, rise * k / 400)[2])
+                for k in range(401))
+            self._seat_brake = (c, peak)
+        return self._seat_brake[1]
 
     def _seated(self) -> bool:
         """At rest on its seat: seated, or faulted with the fault's close landed (a master
@@ -611,6 +635,24 @@ class Device:
             if x1 - x0 > reach:
                 x1 = x0 + reach if top - (x0 + reach) > c.enc_res else top
                 speed = (x1 - x0) / t_seg
+        b = self.seat_brake() if speed < 0.0 and moving else math.inf
+        if math.isfinite(b):
+            # seat-ward: the set-points are slowed so the reference reaches the seat band's
+            # top no faster than a landing, braking at the deceleration the firmware's own
+            # close is proven at (`seat_brake`): the longest segment from x0 whose speed the
+            # envelope sqrt(v_land² + 2·b·(x − seat band)) allows at its end. Before (outside
+            # attack, helper-38): a master's constant descent onto the seat was followed to it,
+            # 0.1 m/s landed at 0.06, 0.3 at 0.25, 0.5 at 0.44 m/s, no EMCY. The master's later
+            # set-points are judged from its own (`csp_target`), as on the way up
+            vl = cascade.LANDING_SPEED_M_PER_S
+            goal = max(x1, c.seat_band)
+            k = b * t_seg * t_seg
+            reach = -k + math.sqrt(k * k + t_seg * t_seg * (
+                vl * vl + 2.0 * b * max(x0 - c.seat_band, 0.0)))
+            if x0 - goal > reach + c.enc_res:
+                x1 = x0 - reach
+                speed = (x1 - x0) / t_seg
+                self.csp_braked += 1
         if speed > 0.0 and speed > math.sqrt(2.0 * brake * max(c.pos_limit - x1, 0.0)):
             self.csp_jumps += 1
             self.csp_last = None
