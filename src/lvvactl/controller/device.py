@@ -453,6 +453,20 @@ class Device:
                 if entry >> 16 & 0xFF == peer and entry & 0xFFFF:
                     raise SdoAbortedError(INCOMPATIBLE)
 
+    def _seat_reach(self, x0: float, t_seg: float) -> float:
+        """How far one CSP segment of `t_seg` from `x0` may head for the seat [m]: the
+        longest whose speed the envelope sqrt(v_land² + 2·b·(x − seat band)) allows at its
+        end, b the firmware's own close's peak deceleration (`seat_brake`), v_land the
+        landing speed. Before (outside attack, helper-38): a master's constant descent onto
+        the seat was followed to it, 0.1 m/s landed at 0.06, 0.3 at 0.25, 0.5 at 0.44 m/s,
+        no EMCY. Unjudged gains (no brake): unbounded."""
+        b, c = self.seat_brake(), self.v.consts
+        if not math.isfinite(b):
+            return math.inf
+        vl, k = cascade.LANDING_SPEED_M_PER_S, b * t_seg * t_seg
+        return -k + math.sqrt(k * k + t_seg * t_seg * (
+            vl * vl + 2.0 * b * max(x0 - c.seat_band, 0.0)))
+
     def seat_brake(self) -> float:
         """The deceleration [m/s²] a CSP descent onto the seat is braked at: the peak of the
         firmware's own standard close (the judged opening's lift, `move_speed_max` ·
@@ -635,21 +649,12 @@ class Device:
             if x1 - x0 > reach:
                 x1 = x0 + reach if top - (x0 + reach) > c.enc_res else top
                 speed = (x1 - x0) / t_seg
-        b = self.seat_brake() if speed < 0.0 and moving else math.inf
-        if math.isfinite(b):
+        if speed < 0.0 and moving and x1 > c.seat_band:
             # seat-ward: the set-points are slowed so the reference reaches the seat band's
-            # top no faster than a landing, braking at the deceleration the firmware's own
-            # close is proven at (`seat_brake`): the longest segment from x0 whose speed the
-            # envelope sqrt(v_land² + 2·b·(x − seat band)) allows at its end. Before (outside
-            # attack, helper-38): a master's constant descent onto the seat was followed to it,
-            # 0.1 m/s landed at 0.06, 0.3 at 0.25, 0.5 at 0.44 m/s, no EMCY. The master's later
-            # set-points are judged from its own (`csp_target`), as on the way up
-            vl = cascade.LANDING_SPEED_M_PER_S
-            goal = max(x1, c.seat_band)
-            k = b * t_seg * t_seg
-            reach = -k + math.sqrt(k * k + t_seg * t_seg * (
-                vl * vl + 2.0 * b * max(x0 - c.seat_band, 0.0)))
-            if x0 - goal > reach + c.enc_res:
+            # top no faster than a landing (`_seat_reach`); the master's later set-points are
+            # judged from its own (`csp_target`), as on the way up
+            reach = self._seat_reach(x0, t_seg)
+            if x0 - x1 > reach + c.enc_res:
                 x1 = x0 - reach
                 speed = (x1 - x0) / t_seg
                 self.csp_braked += 1
@@ -668,16 +673,29 @@ class Device:
                 # behind the set-points (0.6 mm up) at the landing speed, and the valve, still
                 # coming down at the master's speed, was braked so hard it rose 0.6 mm back
                 # up: a following error, EMCY 0x8611 (2 real-time runs in 3)
+                # The way down is braked as any descent (`_seat_reach`): the segments to the
+                # seat band are queued now, one a period, so the landing comes whether or not
+                # the master sends more SYNCs (a master's step onto the seat from 0.3 mm
+                # would otherwise be followed at 0.3 m/s)
+                chain, xa = [], x0
+                while xa - c.seat_band > self._seat_reach(xa, t_seg) + c.enc_res:
+                    xa -= self._seat_reach(xa, t_seg)
+                    chain.append(xa)
+                self.csp_braked += len(chain)
+                top_m = min(hi * c.enc_res, c.pos_limit)
+                slot = v.tick + 1 if node.lockstep else self._csp_start(period)
                 x_from = max(x0, 0.0)
-                start = v.tick + 1
                 if not node.lockstep:
-                    x_from = c.seat_band
-                    to_seat = (x_from - x0) / t_seg
-                    slot = self._csp_start(period)
-                    v.pending.append((slot, CSP_ACTION, x_from, t_seg,
-                                      (v_max, to_seat, (to_seat - v0) / t_seg, x_from,
-                                       min(hi * c.enc_res, c.pos_limit))))
-                    start = slot + period
+                    chain.append(c.seat_band)  # then on to the seat band's top in its slot
+                x_prev, v_prev = x0, v0
+                for x_seg in chain:
+                    v_seg = (x_seg - x_prev) / t_seg
+                    v.pending.append((slot, CSP_ACTION, x_seg, t_seg,
+                                      (v_max, v_seg, (v_seg - v_prev) / t_seg,
+                                       min(c.seat_band, x_seg), top_m)))
+                    x_prev, v_prev, x_from = x_seg, v_seg, x_seg
+                    slot += period
+                start = slot
                 rise = (x_from + c.landing_depth) / cascade.LANDING_SPEED_M_PER_S
                 v.pending.append((start, cascade.CLOSE_ACTION, 0.0,
                                   min(max(rise, t_seg), c.fault_close_time), None))
