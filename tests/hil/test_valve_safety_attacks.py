@@ -212,6 +212,42 @@ def test_csp_a_master_s_fast_descent_onto_the_seat_is_braked_to_a_landing(rig, l
     assert r.side.devices[n].csp_braked > 0  # braked by the drive, not the master
 
 
+@pytest.mark.parametrize("lift,rise", [(7000, 20), (7500, 22), (8000, 22), (8000, 25),
+                                       (9000, 25), (9000, 30), (9200, 28)])
+def test_csp_minimum_jerk_openings_up_to_the_limit_are_not_refused(rig, lift, rise):
+    """CSP: minimum-jerk openings of 7-9.2 mm over 20-30 ms (each slower than the jump gate's
+    twice the standard speed), held, closed the same way. Before (helper-38: 7 of 191 at
+    7.3-7.9 mm): the approach envelope, at the standard opening's mean deceleration (43 m/s²),
+    judged them unstoppable before the limit: a following error mid-rise, the 9 mm one in 30 ms
+    landing at 0.13 m/s along the fault's close."""
+    r = rig; r.tick(30); assert r.sdo_w(N, 0x6060, 0, 8, 1) == 0
+    tau = [k / rise for k in range(1, rise + 1)]
+    up = [round(lift * (10 * t**3 - 15 * t**4 + 6 * t**5)) for t in tau]
+    for t in [0] * 5 + up + [lift] * 30 + up[::-1] + [0] * 60:
+        r.sdo_w(N, 0x607A, 0, t, 4, ticks=0); r.sync(1)
+    r.tick(30)
+    assert not r.emcys(N), r.emcys(N)
+    assert abs(r.xmax[n] - lift * 1e-6) < 5e-5 and r.xmax[n] < STOP_M, r.report()
+    assert r.x(n) < 1e-4 and r.seat_v_min[n] >= -SEAT_V_MAX, r.report()
+
+
+def test_csp_a_creep_onto_the_position_limit_is_held_there_not_a_fault(rig):
+    """CSP: a master creeping at 0.02 m/s (a landing's speed) up to exactly the position limit
+    (0x607D max, 9200 counts: the stroke's), holding there and creeping back. Before
+    (helper-38): a following error at the last set-point, the approach envelope allowing no
+    speed at all at the limit itself."""
+    r = rig; r.tick(30); assert r.sdo_w(N, 0x6060, 0, 8, 1) == 0
+    top = r.sdo_r(N, 0x607D, 2)
+    assert top * 1e-6 == pytest.approx(r.ctrl.valves[n].consts.pos_limit)
+    up = list(range(0, top, 20)) + [top]
+    for t in [0] * 5 + up + [top] * 100 + up[::-1] + [0] * 60:
+        r.sdo_w(N, 0x607A, 0, t, 4, ticks=0); r.sync(1)
+    r.tick(60)
+    assert not r.emcys(N), r.emcys(N)
+    assert top * 1e-6 - 5e-5 < r.xmax[n] < top * 1e-6 + 5e-5 < STOP_M, r.report()
+    assert r.x(n) < 1e-4 and r.seat_v_min[n] >= -SEAT_V_MAX, r.report()
+
+
 @pytest.mark.parametrize("target", ["actual", "stale"])
 def test_csp_re_enabled_after_a_disable_mid_rise_holds_the_valve_where_it_is(rig, target):
     """CSP: a 7.5 mm opening, operation disabled (controlword 0x07) mid-rise, the valve closed

@@ -139,8 +139,8 @@ class Device:
         self.csp_braked = 0  # set-points slowed on a descent too fast to land from
         # computed here, not at the first descent: 401 profile samples took a real-time
         # controller 2-3 ms there, and the drive's watchdog took the valve (EMCY 0x5400)
-        self._seat_brake: tuple[cascade.CtrlConsts, float] | None = None
-        self.seat_brake()
+        self._proven_decel: tuple[cascade.CtrlConsts, float] | None = None
+        self.proven_decel()
         # lockstep, mode 8: SYNCs that came before the period of the last one had run, each
         # with its synchronous RPDO's data (or None) and 0x607A as they were then; taken one a
         # period, each when its period starts (CanopenSide.after_step)
@@ -434,7 +434,7 @@ class Device:
             raise SdoAbortedError(PARAM_INVALID)
         # new gains are proven at the judge's standard opening only: no shorter rise
         self.v.consts = new._replace(rise_min=max(new.rise_min, self.v.rise_judged))
-        self.seat_brake()  # for the new constants, now (seated), not in the next descent
+        self.proven_decel()  # for the new constants, now (seated), not in the next descent
 
     def _consumer_entry(self, sub: int, value: int) -> None:
         """0x1016 sub `sub` = `value` (node-id in bits 16-23, time in ms below): a peer
@@ -456,34 +456,35 @@ class Device:
     def _seat_reach(self, x0: float, t_seg: float) -> float:
         """How far one CSP segment of `t_seg` from `x0` may head for the seat [m]: the
         longest whose speed the envelope sqrt(v_land² + 2·b·(x − seat band)) allows at its
-        end, b the firmware's own close's peak deceleration (`seat_brake`), v_land the
+        end, b the firmware's own close's peak deceleration (`proven_decel`), v_land the
         landing speed. Before (outside attack, helper-38): a master's constant descent onto
         the seat was followed to it, 0.1 m/s landed at 0.06, 0.3 at 0.25, 0.5 at 0.44 m/s,
         no EMCY. Unjudged gains (no brake): unbounded."""
-        b, c = self.seat_brake(), self.v.consts
+        b, c = self.proven_decel(), self.v.consts
         if not math.isfinite(b):
             return math.inf
         vl, k = cascade.LANDING_SPEED_M_PER_S, b * t_seg * t_seg
         return -k + math.sqrt(k * k + t_seg * t_seg * (
             vl * vl + 2.0 * b * max(x0 - c.seat_band, 0.0)))
 
-    def seat_brake(self) -> float:
-        """The deceleration [m/s²] a CSP descent onto the seat is braked at: the peak of the
-        firmware's own standard close (the judged opening's lift, `move_speed_max` ·
-        `rise_judged`, over `rise_judged`, the profile shaped as the trajectory generator
-        shapes it), which the gains judge proved this valve lands from
-        (hil/gains_judge.py). Unjudged (no rise), none: every descent is followed."""
+    def proven_decel(self) -> float:
+        """The deceleration [m/s²] the loop is proven to follow: the peak of the firmware's
+        own standard move (the judged opening's lift, `move_speed_max` · `rise_judged`, over
+        `rise_judged`, shaped as the trajectory generator shapes it), which the gains judge
+        proved this valve opens and lands with (hil/gains_judge.py). A CSP descent onto the
+        seat is braked at it, and a segment heading for the position limit faster than it
+        can stop is a following error. Unjudged (no rise): none (inf)."""
         v, c = self.v, self.v.consts
         if v.rise_judged <= 0.0 or not math.isfinite(v.move_speed_max):
             return math.inf
-        if self._seat_brake is None or self._seat_brake[0] is not c:
+        if self._proven_decel is None or self._proven_decel[0] is not c:
             lift, rise = v.move_speed_max * v.rise_judged, v.rise_judged
             peak = max(abs(cascade.evaluate_shaped(
                 lift, 0.0, 0.0, rise, c.cruise_fraction, c.jerk_fraction,
                 c.crack_lift_fraction, c.crack_time_fraction, rise * k / 400)[2])
                 for k in range(401))
-            self._seat_brake = (c, peak)
-        return self._seat_brake[1]
+            self._proven_decel = (c, peak)
+        return self._proven_decel[1]
 
     def _seated(self) -> bool:
         """At rest on its seat: seated, or faulted with the fault's close landed (a master
@@ -630,21 +631,27 @@ class Device:
             node.latch(v, faults.FOLLOWING_ERROR)
             return
         # the approach envelope: no segment heads for the position limit faster than the loop
-        # can brake from, at the deceleration it is proven at (the standard opening's mean
-        # speed over half its rise). Before (outside attack): a 0.6 m/s ramp up reached the
-        # open stop (9.53 mm) with no EMCY before it
+        # can brake from, at the deceleration it is proven at (`proven_decel`). Before
+        # (outside attack): a 0.6 m/s ramp up reached the open stop (9.53 mm) with no EMCY
+        # before it. (At the standard opening's mean deceleration, 43 m/s² on exhaust-1khz,
+        # 7 of 19 minimum-jerk openings of 6-9 mm in 16-30 ms slower than the jump gate were
+        # refused as following errors, one landing at 0.13 m/s along the fault's close;
+        # helper-38 saw 7 of 191. At the peak, 101 m/s², none.)
         speed = (x1 - x0) / t_seg
-        brake = (2.0 * v.move_speed_max / v.rise_judged if v.rise_judged > 0.0
-                 else math.inf)
+        brake = self.proven_decel()
         top = hi * c.enc_res
-        if speed > 0.0 and top < c.pos_limit and math.isfinite(brake):
+        # the reference brought to rest at 0x607D is slowed at the mean deceleration: at the
+        # peak it stopped at 2.0 mm and the valve ran on to 2.17 (limit 2 mm; 2.0005 at the mean)
+        rest = (2.0 * v.move_speed_max / v.rise_judged if v.rise_judged > 0.0
+                else math.inf)
+        if speed > 0.0 and top < c.pos_limit and math.isfinite(rest):
             # the software limit 0x607D below the stroke's: the set-points are clipped to it
             # (CiA 402) and, on the way, slowed so the reference can brake to it at the
             # proven deceleration (the longest segment from x0 whose speed is brakeable in
             # what is left): it comes to rest at the limit. Clipped only, the reference
             # stopped dead there and the valve ran on (outside attack, helper-38: 0x607D at
             # 2 mm, a 0.3 m/s ramp: 2.33-2.90 mm, no EMCY, then the seat at 0.25-0.31 m/s)
-            k = brake * t_seg * t_seg
+            k = rest * t_seg * t_seg
             reach = -k + math.sqrt(k * k + 2.0 * k * max(top - x0, 0.0))
             if x1 - x0 > reach:
                 x1 = x0 + reach if top - (x0 + reach) > c.enc_res else top
@@ -658,7 +665,11 @@ class Device:
                 x1 = x0 - reach
                 speed = (x1 - x0) / t_seg
                 self.csp_braked += 1
-        if speed > 0.0 and speed > math.sqrt(2.0 * brake * max(c.pos_limit - x1, 0.0)):
+        # (arriving at the limit no faster than a landing is allowed: with none, a master
+        # creeping at 0.02 m/s onto 0x607D max = the stroke's limit was a following error at
+        # its last set-point, helper-38)
+        vl = cascade.LANDING_SPEED_M_PER_S * (1.0 + 1e-6)  # (a count a period's rounding)
+        if speed > vl and speed > math.sqrt(vl * vl + 2.0 * brake * max(c.pos_limit - x1, 0.0)):
             self.csp_jumps += 1
             self.csp_last = None
             node.latch(v, faults.FOLLOWING_ERROR)  # closed along the fault's slow profile
