@@ -231,6 +231,29 @@ def test_csp_minimum_jerk_openings_up_to_the_limit_are_not_refused(rig, lift, ri
     assert r.x(n) < 1e-4 and r.seat_v_min[n] >= -SEAT_V_MAX, r.report()
 
 
+@pytest.mark.parametrize("k_switch", [8, 12])
+def test_csp_leaving_mode_8_mid_rise_holds_the_valve_where_its_reference_is(rig, k_switch):
+    """CSP: a minimum-jerk opening (5 mm, 20 ms), and after `k_switch` set-points (0.6 and
+    0.36 m/s) the master writes 0x6060 = 1 (profile position) and sends nothing more. The
+    valve is held where its reference is, as a halt holds it (the loop's own braking, no
+    more). Before (helper-38): the set-points waiting for their slots and the last one's
+    extrapolation ran on, 1.41 mm (k 8) and 0.86 mm (k 12) past where the valve was when
+    the mode changed; after 0.57 and 0.23 mm."""
+    r = rig; r.tick(30); assert r.sdo_w(N, 0x6060, 0, 8, 1) == 0
+    tau = [k / 20 for k in range(1, 21)]
+    up = [round(5000 * (10 * t**3 - 15 * t**4 + 6 * t**5)) for t in tau]
+    for t in ([0] * 5 + up)[:5 + k_switch]:
+        r.sdo_w(N, 0x607A, 0, t, 4, ticks=0); r.sync(1)
+    x_switch = r.x(n)
+    assert r.sdo_w(N, 0x6060, 0, 1, 1, ticks=0) == 0
+    r.reset_stats()
+    r.tick(200)
+    assert not r.emcys(N), r.emcys(N)
+    assert r.xmax[n] - x_switch < 0.7e-3, (x_switch, r.report())  # half of before at most
+    assert 1e-3 < r.x(n) <= r.xmax[n] and abs(r.v(n)) < 1e-3  # held open, at rest
+    assert r.sdo_r(N, 0x6041, 0) & 0x6F == 0x27  # operation enabled, in its new mode
+
+
 def test_csp_a_creep_onto_the_position_limit_is_held_there_not_a_fault(rig):
     """CSP: a master creeping at 0.02 m/s (a landing's speed) up to exactly the position limit
     (0x607D max, 9200 counts: the stroke's), holding there and creeping back. Before

@@ -273,8 +273,15 @@ class Device:
         elif index == 0x6060:
             if int(value) not in objects.MODES:
                 raise SdoAbortedError(PARAM_INVALID)  # not a mode 0x6502 lists (CiA 402)
+            was_csp = self.mode == objects.MODE_CSP
             self.put(0x6061, 0, int(value))  # the mode applies at once: display = mode
             self.csp_stop()
+            if was_csp and int(value) != objects.MODE_CSP:
+                # leaving mode 8 on the way: no more set-points come, so the valve is held
+                # where its reference is, as a halt holds it. Before (helper-38), the
+                # set-points waiting for their slots and the late one's extrapolation ran on:
+                # 1.4 mm past where the valve was when the mode changed at 0.6 m/s
+                self.stop_here()
             if self.machine.enabled:
                 self.csp_hold_here()
             self.side.dirty = True
@@ -743,10 +750,15 @@ class Device:
         (the firmware does not use it): the loop brakes the valve to it within its current
         limit. A reference on the seat already closes as before (the seat is the safe
         state)."""
+        self.halted = True
+        self.stop_here()
+
+    def stop_here(self) -> None:
+        """The move stops: the valve held by the position loop where the reference is next
+        tick (a halt; leaving mode 8 on the way). On or into the seat: closed as before."""
         v, c = self.v, self.v.consts
         s = v.state[0]
         v.pending.clear()  # a move the set-point queued for the next tick is not made
-        self.halted = True
         self.moving_pp = False
         x = s[cascade.X_REF] + s[cascade.V_REF] * c.dt  # where the reference is next tick
         if v.mode in (cascade.OPENING, cascade.OPEN, cascade.CLOSING) and x > c.seat_band:
