@@ -55,11 +55,13 @@ class Tpdo4:
         self.pdo = pdo
         self.count = 0
         self.samples: list[tuple[int, int]] = []
+        self.times: list[float] = []  # time.perf_counter() as each came (this process's)
         self.event = threading.Condition()
         pdo.add_callback(self._on)
 
     def _on(self, pdo: canopen.pdo.PdoMap) -> None:
         with self.event:
+            self.times.append(time.perf_counter())
             self.samples.append((pdo["Position actual value"].raw,
                                  pdo["Following error actual value"].raw))
             self.count += 1
@@ -68,6 +70,39 @@ class Tpdo4:
     def wait_past(self, count: int, timeout: float) -> bool:
         with self.event:
             return self.event.wait_for(lambda: self.count > count, timeout)
+
+
+def map_for_csp(net: canopen.Network, node_id: int, eds: str, period_ms: int
+                ) -> tuple[canopen.RemoteNode, canopen.pdo.PdoMap, Tpdo4]:
+    """The node added to `net`, in PRE-OPERATIONAL (CiA 301: PDOs are mapped there): RPDO1
+    mapped to the controlword and the target position, synchronous (actuated at the next
+    SYNC); TPDO4 (the EDS's position actual + following error) on every SYNC; the
+    interpolation period 0x60C2 = `period_ms`. Left in PRE-OPERATIONAL."""
+    node = canopen.RemoteNode(node_id, eds)
+    net.add_node(node)
+    node.nmt.state = "PRE-OPERATIONAL"
+    time.sleep(0.1)
+    node.rpdo.read()
+    node.tpdo.read()
+    for n in (2, 3):  # lvvactl's status and the 1 kHz inner link: not a master's
+        net.unsubscribe(node.tpdo[n].cob_id)
+    rpdo = node.rpdo[1]
+    rpdo.clear()
+    rpdo.add_variable(0x6040)
+    rpdo.add_variable(0x607A)
+    rpdo.trans_type = 1  # synchronous: actuated at the next SYNC
+    rpdo.enabled = True
+    rpdo.save()
+    tp = node.tpdo[4]  # the EDS maps it to 0x6064 + 0x60F4; off until enabled
+    tp.trans_type = 1  # every SYNC
+    tp.enabled = True
+    tp.save()
+    tpdo = Tpdo4(tp)
+    for r in node.rpdo.values():  # udp_multicast hands us our own frames back
+        net.unsubscribe(r.cob_id)
+    node.sdo[0x60C2][1].raw = period_ms
+    node.sdo[0x60C2][2].raw = -3
+    return node, rpdo, tpdo
 
 
 def sdo_state(node: canopen.RemoteNode, walk: list[int]) -> int:
@@ -175,30 +210,8 @@ def main(argv: list[str] | None = None) -> int:
     net.connect()
     summary: dict = {}
     try:
-        node = canopen.RemoteNode(args.node, args.eds)
-        net.add_node(node)
-        node.nmt.state = "PRE-OPERATIONAL"  # PDOs are mapped here (CiA 301)
-        time.sleep(0.1)
-        node.rpdo.read()
-        node.tpdo.read()
-        for n in (2, 3):  # lvvactl's status and the 1 kHz inner link: not a master's
-            net.unsubscribe(node.tpdo[n].cob_id)
-        rpdo = node.rpdo[1]
-        rpdo.clear()
-        rpdo.add_variable(0x6040)
-        rpdo.add_variable(0x607A)
-        rpdo.trans_type = 1  # synchronous: actuated at the next SYNC
-        rpdo.enabled = True
-        rpdo.save()
-        tp = node.tpdo[4]  # the EDS maps it to 0x6064 + 0x60F4; off until enabled
-        tp.trans_type = 1  # every SYNC
-        tp.enabled = True
-        tp.save()
-        tpdo = Tpdo4(tp)
-        for r in node.rpdo.values():  # udp_multicast hands us our own frames back
-            net.unsubscribe(r.cob_id)
-        node.sdo[0x60C2][1].raw = args.period_ms
-        node.sdo[0x60C2][2].raw = -3
+        node, rpdo, tpdo = map_for_csp(net, args.node, args.eds, args.period_ms)
+        tp = node.tpdo[4]
         summary["mapping"] = {"rpdo1": [hex(v.index) for v in rpdo.map],
                               "tpdo4": [hex(v.index) for v in tp.map]}
         say(step="mapped", **summary["mapping"])
