@@ -254,6 +254,25 @@ def test_csp_leaving_mode_8_mid_rise_holds_the_valve_where_its_reference_is(rig,
     assert r.sdo_r(N, 0x6041, 0) & 0x6F == 0x27  # operation enabled, in its new mode
 
 
+def test_pp_a_halt_the_period_after_the_set_point_stops_the_move_and_clearing_it_goes_on(rig):
+    """Profile position: a new set-point (5 mm at 0.3 m/s), and the next period a halt
+    (controlword bit 8). The valve stays on its seat; the halt cleared, the move goes on to
+    its target (CiA 402). Before (the last notes: "a halt one period after a set-point is
+    ignored"): the move had begun with its reference still on the seat, where a halt was
+    taken as nothing to stop, and the valve opened to 5 mm under the halt."""
+    r = rig; r.tick(30)
+    assert r.sdo_w(N, 0x6060, 0, 1, 1) == 0
+    assert r.sdo_w(N, 0x6081, 0, 3_000_000, 4) == 0  # 0.1 counts/s: 0.3 m/s
+    assert r.sdo_w(N, 0x607A, 0, 5000, 4) == 0
+    r.reset_stats()
+    r.sdo_w(N, 0x6040, 0, 0x1F, 2, ticks=1)
+    r.sdo_w(N, 0x6040, 0, 0x10F, 2, ticks=150)  # halt
+    assert r.xmax[n] < 2e-4 and r.x(n) < 1e-4, r.report()  # it never left the seat region
+    assert r.sdo_r(N, 0x6041, 0) & (1 << 10)  # halted, at rest: target reached (CiA 402)
+    r.sdo_w(N, 0x6040, 0, 0x0F, 2, ticks=200)  # the halt cleared
+    assert abs(r.x(n) - 5e-3) < 2e-5 and not r.emcys(N), (r.x(n), r.emcys(N))
+
+
 def test_csp_a_creep_onto_the_position_limit_is_held_there_not_a_fault(rig):
     """CSP: a master creeping at 0.02 m/s (a landing's speed) up to exactly the position limit
     (0x607D max, 9200 counts: the stroke's), holding there and creeping back. Before

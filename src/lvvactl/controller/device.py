@@ -761,7 +761,16 @@ class Device:
         v.pending.clear()  # a move the set-point queued for the next tick is not made
         self.moving_pp = False
         x = s[cascade.X_REF] + s[cascade.V_REF] * c.dt  # where the reference is next tick
-        if v.mode in (cascade.OPENING, cascade.OPEN, cascade.CLOSING) and x > c.seat_band:
+        # in the cracking region (within one decay length of the gas force above the seat,
+        # `gas_ff_decay`) the valve is not held: the gas's steep force there let a halted
+        # valve held at 0.14-0.26 mm fall back onto its seat at 0.051 m/s, and a halt the
+        # tick after the move began (the reference still on the seat) was not made at all:
+        # the valve opened to its target. There a halt closes it (the seat is the safe
+        # state); a close under way goes on
+        crack = max(c.seat_band, c.gas_ff_decay)
+        if v.mode in (cascade.OPENING, cascade.OPEN) and x <= crack:
+            self.side.node.queue_now(v, cascade.CLOSE_ACTION, 0.0, max(5 * c.dt, c.rise_min))
+        elif v.mode in (cascade.OPENING, cascade.OPEN, cascade.CLOSING) and x > crack:
             # the cascade takes no opening faster than the gains are proven at (c.rise_min)
             self.side.node.queue_now(v, cascade.OPEN_ACTION, min(x, c.pos_limit),
                                      max(5 * c.dt, c.rise_min))
