@@ -729,7 +729,7 @@ def test_a_tracking_window_of_one_count_is_taken_and_the_next_move_faults(rig):
 
 def test_an_opening_faster_than_the_loop_is_proven_at_is_refused(rig):
     """The valve's model (the plant the firmware is judged on) with the firmware's loop: a LEG
-    trigger opening 9.2 mm (the position limit) in 8 ms runs the valve into its open stop
+    trigger opening 9.2 mm (the position limit) in 7 ms runs the valve into its open stop
     (9.5 mm), 5 mm in 10 ms lands it at more than 0.05 m/s; the shipped LEG's 6.24 mm in 16 ms
     opens to its lift and lands softly. Before (helper-31): the firmware took every trigger
     whose lift was inside the position limit, whatever its rise (the harness's A4 used 10 us,
@@ -756,7 +756,9 @@ def test_an_opening_faster_than_the_loop_is_proven_at_is_refused(rig):
         a = tr.data if hasattr(tr, "data") else tr.array
         return a[:, x_at].max(), -a[:, seat_v_at].min()
 
-    assert on_model(9.2e-3, 8e-3)[0] > stop  # the open stop, without the refusal
+    # the open stop, without the refusal (7 ms: at 8 ms the following error's close now
+    # stops it at 9.11 mm, since its latching tick no longer pushes towards the reference)
+    assert on_model(9.2e-3, 7e-3)[0] > stop
     assert on_model(5e-3, 10e-3)[1] > 0.05  # a hard landing
     top, landing = on_model(6.24e-3, 16e-3)  # the shipped LEG's opening
     assert top < 6.24e-3 + 0.5e-3 and landing <= 0.05

@@ -173,8 +173,10 @@ def test_limits_and_gains_are_taken_seated_only(rig):
 def test_limit_sets_whose_opening_lands_hard_are_refused(rig):
     """Each write in its range, the set they make not (outside attack, measured at 1 kHz): a
     time at peak of 1 ms, then a continuous current of 0.1 A, folded the braking current back
-    and landed every opening at 0.748 m/s; a following-error window of 18 counts faulted each
-    crack and landed it at 0.081 m/s. The second write of each is refused now."""
+    and landed every opening at 0.748 m/s: the second write is refused now. (A following-error
+    window of 18 counts faulted each crack and landed it at 0.081 m/s, refused too, until the
+    latching tick stopped pushing towards the reference: the fault now closes from where the
+    valve is, 0.002 m/s on the model, so the judge takes it: test_a_tight_following_...)"""
     node, m = rig
     v = node.valves[2]
     m.sdo[0x2112].raw = 1  # 1 ms at peak: with the continuous current as it is, a soft landing
@@ -182,11 +184,34 @@ def test_limit_sets_whose_opening_lands_hard_are_refused(rig):
     cont = v.consts.i_cont
     assert _abort(lambda: setattr(m.sdo[0x2111], "raw", 10)) == 0x06090030
     assert v.consts.i_cont == cont
-    assert _abort(lambda: setattr(m.sdo[0x2120], "raw", 18)) == 0x06090030
-    assert node.co.devices[2].refused_gains == 2
+    assert node.co.devices[2].refused_gains == 1
     # a peak below the continuous current (0x2111 above 0x2110 is refused the same way): the
     # fold-back would raise the limit
     assert _abort(lambda: setattr(m.sdo[0x2110], "raw", m.sdo[0x2111].raw - 1)) == TOO_LOW
+
+
+def test_a_tight_following_error_window_faults_each_crack_and_lands_softly(rig):
+    """0x2120 = 18 counts (in its range): every opening's crack is a following error. The
+    judge runs its model's standard opening with it (faulting allowed: a tracking window's
+    job), which lands at 0.002 m/s, so the write is taken; the valve's model shows why (before
+    the latching tick's fix it was lifted 47 um and dropped at 0.075 m/s, and refused)."""
+    import dataclasses
+
+    from lvvactl.hil import assemble
+    from lvvactl.hil.run import run_setup
+    from lvvactl.hil.scenario import Event, load_scenario
+    from lvvactl.hil.trace import CHANNELS
+
+    node, m = rig
+    v = node.valves[2]
+    m.sdo[0x2120].raw = 18
+    assert v.consts.follow_limit == pytest.approx(18e-6) and node.co.devices[2].refused_gains == 0
+    setup = assemble.setups_for(load_scenario("exhaust-1khz"))[0]
+    tight = dataclasses.replace(setup, ctrl_consts=setup.ctrl_consts._replace(follow_limit=18e-6))
+    a = run_setup(tight, [Event(time_s=0.01, valve="exhaust", lift_m=0.0055, rise_time_s=0.016,
+                                hold_s=0.024)], 0.2).data
+    x, seat_v = a[:, list(CHANNELS).index("x")], a[:, list(CHANNELS).index("seat_v")]
+    assert x.max() < 1e-4 and -seat_v.min() < 0.05, (x.max(), seat_v.min())
 
 
 def test_gains_whose_opening_lands_hard_on_the_valves_model_are_refused(rig):

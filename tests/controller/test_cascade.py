@@ -66,6 +66,26 @@ def test_following_error_latches_a_fault_and_closes():
     assert not cascade.trigger(s, si, c, cascade.OPEN_ACTION, 0.005, 0.01, 0.0)  # latched
 
 
+def test_the_latching_tick_of_a_following_error_does_not_push_towards_the_reference():
+    """A valve that follows only 80 % of its reference (8 mm in 50 ms): the error grows past
+    the limit mid-rise. On the tick the following error latches, the close starts from the
+    valve, so that tick's command is no stronger towards the runaway reference than the one
+    before it, and the close only takes it down. Before, the latching tick was judged against
+    the reference it could not follow: 7.16 -> 9.17 A here (+5.1 A in the notes' case)."""
+    (s, si), c = _ctrl()
+    cascade.step(s, si, c, 0, True)
+    cascade.trigger(s, si, c, cascade.OPEN_ACTION, 0.008, 0.05, 0.05)
+    out, x = [], 0
+    while si[cascade.MODE] != cascade.FAULT and len(out) < 400:
+        x = int(0.8 * s[cascade.X_REF] / RES)
+        out.append(cascade.step(s, si, c, x, True))
+    assert int(si[cascade.FLAGS]) & faults.FOLLOWING_ERROR, out[-3:]
+    assert max(out[-2:]) < c.i_peak  # (not saturated: a jump would show)
+    assert out[-1] <= out[-2] + 1e-9, out[-3:]  # the latching tick: no jump up
+    after = [cascade.step(s, si, c, x, True) for _ in range(5)]  # the valve held there
+    assert max(after) <= out[-2] + 1e-9, after
+
+
 def test_lost_feedback_faults_and_cuts_the_current():
     (s, si), c = _ctrl()
     cascade.step(s, si, c, 0, True)

@@ -471,6 +471,15 @@ def step(s: np.ndarray, si: np.ndarray, c: CtrlConsts, counts: int, fresh: bool)
             _latch(s, si, c, faults.FOLLOWING_ERROR, t)
         elif x > c.pos_limit + c.follow_limit:
             _latch(s, si, c, faults.POSITION_LIMIT, t)
+        if si[MODE] == FAULT:
+            # latched this tick: the fault's close starts now, from the valve (`_latch`
+            # planned it from here), not from the reference it could not follow: judged on
+            # that one, the latching tick commanded +5.1 A towards the runaway reference
+            xr, vr, ar = evaluate_shaped(s[TJ_X0], s[TJ_X1], s[TJ_T0], s[TJ_T],
+                                         c.cruise_fraction, c.jerk_fraction,
+                                         c.crack_lift_fraction, c.crack_time_fraction, t)
+            s[X_REF], s[V_REF], s[A_REF] = xr, vr, ar
+            err = xr - x
     v_cmd = c.vel_ff * vr + c.pos_gain * err
     # 6. velocity loop, current limit with I²t fold-back
     limit = c.i_peak
