@@ -20,6 +20,10 @@ itself:
   missing command ("approach").
 - **a plant stall** (the plant's own process held longer than the watchdog) is the same: the
   commands it has are stale by the time it runs again, so it trips on resume.
+- **a runaway** (the commands come, but the valve opens so fast that braking at half the
+  drive's current-limited deceleration could not stop it STOP_MARGIN_M short of its open
+  stop): the drive takes the valve whatever its loop says ("stop"): a valve that never hits
+  its stop, whatever controller is on the bus.
 - **a command conflict** (two different commands for one tick: a second sender on the
   command's id, which CAN cannot tell from the loop) undoes the first and trips: a stranger
   racing the controller gets the valve closed, not its current.
@@ -63,7 +67,12 @@ from lvvactl.hil.setup import ValveSetup
 COMMAND_WATCHDOG_S = 0.002
 AT_REST_COUNTS = 1  # encoder counts a tick that still count as at rest
 TRIPS_KEPT = 64  # the report lists the first trips (tick, reason)
-REASONS = ("watchdog", "approach", "stall", "conflict")
+REASONS = ("watchdog", "approach", "stall", "conflict", "stop")
+# the stop guard's margin: braking at BRAKE_SHARE of the drive's current limit must end this
+# far below the open stop, or the drive takes the valve whatever its commands say (assumed:
+# below the 0.3 mm between the exhaust's 9.2 mm position limit and its 9.5 mm stop, so an
+# opening to the limit, decelerating, never trips it)
+STOP_MARGIN_M = 0.1e-3
 # the deceleration the drive counts on when it brakes: half of what its current limit gives
 # the bare mass (the rest is for the gas and friction loads and the loop's own lag), assumed
 BRAKE_SHARE = 0.5
@@ -145,6 +154,24 @@ class DriveGuard:
             return "approach"
         return None
 
+    def runaway(self, counts: int, counts_prev: int, dt: float | None = None) -> bool:
+        """Opening so fast that braking at the drive's own deceleration (`brake_m_per_s2`)
+        could no longer stop the valve STOP_MARGIN_M short of its open stop, whatever the
+        commands: the drive takes it ("stop"). The watchdog and the approach rule guard a loop
+        that stops answering; this one a loop that answers with a runaway (the inner-link
+        example woken from a 12-100 ms freeze mid-cycle commanded +15 A from the seat: 2 m/s
+        into the 9.5 mm stop, 9.1-9.9 mm, outside attack, helper-39)."""
+        if self.brake_m_per_s2 <= 0.0 or not np.isfinite(self.stop_m):
+            return False
+        c = self.consts
+        dt = c.dt if dt is None else dt  # the samples' spacing (a tick, or the guard's period)
+        v = (counts - counts_prev) * c.enc_res / dt
+        if v <= 0.0:
+            return False
+        # one more period at that speed before the trip's close brakes
+        reach = v * dt + v * v / (2.0 * self.brake_m_per_s2) + STOP_MARGIN_M
+        return counts * c.enc_res + reach > self.stop_m
+
     def _approaching(self, missing_ticks: int, counts: int, counts_prev: int) -> bool:
         """Would the rest of the watchdog's time, then braking, end within the margin of the
         seat (closing) or the stop (opening)?"""
@@ -156,19 +183,20 @@ class DriveGuard:
         reach = coast + v * v / (2.0 * self.brake_m_per_s2) + APPROACH_MARGIN_M
         return x - reach < 0.0 if v < 0.0 else x + reach > self.stop_m
 
-    def trip(self, tick: int, reason: str, counts: tuple[int, int, int], command_A: float
-             ) -> None:
+    def trip(self, tick: int, reason: str, counts: tuple[int, int, int], command_A: float,
+             dt: float | None = None) -> None:
         """Take over: the fault close from where the valve is, with the velocity it has and
-        the load it carries. `counts`: the encoder's last three samples, newest first;
-        `command_A`: the current the valve was getting."""
+        the load it carries. `counts`: the encoder's last three samples, newest first, `dt`
+        apart (default: a control period); `command_A`: the current the valve was getting."""
         if self.tripped:
             return
         c = self.consts
+        dt = c.dt if dt is None else dt
         s, si = self.state = cascade.ctrl_state()
         loop = self.loop or c
         x = counts[0] * c.enc_res
-        v = (counts[0] - counts[1]) * c.enc_res / c.dt
-        a = (counts[0] - 2 * counts[1] + counts[2]) * c.enc_res / c.dt**2
+        v = (counts[0] - counts[1]) * c.enc_res / dt
+        a = (counts[0] - 2 * counts[1] + counts[2]) * c.enc_res / dt**2
         s[cascade.X_EST] = x
         # primed with the velocity the valve has (the step on this same sample sees it), so
         # braking starts at once, not after the estimate has caught up

@@ -124,17 +124,15 @@ class HostedDrive:
         self.guard.trip(tick, reason, (self.counts, self.counts_prev, self.counts_prev2),
                         self.command)
 
-    def advance(self) -> None:
+    def advance(self, tick: int = -1) -> None:
+        """One control period (`tick`: its number, for the guard's record of a trip)."""
         ps, pe, pcnt = self.state
         clips = (pcnt[model.CURRENT_CLIPS], pcnt[model.VOLTAGE_CLIPS])
         self.counts_prev2, self.counts_prev = self.counts_prev, self.counts
         if self.guard.tripped:
             self._advance_guarded()
         else:
-            self.row, self.period, self.counts, self.current = advance_tick(
-                self.setup.plant_consts, ps, pe, pcnt, self._ctrl, self.command,
-                self.setup.periods_per_tick, self.out, self.row, self.period,
-                self.record_every, self._scratch)
+            self._advance_commanded(tick)
         self.current_limited = bool(pcnt[model.CURRENT_CLIPS] > clips[0])
         self.voltage_limited = bool(pcnt[model.VOLTAGE_CLIPS] > clips[1])
         x = ps[model.X]
@@ -145,10 +143,41 @@ class HostedDrive:
             self._open = False
         self.lift_max_m = max(self.lift_max_m, x)
 
-    def _advance_guarded(self) -> None:
-        """A tick under the drive's own safe close, at its own loop rate."""
+    def _advance_commanded(self, tick: int = -1) -> None:
+        """A tick under the loop's command, watched by the drive's stop guard at its own loop
+        rate (`DriveGuard.runaway`, after each of the guard's periods, lockstep or not: at the
+        1 kHz CAN rate a valve driven open at 15 A covers 2 mm in a tick, and judged once a
+        tick it reached the stop before the drive could brake); tripped, the rest of the tick
+        is the safe close's."""
         ps, pe, pcnt = self.state
-        left, step = self.setup.periods_per_tick, self.guard.periods
+        g = self.guard
+        left, step = self.setup.periods_per_tick, g.periods or self.setup.periods_per_tick
+        prev = prev2 = self.counts  # the guard's periods' samples (its acceleration: the
+        # first period's from the tick's start, no older sample at this spacing)
+        while left > 0:
+            n = min(step, left)
+            self.row, self.period, self.counts, self.current = advance_tick(
+                self.setup.plant_consts, ps, pe, pcnt, self._ctrl, self.command, n, self.out,
+                self.row, self.period, self.record_every, self._scratch)
+            left -= n
+            dt = n / self.setup.plant.drive.current_loop_hz
+            if g.runaway(self.counts, prev, dt):
+                # the load the valve carries is what it was getting, not the command: a
+                # runaway is voltage limited (back-EMF at 2 m/s is most of the supply), and
+                # primed with the command's 15 A the close held 13.5 A of "gas" and let the
+                # valve on into its stop
+                g.trip(tick, "stop", (self.counts, prev, prev2), self.current, dt)
+                if left > 0:
+                    self._advance_guarded(left)
+                return
+            prev2, prev = prev, self.counts
+
+    def _advance_guarded(self, left: int | None = None) -> None:
+        """A tick (or its last `left` current periods) under the drive's own safe close, at
+        its own loop rate."""
+        ps, pe, pcnt = self.state
+        step = self.guard.periods
+        left = self.setup.periods_per_tick if left is None else left
         while left > 0:
             n = min(step, left)
             i_cmd = self.guard.current(self.counts)
@@ -394,7 +423,7 @@ class PlantNode:
                                       d.counts, d.counts_prev)
                     if why is not None:
                         d.trip(self.tick, why)
-            d.advance()
+            d.advance(self.tick)
         self.tick += 1
 
     def stalled(self, seconds: float) -> None:

@@ -10,6 +10,8 @@ from lvvactl. It closes the loop on one emulated drive:
   real time the plant keeps the last command when one is late;
 * opens the valve every `--period` seconds along a cosine profile (lift, rise time, hold) with
   a position-velocity PI cascade and acceleration feed-forward, and closes it again;
+* answers the newest feedback only; when ticks were missed (this process held by the machine),
+  starts afresh and waits for the next cycle to open again;
 * when the drive reports a fault (its own guard took the valve home: this loop answered too
   late, e.g. held by the machine for a few milliseconds), holds the valve seat-ward with fault
   reset set until the drive hands it back, then waits for the next cycle to open again;
@@ -88,7 +90,8 @@ def main(argv: list[str] | None = None) -> int:
         heartbeat()
         last_beat, last_rx = time.monotonic(), time.monotonic()
         x_prev, integral, ticks, wraps, seq_prev = None, 0.0, 0, 0, None
-        faults, rejoining = 0, False  # after a fault: seated until the next cycle begins
+        faults, stalls, rejoining = 0, 0, False  # after a fault or a stall: seated until
+        in_fault = False  # the next cycle begins
         while True:
             now = time.monotonic()
             if now - last_beat >= HEARTBEAT_EVERY_S:
@@ -103,18 +106,37 @@ def main(argv: list[str] | None = None) -> int:
             if msg.arbitration_id == drive_beat.frame_id and len(msg.data) == 1:
                 if msg.data[0] == NMT_STOPPED:
                     print(f"controller: plant stopped after {ticks} ticks, {faults} drive "
-                          "faults reset", file=sys.stderr)
+                          f"faults reset, {stalls} stalls rejoined", file=sys.stderr)
                     return 0
                 continue
             if msg.arbitration_id != fb.frame_id or len(msg.data) != fb.length:
                 continue
+            # answer the newest feedback only: after this process was held (a stall of the
+            # machine, a debugger) the bus holds the feedback of every tick it missed, each
+            # too late to answer; worked through, they wound the loop to the reference of
+            # now with the valve still seated, and it drove the valve into its stop
+            while (later := bus.recv(0)) is not None:
+                if later.arbitration_id == fb.frame_id and len(later.data) == fb.length:
+                    msg = later
+                elif (later.arbitration_id == drive_beat.frame_id and len(later.data) == 1
+                      and later.data[0] == NMT_STOPPED):
+                    print(f"controller: plant stopped after {ticks} ticks, {faults} drive "
+                          f"faults reset, {stalls} stalls rejoined", file=sys.stderr)
+                    return 0
             last_rx = now
             f = fb.decode(msg.data, decode_choices=False)
             seq = int(f["seq"])
+            gap = 1 if seq_prev is None else (seq - seq_prev) % 65536
             if seq_prev is not None and seq < seq_prev:
                 wraps += 1  # the tick is sent modulo 65536
             seq_prev = seq
             ticks = wraps * 65536 + seq
+            if gap > 2 and not rejoining:
+                # ticks missed (this loop was held): its state is stale, and the valve is not
+                # where the profile is by now (the drive held it seated, or took it): start
+                # afresh and open again with the next cycle
+                stalls += 1
+                rejoining, integral, x_prev = True, 0.0, None
             t = (ticks * dt) % a.period_s
             x = f["encoder_counts"] * a.resolution_m
             v = 0.0 if x_prev is None else (x - x_prev) / dt
@@ -123,13 +145,14 @@ def main(argv: list[str] | None = None) -> int:
                 # the drive's guard has the valve and closes it; it hands it back only to a
                 # command that holds it seated (zero or seat-ward) with fault reset set, once
                 # landed. The loop's state is from before the fault: start it afresh
-                if not rejoining:
+                if not in_fault:
                     faults += 1
-                rejoining, integral = True, 0.0
+                in_fault, rejoining, integral = True, True, 0.0
                 bus.send(can.Message(arbitration_id=cmd.frame_id, is_extended_id=False,
                                      data=cmd.encode({"seq": seq, "current_command": 0.0,
                                                       "enable": 1, "fault_reset": 1})))
                 continue
+            in_fault = False
             if rejoining and t < a.open_at_s:
                 rejoining = False  # a new cycle: open as usual
             if rejoining:

@@ -15,6 +15,7 @@ test (deterministic); tests/hil/test_processes.py does it with real processes an
 
 from __future__ import annotations
 
+import dataclasses
 import itertools
 import uuid
 from dataclasses import dataclass
@@ -291,6 +292,50 @@ def test_a_push_off_the_seat_trips_after_the_watchdogs_periods(rig):
         assert not d.disabled  # a late answer is stood in for
     plant.advance()
     assert d.disabled and d.guard.trips[-1][1] == "watchdog"
+
+
+@pytest.mark.parametrize("current", [15.0, 8.0])
+def test_a_loop_that_answers_with_a_runaway_never_takes_the_valve_to_its_stop(rig, current):
+    """A controller that answers every feedback on time, but with a constant opening current
+    (the inner-link example woken mid-cycle from a freeze commanded +15 A from the seat,
+    outside attack, helper-39: 2 m/s into the 9.5 mm stop, 9.1-9.9 mm). The drive's stop
+    guard takes the valve once braking could no longer stop it short of its stop, whatever
+    the commands, and closes it, landing softly (after: 8.76 mm at 15 A, the stop 9.5; primed
+    with the command's 15 A as the load, the close let it on into the stop, 9.88)."""
+    plant, tx, d = rig
+    stop = d.setup.plant.mechanics.stop_position_m
+    x_max = 0.0
+    for k in range(300):
+        plant.publish()
+        _command(tx, k, current)
+        plant.poll()
+        plant.advance()
+        x_max = max(x_max, d.state[0][model.X])
+    assert d.disabled and d.guard.by_reason["stop"] == 1, d.guard.report()
+    assert x_max < stop - 2e-4, x_max  # before: the stop itself (the plant clamps there)
+    assert d.state[0][model.X] <= d.setup.ctrl_consts.seat_band  # closed by the drive
+    seat_v = d.state[0][model.STATE.index("seat_v")]  # the speed it landed at
+    assert -0.05 <= seat_v <= 0.0, seat_v
+
+
+def test_openings_to_the_position_limit_do_not_trip_the_stop_guard():
+    """The shipped LEG in lockstep over the bus, and a 9.2 mm (position limit) opening at the
+    shortest rise the firmware takes: the stop guard never trips on a loop that brakes."""
+    from lvvactl.hil.lockstep import run_over_bus
+    from lvvactl.hil.scenario import Event
+
+    sc = load_scenario("exhaust-1khz")
+    setup = assemble.setups_for(sc)[0]
+    c = setup.ctrl_consts
+    ev = [Event(time_s=0.01 + 0.1 * k, valve="exhaust", lift_m=c.pos_limit, rise_time_s=c.rise_min,
+                hold_s=0.02) for k in range(3)]
+    seq = dataclasses.replace(sc.sequence, events=ev, cycles=1)
+    run = dataclasses.replace(sc, sequence=seq, duration_s=0.35)
+    # a trip would say the drive disabled in its feedback, and the bus run, which must
+    # equal the in-process one (no drive guard there), would end with a FaultError
+    x = run_over_bus(run).traces["exhaust"]["x"]
+    assert x.max() > c.pos_limit - 1e-4  # it did open to the limit, three times
+    assert np.array_equal(x, assemble.run_scenario(run)["exhaust"]["x"])
 
 
 def test_the_watchdog_arms_with_the_first_command(rig):

@@ -44,8 +44,8 @@ def test_the_example_imports_nothing_of_lvvactl():
     assert "lvvactl" not in names and {"can", "cantools"} <= names
 
 
-def _run(tmp_path: Path, realtime: bool, seconds: float, freeze_s: float = 0.0
-         ) -> tuple[dict, dict, str]:
+def _run(tmp_path: Path, realtime: bool, seconds: float, freeze_s: float = 0.0,
+         freeze_at: int | None = None) -> tuple[dict, dict, str]:
     """The plant and the example on one bus; `freeze_s` > 0: the example is stopped
     (SIGSTOP) for that long once the valve is half open on its first rise, as the machine
     holding it would, then continued. Returns the plant's report, its trace and the
@@ -58,7 +58,7 @@ def _run(tmp_path: Path, realtime: bool, seconds: float, freeze_s: float = 0.0
     # in real time the example answers under SCHED_FIFO above the plant, as lvvactl's
     # controller does (a loop time-sliced away for milliseconds misses its commands)
     chrt = ["chrt", "-f", "60"] if realtime and fifo_args() else []
-    watch = _Freezer(freeze_s) if freeze_s > 0 else None
+    watch = _Freezer(freeze_s, freeze_at) if freeze_s > 0 else None
     ctrl = subprocess.Popen([*chrt, sys.executable, str(EXAMPLE), "--bus", BUS, "--node", "2",
                              "--lift-m", str(LIFT_M), "--timeout-s", "60"],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
@@ -75,10 +75,11 @@ def _run(tmp_path: Path, realtime: bool, seconds: float, freeze_s: float = 0.0
 
 class _Freezer:
     """Listens on the bus as any node may and stops the example's process for `seconds` when
-    the drive's feedback first shows the valve past half its lift."""
+    the drive's feedback first shows the valve past half its lift, or (`at_tick`) at that
+    tick of the plant's."""
 
-    def __init__(self, seconds: float):
-        self.seconds, self.frozen_at_counts = seconds, None
+    def __init__(self, seconds: float, at_tick: int | None = None):
+        self.seconds, self.at_tick, self.frozen_at_counts = seconds, at_tick, None
         db = cantools.database.load_file(ROOT / "src" / "lvvactl" / "protocol" / "lvva.dbc")
         self.fb = db.get_message_by_name("DRIVE_FEEDBACK_2")
         self.bus = can.Bus(interface="udp_multicast", channel=GROUP, receive_own_messages=False)
@@ -95,8 +96,10 @@ class _Freezer:
                 msg = self.bus.recv(0.1)
                 if msg is None or msg.arbitration_id != self.fb.frame_id:
                     continue
-                counts = self.fb.decode(msg.data)["encoder_counts"]
-                if counts > 0.5 * LIFT_M / 1e-6:
+                f = self.fb.decode(msg.data)
+                counts = f["encoder_counts"]
+                if (f["seq"] == self.at_tick if self.at_tick is not None
+                        else counts > 0.5 * LIFT_M / 1e-6):
                     os.kill(pid, signal.SIGSTOP)
                     time.sleep(self.seconds)
                     os.kill(pid, signal.SIGCONT)
@@ -208,3 +211,98 @@ def test_realtime_a_frozen_example_loses_the_valve_safely_and_gets_it_back(tmp_p
     assert later and all(np.any((rises >= k * 0.1) & (rises < (k + 1) * 0.1)) for k in later), \
         (trip_t, rises)
     assert all(c[-1] < 1e-4 for c in _cycles(tr))  # seated again at the end of each cycle
+
+
+@pytest.mark.parametrize("held_s", [0.012, 0.03])
+def test_realtime_an_example_frozen_while_seated_opens_again_with_the_next_cycle(tmp_path,
+                                                                              held_s):
+    """The example held (SIGSTOP) while its valve is seated, 5 ms before an opening, for 12 or
+    30 ms: it wakes mid-rise of its profile with the valve still seated. It answers the
+    newest feedback only, sees the ticks it missed, and waits for the next cycle: the valve
+    never goes past its lift. Before (outside attack, helper-39, 9 of 36 freezes): it worked
+    through the stale feedback, its loop wound to the reference of now, and it drove the
+    valve at 15 A into its stop (7.1-9.9 mm against 5 mm). Not every freeze ran away (6 runs
+    here passed before the fix): the deterministic check of the same is
+    test_the_example_answers_the_newest_feedback_and_after_missed_ticks_waits_a_cycle."""
+    report, tr, err = _run(tmp_path, realtime=True, seconds=1.0, freeze_s=held_s,
+                           freeze_at=305)
+    x = tr["x"]
+    assert x.max() < LIFT_M + 0.5e-3, x.max()
+    guard = report["drive_guard"]["exhaust"]
+    assert guard["by_reason"]["stop"] == 0, guard  # the drive's last resort never needed
+    assert "1 stalls rejoined" in err or guard["trips"] >= 1, err  # it saw the stall
+    rises = _rises(tr)
+    assert all(np.any((rises >= k * 0.1) & (rises < (k + 1) * 0.1)) for k in range(5, 10)), \
+        rises  # every cycle after opened
+    assert all(c[-1] < 1e-4 for c in _cycles(tr))
+
+
+def test_the_example_answers_the_newest_feedback_and_after_missed_ticks_waits_a_cycle():
+    """A scripted drive (python-can and the DBC, as the example itself): feedback with the
+    valve seated, one frame a tick, each answered before the next; at tick 305 (5 ms before
+    the cycle's opening) it skips to tick 335, mid-rise of the example's profile, as the ticks
+    of a freeze do, with the skipped ticks' frames left waiting on the bus as a frozen
+    process finds them. The example answers only the newest, and holds the seated valve for
+    the rest of that cycle (no opening current) before opening as usual in the next.
+    Before (outside attack, helper-39): after a freeze it worked through the stale frames
+    and answered mid-rise with its loop wound to the profile: 15 A from the seat."""
+    db = cantools.database.load_file(ROOT / "src" / "lvvactl" / "protocol" / "lvva.dbc")
+    fb, cmd = db.get_message_by_name("DRIVE_FEEDBACK_2"), db.get_message_by_name(
+        "CURRENT_COMMAND_2")
+    beat, stop = db.get_message_by_name("HEARTBEAT_CTRL_2"), db.get_message_by_name(
+        "HEARTBEAT_DRIVE_2")
+    with can.Bus(interface="udp_multicast", channel=GROUP, receive_own_messages=False) as bus:
+        ctrl = subprocess.Popen([sys.executable, str(EXAMPLE), "--bus", BUS, "--node", "2",
+                                 "--lift-m", str(LIFT_M), "--timeout-s", "20"],
+                                stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        try:
+            t_end = time.monotonic() + 30
+            while time.monotonic() < t_end:  # its heartbeat: it is listening
+                m = bus.recv(0.5)
+                if m is not None and m.arbitration_id == beat.frame_id:
+                    break
+
+            def feedback(k: int) -> can.Message:
+                return can.Message(arbitration_id=fb.frame_id, is_extended_id=False, data=fb.encode(
+                    {"seq": k, "encoder_counts": 0, "current_measured": 0.0,
+                     "status_enabled": 1, "status_current_limited": 0,
+                     "status_voltage_limited": 0, "status_fault": 0,
+                     "status_timeout_disabled": 0}))
+
+            answers: dict[int, float] = {}
+            k = 0
+            while k < 500:
+                if k == 305:  # a freeze: the example stopped while the ticks go on
+                    os.kill(ctrl.pid, signal.SIGSTOP)
+                    for j in range(305, 335):
+                        bus.send(feedback(j))
+                    k = 335
+                    bus.send(feedback(k))
+                    time.sleep(0.05)  # (the datagrams in its socket before it runs again)
+                    os.kill(ctrl.pid, signal.SIGCONT)
+                else:
+                    bus.send(feedback(k))
+                t_wait = time.monotonic() + 2.0
+                while time.monotonic() < t_wait:
+                    m = bus.recv(0.5)
+                    if m is not None and m.arbitration_id == cmd.frame_id:
+                        c = cmd.decode(m.data)
+                        answers[c["seq"]] = c["current_command"]
+                        if c["seq"] == k:
+                            break
+                k += 1
+            bus.send(can.Message(arbitration_id=stop.frame_id, is_extended_id=False,
+                                 data=stop.encode({"nmt_state": 4})))
+            _, err = ctrl.communicate(timeout=20)
+        finally:
+            if ctrl.poll() is None:
+                ctrl.kill()
+    assert "1 stalls rejoined" in err, err
+    # before the gap its openings push: e.g. cycle 2's rise from the seat
+    assert max(answers[j] for j in range(210, 226)) > 1.0, answers
+    # the stale frames are not answered (only the newest of them, if any)
+    assert sum(j in answers for j in range(305, 335)) <= 1, sorted(answers)[:50]
+    # after it: the seated valve held for the rest of the cycle, no opening current
+    assert max(answers[j] for j in range(335, 400)) < 0.5, [answers[j] for j in range(335, 345)]
+    # and the next cycle opens as before
+    assert max(answers[j] for j in range(410, 426)) > 1.0
