@@ -174,11 +174,9 @@ def test_a_cyclic_ramp_past_the_software_limit_is_stopped_at_it(rig, limit, lift
     4.73 mm (limit 4 mm), no EMCY, and came back onto its seat at 0.31 m/s."""
     r = rig; r.tick(30); assert r.sdo_w(N, 0x6060, 0, 8, 1) == 0
     assert r.sdo_w(N, 0x607D, 2, limit, 4) == 0
-    c = 300  # counts a period at 1 kHz: 0.3 m/s up; down at 20: a descent begun at 0.3 m/s
-    # with no slowing from a hold at 2 mm is not held (the valve runs 0.7 mm ahead of its
-    # reference into the exhaust's cracking region and lands at 0.23 m/s: left, README);
-    # from 5 mm it is (test_csp_a_master_s_fast_descent_onto_the_seat_is_braked_to_a_landing)
-    for t in list(range(0, lift, c)) + [lift] * 40 + list(range(limit, 0, -20)) + [0] * 80:
+    c = 300  # counts a period at 1 kHz: 0.3 m/s, up and down (the descent is braked:
+    # test_csp_a_master_s_fast_descent_onto_the_seat_is_braked_to_a_landing)
+    for t in list(range(0, lift, c)) + [lift] * 40 + list(range(limit, 0, -c)) + [0] * 80:
         r.sdo_w(N, 0x607A, 0, int(t), 4, ticks=0); r.sync(1)
     # at the limit (after: 2.0005 and 3.9994 mm), never on towards the master's lift
     assert r.xmax[n] < limit * 1e-6 + 2e-5, r.report()
@@ -187,27 +185,37 @@ def test_a_cyclic_ramp_past_the_software_limit_is_stopped_at_it(rig, limit, lift
 
 
 @pytest.mark.parametrize("lift,rise,speed", [(5000, 20, 0.1), (5000, 20, 0.3), (8000, 40, 0.5),
-                                             (8000, 40, 0.6)])
+                                             (8000, 40, 0.6), (2000, 20, 0.3), (2000, 20, 0.6),
+                                             (500, 20, 0.1), (300, 20, 0.0)])
 def test_csp_a_master_s_fast_descent_onto_the_seat_is_braked_to_a_landing(rig, lift, rise,
                                                                            speed):
     """CSP: a min-jerk rise (`rise` ms), held, then a straight descent at `speed` onto the seat, as
     a master that does not slow down sends it. The drive slows the set-points so the reference
     reaches the seat band no faster than a landing, braking at its own close's peak
     deceleration: no EMCY (the master's set-points are each followable) and the valve lands
-    as a close does. Before (helper-38, outside attack): followed to the seat, 0.1 m/s landed
-    at 0.06 m/s, 0.3 at 0.25, 0.5 at 0.44 (lockstep 0.18 and a following error)."""
+    as a close does; `speed` 0: a step onto the seat. Before (helper-38, outside attack):
+    followed to the seat, 0.1 m/s landed at 0.06 m/s, 0.3 at 0.25, 0.5 at 0.44 (lockstep 0.18
+    and a following error). Braked at the proven deceleration alone (helper-39): from holds
+    at 0.3-2 mm, in the exhaust's cracking region at this 1 kHz loop, 0.14-0.44 m/s (the step
+    from 0.3 mm 0.196); the last approach is now spread over SEAT_APPROACH_PERIODS."""
     r = rig; r.tick(30); assert r.sdo_w(N, 0x6060, 0, 8, 1) == 0
     tau = [k / rise for k in range(1, rise + 1)]
     up = [round(lift * (10 * t**3 - 15 * t**4 + 6 * t**5)) for t in tau]
     c = round(speed * 1000)  # counts a period at 1 kHz
-    pts = [0] * 5 + up + [lift] * 20 + list(range(lift, 0, -c)) + [0] * 80
+    down = list(range(lift, 0, -c)) if c else []
+    pts = [0] * 5 + up + [lift] * 20 + down + [0] * 80
     for t in pts:
         r.sdo_w(N, 0x607A, 0, t, 4, ticks=0); r.sync(1)
     r.tick(60)
     assert not r.emcys(N), r.emcys(N)
-    assert abs(r.xmax[n] - lift * 1e-6) < 5e-5 and r.x(n) < 1e-4, r.report()
+    # the lift: within 50 um from 2 mm up; below, the issue-18 bound (0.5 mm past): at this
+    # 1 kHz loop, a third of the drive's rate, the exhaust's cracking region makes small
+    # lifts overshoot, the firmware's own LEG trigger alike (0.3 mm to 0.494, 0.5 to 0.632;
+    # 0.349 and 0.543 at 3 kHz), README
+    assert r.xmax[n] - lift * 1e-6 < (5e-5 if lift >= 2000 else 5e-4), r.report()
+    assert r.xmax[n] > lift * 1e-6 - 5e-5 and r.x(n) < 1e-4, r.report()
     # measured by the plant at the seat: as slow as the firmware's own close (after: at
-    # most 0.015 m/s at 0.5-0.6 m/s, 0.012 at 0.3 in the in-process rig)
+    # most 0.01 m/s in every case here)
     assert r.seat_v_min[n] >= -cascade.LANDING_SPEED_M_PER_S, r.report()
     assert r.side.devices[n].csp_braked > 0  # braked by the drive, not the master
 

@@ -104,6 +104,10 @@ log = logging.getLogger(__name__)
 # periods late, then all at once, still has each run in its own period; a master on time
 # meets no delay: the buffer fills only in a burst, and a late set-point empties it)
 CSP_BUFFER_PERIODS = 3
+# a CSP descent's last approach to the seat: its speed at most v_land + height / (this many
+# control periods), a first-order approach the loop can follow (assumed; measured on
+# exhaust-1khz and leg-10hz by tests/hil/test_valve_safety_attacks.py's descents)
+SEAT_APPROACH_PERIODS = 4
 
 class Device:
     """One valve's controller as a CiA 402 device (node-id 0x10 + valve)."""
@@ -462,17 +466,27 @@ class Device:
 
     def _seat_reach(self, x0: float, t_seg: float) -> float:
         """How far one CSP segment of `t_seg` from `x0` may head for the seat [m]: the
-        longest whose speed the envelope sqrt(v_land² + 2·b·(x − seat band)) allows at its
-        end, b the firmware's own close's peak deceleration (`proven_decel`), v_land the
-        landing speed. Before (outside attack, helper-38): a master's constant descent onto
+        longest whose speed the envelope min(sqrt(v_land² + 2·b·h), v_land + h/τ) allows at
+        its end, h its height above the seat band, b the firmware's own close's peak
+        deceleration (`proven_decel`), v_land the landing speed, τ SEAT_APPROACH_PERIODS
+        control periods. Before (outside attack, helper-38): a master's constant descent onto
         the seat was followed to it, 0.1 m/s landed at 0.06, 0.3 at 0.25, 0.5 at 0.44 m/s,
         no EMCY. Unjudged gains (no brake): unbounded."""
         b, c = self.proven_decel(), self.v.consts
         if not math.isfinite(b):
             return math.inf
         vl, k = cascade.LANDING_SPEED_M_PER_S, b * t_seg * t_seg
-        return -k + math.sqrt(k * k + t_seg * t_seg * (
-            vl * vl + 2.0 * b * max(x0 - c.seat_band, 0.0)))
+        h = max(x0 - c.seat_band, 0.0)
+        braked = -k + math.sqrt(k * k + t_seg * t_seg * (vl * vl + 2.0 * b * h))
+        # and near the seat no faster than v_land + height / SEAT_APPROACH_PERIODS loop
+        # periods: the last of the braking is spread over periods the loop can follow. At
+        # the proven deceleration alone, on exhaust-1khz (the 1 kHz loop, a third of the
+        # drive's rate, in the gas's -71 N/mm cracking region), a 0.1 m/s descent from a
+        # hold at 0.5 mm was braked to the landing speed within one period and landed at
+        # 0.14 m/s, 0.6 m/s from 2 mm at 0.38 (outside attack, helper-39)
+        tau = SEAT_APPROACH_PERIODS * c.dt
+        eased = (vl + h / tau) / (1.0 / t_seg + 1.0 / tau)
+        return min(braked, eased)
 
     def proven_decel(self) -> float:
         """The deceleration [m/s²] the loop is proven to follow: the peak of the firmware's
