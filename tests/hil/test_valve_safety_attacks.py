@@ -220,6 +220,27 @@ def test_csp_a_master_s_fast_descent_onto_the_seat_is_braked_to_a_landing(rig, l
     assert r.side.devices[n].csp_braked > 0  # braked by the drive, not the master
 
 
+@pytest.mark.parametrize("pause", [3, 10, 20, 40])
+def test_csp_a_master_pausing_mid_descent_then_going_on_lands_softly(rig, pause):
+    """CSP: 6 mm in 30 ms, held, a 0.3 m/s descent; at 3 mm the master sends nothing for
+    `pause` periods, then goes on from where it was. Before (helper-39, real time: 0.16-0.21
+    m/s, a 0.25 mm rebound; this rig 0.11-0.16 m/s): the reference held at the late
+    set-point's extrapolation, and the rest of the descent was braked onto the seat at the
+    proven deceleration alone, within a period of the loop."""
+    r = rig; r.tick(30); assert r.sdo_w(N, 0x6060, 0, 8, 1) == 0
+    tau = [k / 30 for k in range(1, 31)]
+    up = [round(6000 * (10 * t**3 - 15 * t**4 + 6 * t**5)) for t in tau]
+    pts = [0] * 5 + up + [6000] * 20 + list(range(6000, 0, -300)) + [0] * 80
+    for i, t in enumerate(pts):
+        if i == 5 + 30 + 20 + 10:  # 3 mm
+            r.tick(pause)
+        r.sdo_w(N, 0x607A, 0, t, 4, ticks=0); r.sync(1)
+    r.tick(100)
+    assert not r.emcys(N), r.emcys(N)
+    assert r.xmax[n] < 6e-3 + 5e-5 and r.x(n) < 1e-4, r.report()
+    assert r.seat_v_min[n] >= -cascade.LANDING_SPEED_M_PER_S, r.report()  # after: <= 0.008
+
+
 @pytest.mark.parametrize("lift,rise", [(7000, 20), (7500, 22), (8000, 22), (8000, 25),
                                        (9000, 25), (9000, 30), (9200, 28)])
 def test_csp_minimum_jerk_openings_up_to_the_limit_are_not_refused(rig, lift, rise):
