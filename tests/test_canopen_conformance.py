@@ -631,6 +631,9 @@ def test_a_target_beyond_the_software_limits_is_clipped_to_them(rig):
     # the device's own limit is the most a master can set; min above max is refused
     assert _abort(_sdo(bus, [0x23, 0x7D, 0x60, 2, *struct.pack("<l", hi + 1)])) == 0x06090031
     assert _abort(_sdo(bus, [0x23, 0x7D, 0x60, 1, *struct.pack("<l", hi + 1)])) is not None
+    # a minimum above the seat (the valve's closed state) is refused: with 2000 taken, every
+    # set-point from the seat was clipped to 2 mm, a jump, a following error (helper-39)
+    assert _abort(_sdo(bus, [0x23, 0x7D, 0x60, 1, *struct.pack("<l", 2000)])) == 0x06090031
     assert _sdo(bus, [0x23, 0x7D, 0x60, 2, *struct.pack("<l", 5000)])[0] == 0x60
     _pp(bus)
     v.pending.clear()

@@ -220,6 +220,27 @@ def test_csp_a_master_s_fast_descent_onto_the_seat_is_braked_to_a_landing(rig, l
     assert r.side.devices[n].csp_braked > 0  # braked by the drive, not the master
 
 
+@pytest.mark.parametrize("cw", [0x07, 0x06, 0x02])
+def test_csp_re_enabled_mid_close_with_seat_set_points_lands_without_a_fault(rig, cw):
+    """CSP: a 0.3 m/s descent from 5 mm; at 3 mm the master disables operation (0x07), shuts
+    down (0x06) or quick-stops (0x02), so the drive closes the valve itself; 5 ms later it
+    enables again (0x0F, via 0x06/0x07) and sends set-points on the seat. Those are the
+    close's own end: no fault, and it lands softly. Before (helper-39): each set-point on the
+    seat was judged a jump from the close's reference, EMCY 0x8611."""
+    r = rig; r.tick(30); assert r.sdo_w(N, 0x6060, 0, 8, 1) == 0
+    tau = [k / 30 for k in range(1, 31)]
+    up = [round(5000 * (10 * t**3 - 15 * t**4 + 6 * t**5)) for t in tau]
+    for t in [0] * 5 + up + [5000] * 20 + list(range(5000, 3000, -300)):
+        r.sdo_w(N, 0x607A, 0, t, 4, ticks=0); r.sync(1)
+    assert r.sdo_w(N, 0x6040, 0, cw, 2, ticks=5) == 0
+    for word in ((0x06, 0x07, 0x0F) if cw != 0x07 else (0x0F,)):
+        assert r.sdo_w(N, 0x6040, 0, word, 2, ticks=0) == 0
+    for _ in range(200):
+        r.sdo_w(N, 0x607A, 0, 0, 4, ticks=0); r.sync(1)
+    assert not [d for _, d in r.emcys(N) if not d.startswith("0000")], r.emcys(N)
+    assert r.x(n) < 1e-4 and r.seat_v_min[n] >= -SEAT_V_MAX, r.report()
+
+
 @pytest.mark.parametrize("pause", [3, 10, 20, 40])
 def test_csp_a_master_pausing_mid_descent_then_going_on_lands_softly(rig, pause):
     """CSP: 6 mm in 30 ms, held, a 0.3 m/s descent; at 3 mm the master sends nothing for

@@ -302,6 +302,12 @@ class Device:
                 raise SdoAbortedError(MAX_BELOW_MIN)
         elif index == 0x607D and subindex == 1 and value > self.get(0x607D, 2):
             raise SdoAbortedError(MAX_BELOW_MIN)
+        elif index == 0x607D and subindex == 1 and value > 0:
+            # a minimum above the seat: the seat is the valve's closed state and its home,
+            # and a limit it could never close to clipped every set-point above it, so the
+            # first from the seat was a jump, a following error each time (helper-39: the
+            # valve never opened in mode 8 again)
+            raise SdoAbortedError(TOO_HIGH)
         elif index == 0x605A and int(value) not in objects.QUICK_STOP_OPTIONS:
             raise SdoAbortedError(PARAM_INVALID)  # a reaction the firmware does not have
         elif index == 0x2120:
@@ -622,10 +628,13 @@ class Device:
         lo, hi = self.get(0x607D, 1), self.get(0x607D, 2)
         x1 = min(max(self.get(0x607A) if target is None else target, lo), hi) * c.enc_res
         s, si = v.state
-        if x1 <= c.seat_band and any(p[1] == cascade.CLOSE_ACTION for p in v.pending):
-            # the landing is the firmware's already: the master's later set-points on the seat
-            # are its own (judged as a jump from a reference still periods behind, one was a
-            # following error: a master 5 % fast, helper-38)
+        if x1 <= c.seat_band and (v.mode == cascade.CLOSING or any(
+                p[1] == cascade.CLOSE_ACTION for p in v.pending)):
+            # the landing is the firmware's already (queued, or a close under way: the one
+            # leaving operation enabled made, re-enabled before it landed): the master's
+            # set-points on the seat are its own (judged as a jump from a reference still
+            # periods behind, or from the close's, one was a following error: a master 5 %
+            # fast, helper-38; a re-enable mid-close, helper-39)
             return
         # on the way: opening or open, or a set-point of this move still waiting for its slot
         # (the valve not yet off its seat: judged from the seat, each later set-point of a
