@@ -106,18 +106,21 @@ def master(channel: str, seconds: float, lift: int, rise_s: float, hold_s: float
         first = len(tpdo.times)
         faulted: list[float] = []  # an EMCY with a fault code: reset at the next cycle
         node.emcy.add_callback(lambda e: faulted.append(time.perf_counter()) if e.code else None)
-        resets = 0
+        resets = sdo_timeouts = 0
         next_at = time.perf_counter()
         for k in range(cycles * per_cycle):
             if k % per_cycle == 0 and len(faulted) > resets:
                 # the way back, as a master takes it: fault reset, enable, mode 8 again (the
                 # drive hands the valve back once its fault's close has landed: retried)
                 for _ in range(50):
-                    sw = canopen_csp.sdo_state(node, [0x80, 0x06, 0x07, 0x0F])
-                    if sw & 0x6F == 0x27:
-                        break
+                    try:
+                        sw = canopen_csp.sdo_state(node, [0x80, 0x06, 0x07, 0x0F])
+                        if sw & 0x6F == 0x27:
+                            node.sdo[0x6060].raw = 8
+                            break
+                    except canopen.SdoCommunicationError:
+                        sdo_timeouts += 1  # counted, and tried again (a master does)
                     time.sleep(0.01)
-                node.sdo[0x6060].raw = 8
                 resets = len(faulted)
                 next_at = time.perf_counter()  # the SYNCs missed meanwhile are not caught up
             rpdo["Target position"].raw = one[k % per_cycle]
@@ -141,7 +144,7 @@ def master(channel: str, seconds: float, lift: int, rise_s: float, hold_s: float
         gaps = np.diff(sent)
         node.sdo[0x6060].raw = 1
         return {"syncs": int(sent.size), "tpdo4": int(got.size), "answered": int(answered),
-                "resets": resets,
+                "resets": resets, "sdo_timeouts": sdo_timeouts,
                 "latency_s": lat, "gaps_s": gaps, "openings_sent": int(cycles),
                 "emcy": [hex(e.code) for e in node.emcy.log],
                 "fault": bool(node.sdo[0x6041].raw & canopen_csp.SW_FAULT)}
@@ -239,8 +242,9 @@ def main() -> int:
     g = out["master_sync_gap_s"]
     print(f"  master's SYNC gaps: p99 {g['p99'] * 1e3:.2f} ms, max {g['max'] * 1e3:.2f} ms, "
           f"{g['late_over_1_5_periods']} over 1.5 periods")
-    print(f"  faults: EMCY {m['emcy'] or 'none'}, master resets {m['resets']}, drive guard "
-          f"trips {guard['trips']}, plant missed {rep['counters']['missed']} commands")
+    print(f"  faults: EMCY {m['emcy'] or 'none'}, master resets {m['resets']} ({m['sdo_timeouts']}"
+          f" SDO timeouts), drive guard trips {guard['trips']} {guard['by_reason']}, plant "
+          f"missed {rep['counters']['missed']} commands (controller late)")
     if lifts:
         print(f"  openings: {len(lifts)} seen of {m['openings_sent']} sent, lift "
               f"{min(lifts) * 1e3:.3f}-{max(lifts) * 1e3:.3f} mm (set-point "
