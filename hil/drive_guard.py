@@ -54,6 +54,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 import numpy as np
+from numba import njit
 
 from lvvactl.controller import cascade
 from lvvactl.controller.cascade import CtrlConsts
@@ -160,17 +161,11 @@ class DriveGuard:
         commands: the drive takes it ("stop"). The watchdog and the approach rule guard a loop
         that stops answering; this one a loop that answers with a runaway (the inner-link
         example woken from a 12-100 ms freeze mid-cycle commanded +15 A from the seat: 2 m/s
-        into the 9.5 mm stop, 9.1-9.9 mm, outside attack, helper-39)."""
-        if self.brake_m_per_s2 <= 0.0 or not np.isfinite(self.stop_m):
-            return False
+        into the 9.5 mm stop, 9.1-9.9 mm, outside attack, helper-39). The rule itself is
+        `runaway_at`, compiled, so the plant node runs it inside its tick."""
         c = self.consts
-        dt = c.dt if dt is None else dt  # the samples' spacing (a tick, or the guard's period)
-        v = (counts - counts_prev) * c.enc_res / dt
-        if v <= 0.0:
-            return False
-        # one more period at that speed before the trip's close brakes
-        reach = v * dt + v * v / (2.0 * self.brake_m_per_s2) + STOP_MARGIN_M
-        return counts * c.enc_res + reach > self.stop_m
+        return runaway_at(counts, counts_prev, c.enc_res, c.dt if dt is None else dt,
+                          self.brake_m_per_s2, self.stop_m)
 
     def _approaching(self, missing_ticks: int, counts: int, counts_prev: int) -> bool:
         """Would the rest of the watchdog's time, then braking, end within the margin of the
@@ -266,3 +261,17 @@ class DriveGuard:
                 "resets_with_opening_current": self.refused_opening,
                 "resets_after_conflict": self.refused_conflict,
                 "tripped": self.tripped, "watchdog_ticks": self.watchdog_ticks}
+
+
+@njit(cache=True)
+def runaway_at(counts: int, counts_prev: int, enc_res: float, dt: float, brake: float,
+               stop: float) -> bool:
+    """`DriveGuard.runaway`'s rule on two encoder samples `dt` apart: braking at `brake`
+    (m/s², 0: no rule) after one more period at this speed ends within STOP_MARGIN_M of the
+    open stop at `stop` (m)."""
+    if brake <= 0.0 or stop == np.inf:
+        return False
+    v = (counts - counts_prev) * enc_res / dt
+    if v <= 0.0:
+        return False
+    return counts * enc_res + v * dt + v * v / (2.0 * brake) + STOP_MARGIN_M > stop

@@ -29,11 +29,12 @@ from dataclasses import dataclass, field
 
 import can
 import numpy as np
+from numba import njit
 
 from lvvactl.controller import cascade
 from lvvactl.controller.deliberate_bug import PLANT_ENV, AnswerBug
 from lvvactl.errors import FaultError
-from lvvactl.hil.drive_guard import COMMAND_WATCHDOG_S, DriveGuard
+from lvvactl.hil.drive_guard import COMMAND_WATCHDOG_S, DriveGuard, runaway_at
 from lvvactl.hil.inprocess import advance_tick
 from lvvactl.hil.sequencer import PACE_SLACK_TICKS, SYNC_EVERY_TICKS
 from lvvactl.hil.setup import ValveSetup, drive_limits
@@ -148,29 +149,25 @@ class HostedDrive:
         rate (`DriveGuard.runaway`, after each of the guard's periods, lockstep or not: at the
         1 kHz CAN rate a valve driven open at 15 A covers 2 mm in a tick, and judged once a
         tick it reached the stop before the drive could brake); tripped, the rest of the tick
-        is the safe close's."""
+        is the safe close's. One compiled call a tick (`advance_watched`): stepped from
+        Python, period by period, the guard cost ≈ 11 µs a tick and 30 % of a CSP master's
+        SYNC-to-feedback latency."""
         ps, pe, pcnt = self.state
-        g = self.guard
-        left, step = self.setup.periods_per_tick, g.periods or self.setup.periods_per_tick
-        prev = prev2 = self.counts  # the guard's periods' samples (its acceleration: the
-        # first period's from the tick's start, no older sample at this spacing)
-        while left > 0:
-            n = min(step, left)
-            self.row, self.period, self.counts, self.current = advance_tick(
-                self.setup.plant_consts, ps, pe, pcnt, self._ctrl, self.command, n, self.out,
-                self.row, self.period, self.record_every, self._scratch)
-            left -= n
-            dt = n / self.setup.plant.drive.current_loop_hz
-            if g.runaway(self.counts, prev, dt):
-                # the load the valve carries is what it was getting, not the command: a
-                # runaway is voltage limited (back-EMF at 2 m/s is most of the supply), and
-                # primed with the command's 15 A the close held 13.5 A of "gas" and let the
-                # valve on into its stop
-                g.trip(tick, "stop", (self.counts, prev, prev2), self.current, dt)
-                if left > 0:
-                    self._advance_guarded(left)
-                return
-            prev2, prev = prev, self.counts
+        g, pc = self.guard, self.setup.plant_consts
+        step = g.periods or self.setup.periods_per_tick
+        (self.row, self.period, self.counts, self.current, left, prev, prev2, ran
+         ) = advance_watched(pc, ps, pe, pcnt, self._ctrl, self.command,
+                             self.setup.periods_per_tick, step, self.out, self.row,
+                             self.period, self.record_every, self._scratch, self.counts,
+                             g.consts.enc_res, g.brake_m_per_s2, g.stop_m)
+        if ran:  # periods of the chunk that ran away
+            # the load the valve carries is what it was getting, not the command: a
+            # runaway is voltage limited (back-EMF at 2 m/s is most of the supply), and
+            # primed with the command's 15 A the close held 13.5 A of "gas" and let the
+            # valve on into its stop
+            g.trip(tick, "stop", (self.counts, prev, prev2), self.current, ran * pc.dt_current)
+            if left > 0:
+                self._advance_guarded(left)
 
     def _advance_guarded(self, left: int | None = None) -> None:
         """A tick (or its last `left` current periods) under the drive's own safe close, at
@@ -436,3 +433,29 @@ class PlantNode:
             if seconds >= d.guard.watchdog_ticks * d.setup.ctrl_consts.dt and \
                     not d.at_rest_on_seat():
                 d.trip(self.tick, "stall")
+
+
+@njit(cache=True)
+def advance_watched(pc: model.PlantConsts, ps: np.ndarray, pe: np.ndarray, pcnt: np.ndarray,
+                    ctrl: np.ndarray, i_cmd: float, periods: int, step: int, out: np.ndarray,
+                    row: int, period: int, record_every: int, scratch: np.ndarray,
+                    counts: int, enc_res: float, brake: float, stop: float
+                    ) -> tuple[int, int, int, float, int, int, int, int]:
+    """`advance_tick` of `periods` current periods in chunks of `step` (the guard's period),
+    the stop guard's rule (`runaway_at`) after each; `counts`: the encoder at the tick's start.
+    Returns (row, period, counts, current) as advance_tick does, then the periods left, the
+    two samples before the last (the trip's velocity and acceleration) and the length of the
+    chunk that ran away (0: none; else the rest of the tick is not run, the guard's close
+    takes it)."""
+    prev = prev2 = counts  # the first chunk's acceleration: no older sample at this spacing
+    current = 0.0
+    left = periods
+    while left > 0:
+        n = min(step, left)
+        row, period, new, current = advance_tick(pc, ps, pe, pcnt, ctrl, i_cmd, n, out, row,
+                                                 period, record_every, scratch)
+        left -= n
+        if runaway_at(new, prev, enc_res, n * pc.dt_current, brake, stop):
+            return row, period, new, current, left, prev, prev2, n
+        prev2, prev = prev, new
+    return row, period, prev, current, 0, prev, prev2, 0
