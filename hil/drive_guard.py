@@ -155,18 +155,6 @@ class DriveGuard:
             return "approach"
         return None
 
-    def runaway(self, counts: int, counts_prev: int, dt: float | None = None) -> bool:
-        """Opening so fast that braking at the drive's own deceleration (`brake_m_per_s2`)
-        could no longer stop the valve STOP_MARGIN_M short of its open stop, whatever the
-        commands: the drive takes it ("stop"). The watchdog and the approach rule guard a loop
-        that stops answering; this one a loop that answers with a runaway (the inner-link
-        example woken from a 12-100 ms freeze mid-cycle commanded +15 A from the seat: 2 m/s
-        into the 9.5 mm stop, 9.1-9.9 mm, outside attack, helper-39). The rule itself is
-        `runaway_at`, compiled, so the plant node runs it inside its tick."""
-        c = self.consts
-        return runaway_at(counts, counts_prev, c.enc_res, c.dt if dt is None else dt,
-                          self.brake_m_per_s2, self.stop_m)
-
     def _approaching(self, missing_ticks: int, counts: int, counts_prev: int) -> bool:
         """Would the rest of the watchdog's time, then braking, end within the margin of the
         seat (closing) or the stop (opening)?"""
@@ -266,9 +254,15 @@ class DriveGuard:
 @njit(cache=True)
 def runaway_at(counts: int, counts_prev: int, enc_res: float, dt: float, brake: float,
                stop: float) -> bool:
-    """`DriveGuard.runaway`'s rule on two encoder samples `dt` apart: braking at `brake`
-    (m/s², 0: no rule) after one more period at this speed ends within STOP_MARGIN_M of the
-    open stop at `stop` (m)."""
+    """The stop guard's rule ("stop"): opening so fast that braking at the drive's own
+    deceleration `brake` (m/s², `DriveGuard.brake_m_per_s2`; 0: no rule) after one more
+    period `dt` at this speed could no longer stop the valve STOP_MARGIN_M short of its open
+    stop at `stop` (m), judged on two encoder samples `dt` apart: the drive takes the valve
+    whatever its commands. The watchdog and the approach rule guard a loop that stops
+    answering; this one a loop that answers with a runaway (the inner-link example woken
+    from a 12-100 ms freeze mid-cycle commanded +15 A from the seat: 2 m/s into the 9.5 mm
+    stop, 9.1-9.9 mm, outside attack, helper-39). Compiled: the plant node runs it inside
+    its tick, after each of the guard's periods (`plant_node.advance_watched`)."""
     if brake <= 0.0 or stop == np.inf:
         return False
     v = (counts - counts_prev) * enc_res / dt

@@ -146,7 +146,7 @@ class HostedDrive:
 
     def _advance_commanded(self, tick: int = -1) -> None:
         """A tick under the loop's command, watched by the drive's stop guard at its own loop
-        rate (`DriveGuard.runaway`, after each of the guard's periods, lockstep or not: at the
+        rate (`drive_guard.runaway_at`, after each of the guard's periods, lockstep or not: at the
         1 kHz CAN rate a valve driven open at 15 A covers 2 mm in a tick, and judged once a
         tick it reached the stop before the drive could brake); tripped, the rest of the tick
         is the safe close's. One compiled call a tick (`advance_watched`): stepped from
@@ -254,6 +254,10 @@ class PlantNode:
             scratch = model.plant_state()
             advance_tick(d.setup.plant_consts, *scratch, d._ctrl, 0.0, 1, d.out[:0], 0, 0, 1,
                          d._scratch)
+            scratch = model.plant_state()
+            g = d.guard
+            advance_watched(d.setup.plant_consts, *scratch, d._ctrl, 0.0, 1, 1, d.out[:0], 0,
+                            0, 1, d._scratch, 0, g.consts.enc_res, g.brake_m_per_s2, g.stop_m)
             # the drive's own close (hil/drive_guard.py) runs the cascade: loading it at the
             # first trip held the plant's loop 12-17 ms of its own CPU (measured, issue 23)
             c = d.guard.loop or d.guard.consts

@@ -1,6 +1,7 @@
-"""The controller's CANopen devices on a real virtual bus, served by a thread as the node's
-receive loop serves them: what the CANopen tests (test_canopen_device, test_canopen_limits,
-test_canopen_conformance) talk to, each through its own second connection."""
+"""The controller's CANopen devices on a real virtual bus (or SocketCAN's vcan0, in the QEMU
+VM), served by a thread as the node's receive loop serves them: what the CANopen tests
+(test_canopen_device, test_canopen_limits, test_canopen_conformance) talk to, each through its
+own second connection (`second_bus`)."""
 
 from __future__ import annotations
 
@@ -19,12 +20,13 @@ from lvvactl.hil.scenario import load_scenario
 
 
 @contextmanager
-def served_controller(channel: str, scenario: str = "exhaust-1khz"
+def served_controller(channel: str, scenario: str = "exhaust-1khz", interface: str = "virtual"
                       ) -> Iterator[tuple[ControllerNode, CanopenSide]]:
-    """A real-time controller node of `scenario` on virtual `channel`, its devices started in
-    switch-on disabled, booted and OPERATIONAL, served until the block ends."""
+    """A real-time controller node of `scenario` on `channel` of `interface` (a virtual
+    channel of its own, or socketcan's vcan0), its devices started in switch-on disabled,
+    booted and OPERATIONAL, served until the block ends."""
     setups = assemble.setups_for(load_scenario(scenario))
-    node = assemble.controller_node(can.Bus(interface="virtual", channel=channel), setups,
+    node = assemble.controller_node(can.Bus(interface=interface, channel=channel), setups,
                                     lockstep=False, own_process=True)
     node.watch = assemble.peer_watch(setups, 1.0)
     # every compiled path loaded first, as the controller's process does: on a cold numba
@@ -52,3 +54,9 @@ def served_controller(channel: str, scenario: str = "exhaust-1khz"
     finally:
         stop.set()
         th.join(2)
+        node.bus.shutdown()  # a kernel socket on vcan0 is closed, not left to the collector
+
+
+def second_bus(interface: str, channel: str) -> can.BusABC:
+    """A second connection to the served node's bus: a conformance tester's own socket."""
+    return can.Bus(interface=interface, channel=channel)

@@ -14,20 +14,31 @@ import time
 import can
 import numpy as np
 import pytest
-from canopen_rig import served_controller
+from canopen_rig import served_controller, second_bus
 
 from lvvactl.controller import device, faults
+from lvvactl.hil.bus import socketcan_problem
 from lvvactl.protocol import frames, objects
 
 NID = 0x12  # the exhaust valve's controller (exhaust-1khz: valve 2)
 NO_SUB, BAD_COMMAND, INCOMPATIBLE, TIMED_OUT = 0x06090011, 0x05040001, 0x06040043, 0x05040000
 
 
-@pytest.fixture
+# the suite on python-can's virtual bus here and on a real SocketCAN vcan0 in the QEMU VM
+# (.ci/run's VM stage: `-m vcan`), where the frames go through the kernel's CAN_RAW sockets
+BUSES = ["virtual", pytest.param("socketcan", marks=[
+    pytest.mark.vcan, pytest.mark.skipif(
+        socketcan_problem("vcan0") is not None,
+        reason=f"{socketcan_problem('vcan0')} (tools/vcan-qemu.sh runs this in a VM)")])]
+
+
+@pytest.fixture(params=BUSES)
 def rig(request):
-    channel = f"conf-{request.node.name}"
-    with served_controller(channel) as (node, co):
-        tester = can.Bus(interface="virtual", channel=channel)
+    interface = request.param
+    channel = "vcan0" if interface == "socketcan" else f"conf-{request.node.name}"
+    with served_controller(channel, interface=interface) as (node, co):
+        tester = second_bus(interface, channel)
+        _drain(tester)  # a frame of the test before, still in a kernel socket's queue
         yield node, co, tester
         tester.shutdown()
 
