@@ -14,7 +14,7 @@ import time
 import can
 import numpy as np
 import pytest
-from canopen_rig import served_controller, second_bus
+from canopen_rig import second_bus, served_controller
 
 from lvvactl.controller import device, faults
 from lvvactl.hil.bus import socketcan_problem
