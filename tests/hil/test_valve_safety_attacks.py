@@ -428,3 +428,28 @@ def test_gains_written_by_a_master_are_judged_on_short_holds_too(rig):
             r.trig(n, OPEN, lift, 0.016, hold, ticks=150)
             assert r.seat_v_min[n] >= -SEAT_V_MAX and r.xmax[n] < STOP_M, (lift, hold,
                                                                            r.report())
+
+
+def _ramp(a, b, speed):
+    n = max(1, -(-abs(b - a) // speed))
+    return [round(a + (b - a) * k / n) for k in range(1, n + 1)]
+
+
+@pytest.mark.xfail(strict=True, reason="not held (README, CSP): a triangle or square wave at the "
+                   "seat, each set-point inside the gates, lands the valve hard; an acceleration "
+                   "limit on the set-points would be the fix, not in")
+@pytest.mark.parametrize("wave", ["tri-1300-650", "tri-1000-500", "tri-1300-325", "tri-300-100",
+                                  "square-650-2"])
+def test_csp_a_wave_at_the_seat_lands_softly(rig, wave):
+    """CSP, helper-40's outside attack: 8 cycles of a triangle (seat <-> peak at a speed in
+    counts a period) or a square wave (two periods a level), as a master would send them.
+    Measured: in this rig 0.17-0.40 m/s landings and the lift 1.7-2.1 mm for 1.3 mm, no EMCY;
+    in real time 0.37-1.13 m/s (triangles), 0.15-0.23 (squares)."""
+    kind, a, b = wave.split("-")
+    a, b = int(a), int(b)
+    cycle = (_ramp(0, a, b) + _ramp(a, 0, b)) if kind == "tri" else [a] * b + [0] * b
+    r = rig; r.tick(30); assert r.sdo_w(N, 0x6060, 0, 8, 1) == 0
+    for t in [0] * 5 + cycle * 8 + [0] * 100:
+        r.sdo_w(N, 0x607A, 0, t, 4, ticks=0); r.sync(1)
+    r.tick(60)
+    assert r.seat_v_min[n] >= -SEAT_V_MAX and r.xmax[n] < a * 1e-6 + 5e-4, r.report()
