@@ -162,6 +162,17 @@ def test_what_a_third_conformance_tester_found(rig):
     assert _abort(_sdo(bus, [0x2F, index & 0xFF, index >> 8, sub, 2, 0, 0, 0])) == 0x06090030
 
 
+def test_the_sync_the_device_consumes_is_in_its_dictionary(rig):
+    """CiA 301 (helper-40): 0x1005 COB-ID SYNC is mandatory where PDOs are synchronous (the
+    device takes synchronous RPDOs and sends TPDOs on SYNC); it answered 0x06020000 'object
+    does not exist'. It holds the id the device listens to (bit 30 clear: it produces no
+    SYNC), read-only (test_synchronous_pdos_go_on_sync: a SYNC on it drives the TPDOs)."""
+    node, co, bus = rig
+    assert _value(_upload(bus, 0x1005, 0)) == 0x80 == device.SYNC_ID
+    assert _abort(_sdo(bus, [0x23, 0x05, 0x10, 0, 0x81, 0, 0, 0])) == 0x06010002  # read-only
+    assert _abort(_upload(bus, 0x1005, 1)) == NO_SUB
+
+
 def test_a_boolean_takes_0_or_1_by_a_segmented_download_too(rig):
     """CiA 301 (7.1.4.2): a BOOLEAN is 0 or 1. The expedited download of 2 was refused
     (helper-27's finding); the same value in a segmented download was taken and read back
@@ -963,7 +974,7 @@ def test_every_entry_of_the_eds_is_read_and_written_as_its_access_type_says(rig)
     from lvvactl.controller import od_check
 
     in_file = od_check.shipped_eds().read_text().count("\nAccessType=")
-    assert walked["read"] == in_file, (walked, in_file)  # every entry of the file (179)
+    assert walked["read"] == in_file, (walked, in_file)  # every entry of the file (180)
     assert walked["refused"] > 40 and walked["written"] > 60, walked
 
 

@@ -21,6 +21,8 @@ from __future__ import annotations
 
 from typing import NamedTuple
 
+from lvvactl.protocol.enums import BASE_ID, FrameKind
+
 # CiA 301 data types (EDS DataType)
 BOOLEAN, INTEGER8, INTEGER16, INTEGER32 = 0x01, 0x02, 0x03, 0x04
 UNSIGNED8, UNSIGNED16, UNSIGNED32, VISIBLE_STRING, INTEGER24 = 0x05, 0x06, 0x07, 0x09, 0x10
@@ -298,6 +300,10 @@ def dictionary() -> list[Obj | Rec]:
                  0x1003, 0, "Number of errors", UNSIGNED8, "rw", 0, 0, ERROR_HISTORY, False,
                  "errors in the field", "CiA 301: the count of errors kept (at most "
                  f"ERROR_HISTORY, {ERROR_HISTORY}); only 0 may be written, which clears it")),
+        # CiA 301 mandatory where PDOs are synchronous: the SYNC the device consumes (0x80,
+        # bit 30 clear: it produces none; read-only, the firmware's SYNC id is fixed).
+        # Absent, a conformance tester's read got 0x06020000 (helper-40)
+        _var(0x1005, "COB-ID SYNC", UNSIGNED32, "ro", BASE_ID[FrameKind.SYNC]),
         _var(0x1008, "Manufacturer device name", VISIBLE_STRING, "const",
              "ACJ-055-18 (lvvactl)"),
         # CiA 301 mandatory where EMCY is produced: its COB-ID (0x80 + node-id, valid; the
