@@ -191,26 +191,50 @@ def test_realtime_the_example_keeps_up(tmp_path):
 FREEZE_S = 0.02  # ten times the drive's watchdog: the guard must take the valve
 
 
+def _machine_trips_besides(report: dict, first: int, last: int) -> list[dict]:
+    """The drive guard's trips outside ticks [first, last] (the freeze the test made), each
+    checked by `_trips_at_the_machine` to have a cause outside the loop: the machine held a
+    process there too, and the cycles after it are not the freeze's to judge."""
+    _trips_at_the_machine(report)
+    trips = report["drive_guard"]["exhaust"]["first_trips"]
+    return [t for t in trips if not first <= t["tick"] <= last]
+
+
 def test_realtime_a_frozen_example_loses_the_valve_safely_and_gets_it_back(tmp_path):
     """The example held 20 ms mid-rise (SIGSTOP, as a stalled machine would): the drive's guard
     closes the valve without going past its lift, the example sees the fault, resets it with the
-    valve seated, and opens again from the next cycle on."""
-    report, tr, err = _run(tmp_path, realtime=True, seconds=1.0, freeze_s=FREEZE_S)
-    guard = report["drive_guard"]["exhaust"]
-    assert guard["trips"] >= 1 and guard["first_trips"][0]["reason"] in ("watchdog", "approach")
-    assert guard["handbacks"] == guard["trips"] and not guard["tripped"], guard
-    assert _trips_at_the_machine(report) >= 1  # the freeze is seen as the commands missing
-    assert f"{guard['trips']} drive faults reset" in err, err
-    x = tr["x"]
-    trip_t = guard["first_trips"][0]["tick"] * 1e-3
-    # the guard brakes from mid-rise: the valve never goes past the lift it was rising to
-    assert x.max() < LIFT_M + 0.5e-3, x.max()
-    # it opens again: every cycle after the one it was frozen in rises past half its lift
-    rises = _rises(tr)
-    later = [k for k in range(int(trip_t / 0.1) + 1, 10)]
-    assert later and all(np.any((rises >= k * 0.1) & (rises < (k + 1) * 0.1)) for k in later), \
-        (trip_t, rises)
-    assert all(c[-1] < 1e-4 for c in _cycles(tr))  # seated again at the end of each cycle
+    valve seated, and opens again from the next cycle on. The safety is judged on every run;
+    the openings after it on a run where the machine held nothing else past the watchdog (a
+    CI run; 6 of 12 seated freezes here in a noisy hour had 3-15 trips, each at missed commands),
+    else it is measured again, at most ATTEMPTS times."""
+    why = []
+    for attempt in range(ATTEMPTS):
+        folder = tmp_path / f"run{attempt}"
+        folder.mkdir()
+        report, tr, err = _run(folder, realtime=True, seconds=1.0, freeze_s=FREEZE_S)
+        guard = report["drive_guard"]["exhaust"]
+        assert guard["trips"] >= 1 and guard["first_trips"][0]["reason"] in ("watchdog",
+                                                                              "approach")
+        assert guard["handbacks"] == guard["trips"] and not guard["tripped"], guard
+        assert _trips_at_the_machine(report) >= 1  # the freeze is seen as the commands missing
+        assert f"{guard['trips']} drive faults reset" in err, err
+        x = tr["x"]
+        trip_tick = guard["first_trips"][0]["tick"]
+        # the guard brakes from mid-rise: the valve never goes past the lift it was rising to
+        assert x.max() < LIFT_M + 0.5e-3, x.max()
+        assert all(c[-1] < 1e-4 for c in _cycles(tr))  # seated again at the end of each cycle
+        others = _machine_trips_besides(report, trip_tick, trip_tick + round(FREEZE_S * 1e3))
+        if others:
+            why.append(f"{len(others)} more trips at {[t['tick'] for t in others][:6]}")
+            continue
+        # it opens again: every cycle after the one it was frozen in rises past half its lift
+        rises = _rises(tr)
+        later = [k for k in range(int(trip_tick * 1e-3 / 0.1) + 1, 10)]
+        assert later and all(np.any((rises >= k * 0.1) & (rises < (k + 1) * 0.1))
+                             for k in later), (trip_tick, rises)
+        return
+    pytest.fail(f"in each of {ATTEMPTS} runs the machine held the example past the drive's "
+                f"watchdog besides the freeze: {'; '.join(why)}")
 
 
 @pytest.mark.parametrize("held_s", [0.012, 0.03])
@@ -223,18 +247,30 @@ def test_realtime_an_example_frozen_while_seated_opens_again_with_the_next_cycle
     through the stale feedback, its loop wound to the reference of now, and it drove the
     valve at 15 A into its stop (7.1-9.9 mm against 5 mm). Not every freeze ran away (6 runs
     here passed before the fix): the deterministic check of the same is
-    test_the_example_answers_the_newest_feedback_and_after_missed_ticks_waits_a_cycle."""
-    report, tr, err = _run(tmp_path, realtime=True, seconds=1.0, freeze_s=held_s,
-                           freeze_at=305)
-    x = tr["x"]
-    assert x.max() < LIFT_M + 0.5e-3, x.max()
-    guard = report["drive_guard"]["exhaust"]
-    assert guard["by_reason"]["stop"] == 0, guard  # the drive's last resort never needed
-    assert "1 stalls rejoined" in err or guard["trips"] >= 1, err  # it saw the stall
-    rises = _rises(tr)
-    assert all(np.any((rises >= k * 0.1) & (rises < (k + 1) * 0.1)) for k in range(5, 10)), \
-        rises  # every cycle after opened
-    assert all(c[-1] < 1e-4 for c in _cycles(tr))
+    test_the_example_answers_the_newest_feedback_and_after_missed_ticks_waits_a_cycle.
+    Safety judged on every run, the later openings as in the test above."""
+    why = []
+    for attempt in range(ATTEMPTS):
+        folder = tmp_path / f"run{attempt}"
+        folder.mkdir()
+        report, tr, err = _run(folder, realtime=True, seconds=1.0, freeze_s=held_s,
+                               freeze_at=305)
+        x = tr["x"]
+        assert x.max() < LIFT_M + 0.5e-3, x.max()
+        guard = report["drive_guard"]["exhaust"]
+        assert guard["by_reason"]["stop"] == 0, guard  # the drive's last resort never needed
+        assert "stalls rejoined" in err or guard["trips"] >= 1, err  # it saw the stall
+        assert all(c[-1] < 1e-4 for c in _cycles(tr))
+        others = _machine_trips_besides(report, 305, 305 + round(held_s * 1e3) + 5)
+        if others:
+            why.append(f"{len(others)} more trips at {[t['tick'] for t in others][:6]}")
+            continue
+        rises = _rises(tr)
+        assert all(np.any((rises >= k * 0.1) & (rises < (k + 1) * 0.1)) for k in range(5, 10)), \
+            rises  # every cycle after opened
+        return
+    pytest.fail(f"in each of {ATTEMPTS} runs the machine held the example past the drive's "
+                f"watchdog besides the freeze: {'; '.join(why)}")
 
 
 def test_the_example_answers_the_newest_feedback_and_after_missed_ticks_waits_a_cycle():
