@@ -59,6 +59,7 @@ from numba import njit
 from lvvactl.controller import cascade
 from lvvactl.controller.cascade import CtrlConsts
 from lvvactl.controller.pid import lowpass_alpha
+from lvvactl.hil import gains_judge
 from lvvactl.hil.setup import ValveSetup
 
 # assumed: two periods of the 1 kHz loop, six of the 3 kHz one. Measured with the frozen-
@@ -101,6 +102,8 @@ class DriveGuard:
     stop_m: float = float("inf")  # the open stop
     loop: CtrlConsts | None = None  # the safe close's constants at its own rate (None: consts)
     periods: int = 0  # current-loop periods a safe-close step holds its command (0: a tick)
+    # the loop's own braking once it answers again (gains_judge.proven_decel; 0: the drive's)
+    loop_brake_m_per_s2: float = 0.0
     tripped: bool = False
     trips: list[tuple[int, str]] = field(default_factory=list)  # the first TRIPS_KEPT
     trip_count: int = 0
@@ -131,6 +134,7 @@ class DriveGuard:
                                                                    loop_dt))
         return cls(consts, max(1, round(watchdog_s / dt)), brake,
                    plant.mechanics.stop_position_m, loop, periods,
+                   loop_brake_m_per_s2=gains_judge.proven_decel(setup),
                    conflict_hold_ticks=max(1, round(CONFLICT_HOLD_S / dt)))
 
     def saw_conflict(self, tick: int) -> None:
@@ -157,13 +161,22 @@ class DriveGuard:
 
     def _approaching(self, missing_ticks: int, counts: int, counts_prev: int) -> bool:
         """Would the rest of the watchdog's time, then braking, end within the margin of the
-        seat (closing) or the stop (opening)?"""
+        seat (closing) or the stop (opening)? Closing, the braking counted on is the loop's
+        own (`loop_brake_m_per_s2`, where it is below the drive's): a loop that answers
+        again after one missing command lands the valve itself, at the decelerations it is
+        proven at, not the drive's 15 A ones. Counted at the drive's, one command missing in
+        the exhaust's fast close 1.9-2.7 mm above the seat (0.87-0.89 m/s) was stood in for
+        by the last, the loop's braking came a period late and the valve landed at 0.12-0.27
+        m/s (a real-time run on a noisy machine; tests/hil/test_drive_guard.py scans it)."""
         c = self.consts
         x, v = counts * c.enc_res, (counts - counts_prev) * c.enc_res / c.dt
         if abs(v) <= APPROACH_SPEED_M_PER_S:
             return False
         coast = abs(v) * (self.watchdog_ticks - missing_ticks) * c.dt
-        reach = coast + v * v / (2.0 * self.brake_m_per_s2) + APPROACH_MARGIN_M
+        brake = self.brake_m_per_s2
+        if v < 0.0 and 0.0 < self.loop_brake_m_per_s2 < brake:
+            brake = self.loop_brake_m_per_s2
+        reach = coast + v * v / (2.0 * brake) + APPROACH_MARGIN_M
         return x - reach < 0.0 if v < 0.0 else x + reach > self.stop_m
 
     def trip(self, tick: int, reason: str, counts: tuple[int, int, int], command_A: float,

@@ -108,6 +108,15 @@ def standard_speed(setup: ValveSetup) -> float:
     return JUDGE_LIFT_SHARE * setup.ctrl_consts.pos_limit / JUDGE_RISE_S
 
 
+def proven_decel(setup: ValveSetup) -> float:
+    """The deceleration [m/s²] the loop is proven to follow: the peak of its model's standard
+    opening (`standard_speed` over JUDGE_RISE_S, shaped as the trajectory generator shapes it),
+    which the judge proves the gains open and land with; the firmware's CSP approach
+    (controller/device.py) and the drive's approach rule (hil/drive_guard.py) count on it."""
+    return cascade.shaped_peak_decel(setup.ctrl_consts, standard_speed(setup) * JUDGE_RISE_S,
+                                     JUDGE_RISE_S)
+
+
 def judge_consts(setup: ValveSetup) -> Callable[[cascade.CtrlConsts, bool], str | None]:
     """The judge of new controller constants for this valve (a master's SDO write of its
     gains or limits): its model's standard opening with them, why not or None; the second

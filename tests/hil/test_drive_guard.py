@@ -154,6 +154,50 @@ def test_a_controller_dead_at_any_phase_leaves_the_valve_within_its_lift_and_lan
 
 
 
+# One late answer is the commonest real-time miss. On a noisy machine a real-time run (the
+# controller restarted, 29 trips in 10 s) landed at 0.27 m/s from a single missing command 1.9
+# mm above the seat in the exhaust's close (0.89 m/s): the drive stood in with the last command
+# because braking at its own 15 A could still stop the valve, the loop answered again a period
+# later and braked at its own, far lower, deceleration. This scan measured 0.12 and 0.27 m/s
+# (ticks 59 and 60 of the 1 kHz cycle) before the approach rule counted on the loop's braking.
+# Left: a command missing as the close's rebound in the cracking region rises (0.27 mm, +0.11
+# m/s, tick 67 of the 1 kHz cycle) lands at 0.070 m/s (strict xfail below).
+ONE_MISS_REBOUND = {"exhaust-1khz": 67}
+
+
+@pytest.mark.parametrize(("scenario", "every"), [("exhaust-1khz", 1), ("leg-10hz", 3)])
+def test_one_missing_command_anywhere_in_the_cycle_lands_softly(scenario, every):
+    sc = load_scenario(scenario)
+    tb = assemble.setups_for(sc)[0].timebase
+    period = tb.ticks(sc.sequence.period_s)
+    lifts = _lifts(scenario)
+    trips = 0
+    for k in range(0, period, every):
+        if k == ONE_MISS_REBOUND.get(scenario):
+            continue
+        # in the second cycle (the first starts from rest), measured until the third has
+        # closed (a trip's safe close and hand-back take most of a cycle)
+        out = run_rig(scenario, 2 * sc.sequence.period_s + 0.09,
+                      absent=range(period + k, period + k + 1))
+        for name, lift in lifts.items():
+            assert out.lift_max_m[name] <= lift + LIFT_MARGIN_M, (k, name, out.lift_max_m)
+            assert out.seat_v_max[name] <= SEAT_V_MAX, (k, name, out.seat_v_max)
+            assert out.seated_at_end[name], (k, name)
+            trips += out.guards[name]["trips"]
+    # the price: a trip (a lost cycle, closed by the drive) where the loop could not land it
+    # after one miss; most of the cycle stands a late answer (1 kHz: 13 of 100 ticks trip)
+    assert trips <= 0.25 * len(lifts) * period / every, trips
+    print(scenario, "one miss tripped", trips, "of", len(lifts) * period // every)
+
+
+@pytest.mark.xfail(strict=True, reason="a command missing on the exhaust close's rebound in "
+                   "its cracking region (0.27 mm, rising at 0.11 m/s) lands at 0.070 m/s")
+def test_one_missing_command_on_the_close_s_rebound_lands_softly():
+    k = ONE_MISS_REBOUND["exhaust-1khz"]
+    out = run_rig("exhaust-1khz", 0.2, absent=range(100 + k, 100 + k + 1))
+    assert out.seat_v_max["exhaust"] <= SEAT_V_MAX, out.seat_v_max
+
+
 @pytest.mark.slow
 @pytest.mark.parametrize(("scenario", "first_s", "last_s", "every"),
                          [("exhaust-1khz", 0.005, 0.035, 1), ("exhaust-3khz", 0.009, 0.03, 1),

@@ -118,6 +118,21 @@ def ctrl_state() -> tuple[np.ndarray, np.ndarray]:
     return s, np.zeros(len(INT_STATE), np.int64)
 
 
+def shaped_peak_decel(c: CtrlConsts, lift: float, rise: float) -> float:
+    """The largest |acceleration| [m/s²] of a move of `lift` [m] over `rise` [s] as the
+    trajectory generator shapes it with `c`'s fractions (401 samples of the move).
+
+    >>> from lvvactl.hil.assemble import setups_for
+    >>> from lvvactl.hil.scenario import load_scenario
+    >>> c = setups_for(load_scenario("exhaust-1khz"))[0].ctrl_consts
+    >>> 50.0 < shaped_peak_decel(c, 5.52e-3, 0.016) < 200.0
+    True
+    """
+    return max(abs(evaluate_shaped(lift, 0.0, 0.0, rise, c.cruise_fraction, c.jerk_fraction,
+                                   c.crack_lift_fraction, c.crack_time_fraction,
+                                   rise * k / 400)[2]) for k in range(401))
+
+
 @njit(cache=True)
 def record(s: np.ndarray, si: np.ndarray, out: np.ndarray) -> None:
     """This tick's RECORD channels into `out` (as floats, for a trace row)."""

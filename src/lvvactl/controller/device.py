@@ -505,11 +505,8 @@ class Device:
         if v.rise_judged <= 0.0 or not math.isfinite(v.move_speed_max):
             return math.inf
         if self._proven_decel is None or self._proven_decel[0] is not c:
-            lift, rise = v.move_speed_max * v.rise_judged, v.rise_judged
-            peak = max(abs(cascade.evaluate_shaped(
-                lift, 0.0, 0.0, rise, c.cruise_fraction, c.jerk_fraction,
-                c.crack_lift_fraction, c.crack_time_fraction, rise * k / 400)[2])
-                for k in range(401))
+            peak = cascade.shaped_peak_decel(c, v.move_speed_max * v.rise_judged,
+                                             v.rise_judged)
             self._proven_decel = (c, peak)
         return self._proven_decel[1]
 
