@@ -11,7 +11,7 @@ import time
 from pathlib import Path
 
 import pytest
-from support import IN_CI, StallMonitor, with_priority
+from support import IN_CI, StallMonitor, quiet_moment, with_priority
 
 from lvvactl.controller.gains import load_gains
 from lvvactl.hil.bus import multicast_on_loopback
@@ -73,6 +73,7 @@ def leg_run(tmp_path: Path, name: str, rt: list[str], duration: float,
     """One real-time run: controller (its environment `controller_env`), (sequencer), plant
     (`plant_env`) with its trace; their reports."""
     args = ["--bus", BUS, "--scenario", SCENARIO, *rt, "--json"]
+    quiet = quiet_moment()  # a run starts at a quiet moment of the machine (support.py)
     monitor = StallMonitor()
     ctrl = lvvactl("controller", *args, cwd=tmp_path, env=controller_env)
     seq = lvvactl("sequence", *args, *sequencer, cwd=tmp_path) if sequencer is not None \
@@ -87,7 +88,7 @@ def leg_run(tmp_path: Path, name: str, rt: list[str], duration: float,
     out, err = plant.communicate(timeout=120)
     stall = monitor.stop()
     assert plant.returncode == 0, err
-    reports = {"plant": json.loads(out), "stall": stall}
+    reports = {"plant": json.loads(out), "stall": stall, "quiet_before": quiet}
     for key, p in (("controller", ctrl), ("sequencer", seq)):
         if p is not None:
             o, e = p.communicate(timeout=30)

@@ -87,6 +87,44 @@ class StallMonitor:
         return self.result
 
 
+# A real-time run starts at a quiet moment of the machine. This 2-vCPU VM's host comes in
+# waves: an idle SCHED_FIFO task sleeping 1 ms woke over 0.9 ms late 0 times in 10 s at one
+# moment and 131 times minutes later with nothing of this project running, and in such a wave
+# the loops' answers were charged 1-13 ms of CPU (the hypervisor's time is invisible to the
+# guest: steal stood at 0.8 %), which the judgement rightly calls their own. So before a run
+# the probes (one per CPU, as beside the runs) watch the machine for QUIET_WINDOW_S; a wake-up
+# over QUIET_LATE_S on any CPU means a wave, and the run waits for the next quiet window, at
+# most QUIET_WAIT_S in a whole session (then it runs as it is). Only the moment changes: the
+# run is judged as before, and nothing of the code under test takes part in the probe.
+QUIET_WINDOW_S = 0.8
+QUIET_LATE_S = 1e-3
+QUIET_WAIT_S = float(os.environ.get("LVVA_QUIET_WAIT_S", "240"))
+_quiet_waited = [0.0]
+
+
+def quiet_moment() -> dict:
+    """Wait for a quiet window of the machine (see QUIET_*), within what is left of the
+    session's budget: {"quiet", "windows", "waited_s", "worst_late_s"} (a run's report can
+    carry it, so a failure says what the machine was like just before)."""
+    import time
+
+    t0, windows, worst = time.monotonic(), 0, float("nan")
+    while True:
+        mon = StallMonitor()
+        time.sleep(0.4)  # the probes' own start-up (imports) is not the machine's
+        mon.start()
+        time.sleep(QUIET_WINDOW_S)
+        worst = mon.stop()["max_s"]
+        windows += 1
+        quiet = worst < QUIET_LATE_S  # nan (a probe that said nothing) is not quiet
+        spent = time.monotonic() - t0
+        if quiet or _quiet_waited[0] + spent >= QUIET_WAIT_S:
+            break
+    _quiet_waited[0] += spent
+    return {"quiet": quiet, "windows": windows, "waited_s": round(spent, 2),
+            "worst_late_s": worst}
+
+
 # SCHED_FIFO priorities of the nodes in real-time tests (as tools/bench_realtime.sh): the
 # controller's answer is the critical path and preempts the plant spinning for it; the
 # sequencer's work can wait a little.

@@ -37,3 +37,4 @@ def test_it_makes_stalls_on_every_cpu_and_says_how_many():
     assert sorted(x["cpu"] for x in lines) == sorted(os.sched_getaffinity(0))
     for x in lines:  # ~25 gaps of 20 ms in 0.5 s, each spell 1 ms
         assert 5 <= x["stalls"] <= 60 and x["stalled_s"] == pytest.approx(x["stalls"] * 1e-3)
+

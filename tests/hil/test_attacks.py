@@ -16,7 +16,7 @@ import sys
 
 import pytest
 from bus_attacker import run_leg
-from support import fifo_args, need_multicast
+from support import fifo_args, need_multicast, quiet_moment
 
 GROUP = "239.74.163.2"
 LEG_OPENINGS = 30  # exhaust-1khz: one opening every 100 ms, the plant's 3 s
@@ -28,6 +28,8 @@ def _multicast():
 
 
 def _leg(tmp_path, kind: str, realtime: bool = False, **kw) -> dict:
+    if realtime:
+        quiet_moment()  # at a quiet moment of the machine (support.py)
     # real time under SCHED_FIFO where the machine grants it, as the real-time tests run
     return run_leg(kind, sys.executable, tmp_path, realtime=realtime,
                    fifo=bool(fifo_args()), **kw)

@@ -17,7 +17,7 @@ import time
 from pathlib import Path
 
 import pytest
-from support import fifo_args, need_multicast
+from support import fifo_args, need_multicast, quiet_moment
 
 from lvvactl.hil.bus import socketcan_problem
 
@@ -51,6 +51,8 @@ def run_master(tmp_path: Path, bus: str, interface: str, channel: str, realtime:
     plant and controller in lockstep (the valve's time runs as fast as they exchange frames,
     the master's on the wall clock), for the VM's emulated vcan0, which carries ~800 frames/s:
     too few for a 1 kHz loop in real time."""
+    if realtime:
+        quiet_moment()  # at a quiet moment of the machine (support.py)
     pace = ["--realtime", *fifo_args(60)] if realtime else []
     ctrl = _lvvactl(["controller", "--bus", bus, "--scenario", SCENARIO, *pace,
                      "--cia402-start", "disabled"], tmp_path, "controller")

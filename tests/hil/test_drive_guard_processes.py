@@ -21,7 +21,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from support import fifo_args, need_multicast, with_priority
+from support import fifo_args, need_multicast, quiet_moment, with_priority
 
 from lvvactl.hil.scenario import load_scenario
 from lvvactl.hil.trace import load_traces
@@ -81,6 +81,7 @@ def _cycle_peaks(trace: Path) -> np.ndarray:
 def _run(tmp_path: Path, victim: str, phase: str, action: str, seconds: float = 1.2) -> dict:
     """The LEG for `seconds`; at the given phase of its 4th cycle the victim is killed (kill
     -9), held (SIGSTOP for `action` seconds, then SIGCONT), or killed and started again."""
+    quiet_moment()  # at a quiet moment of the machine (support.py)
     ctrl = _start("controller", ["controller"], tmp_path)
     seq = _start("sequence", ["sequence", "--repeat"], tmp_path)
     plant = _start("plant", ["plant", "--duration", str(seconds), "--trace", "trace.npz",

@@ -19,7 +19,7 @@ import can
 import cantools
 import numpy as np
 import pytest
-from support import commands_on_time, fifo_args, need_multicast
+from support import commands_on_time, fifo_args, need_multicast, quiet_moment
 
 from lvvactl.hil.trace import load_traces
 
@@ -50,6 +50,8 @@ def _run(tmp_path: Path, realtime: bool, seconds: float, freeze_s: float = 0.0,
     (SIGSTOP) for that long once the valve is half open on its first rise, as the machine
     holding it would, then continued. Returns the plant's report, its trace and the
     example's stderr."""
+    if realtime:
+        quiet_moment()  # at a quiet moment of the machine (support.py)
     rt = ["--realtime", *fifo_args()] if realtime else []
     plant = subprocess.Popen(
         [sys.executable, "-m", "lvvactl.cli", "plant", *rt, "--bus", BUS, "--scenario",

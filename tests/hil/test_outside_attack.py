@@ -30,7 +30,7 @@ import canopen
 import numpy as np
 import outside_attack as H
 import pytest
-from support import fifo_args, need_multicast
+from support import fifo_args, need_multicast, quiet_moment
 
 from lvvactl.hil.run import run_setup
 from lvvactl.hil.scenario import load_scenario
@@ -149,6 +149,7 @@ def _multicast():
 
 
 def _rt(fn, workdir: str, **kw) -> tuple[dict, dict, object]:
+    quiet_moment()  # at a quiet moment of the machine (support.py)
     nodes = H.start(workdir, fifo=fifo_args(), **kw)
     bus = H.open_bus()
     try:

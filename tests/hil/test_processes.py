@@ -16,7 +16,7 @@ from pathlib import Path
 import can
 import numpy as np
 import pytest
-from support import fifo_args, need_multicast, with_priority
+from support import fifo_args, need_multicast, quiet_moment, with_priority
 
 from lvvactl.hil.trace import load_traces
 
@@ -26,8 +26,10 @@ SCENARIO = "exhaust-1khz"  # one exhaust valve at 1 kHz, opening at 10 ms of eac
 
 
 @pytest.fixture(autouse=True)
-def _multicast():
+def _multicast(request):
     need_multicast(GROUP)
+    if "realtime" in request.node.name:  # at a quiet moment of the machine (support.py)
+        quiet_moment()
 
 
 class Node:
