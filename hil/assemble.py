@@ -14,7 +14,8 @@ from lvvactl.controller.gains import load_gains
 from lvvactl.controller.node import ControllerNode, ValveController
 from lvvactl.errors import ConfigError
 from lvvactl.hil import gains_judge
-from lvvactl.hil.budget import bus_load, loop_schedule
+from lvvactl.hil.budget import LoadReport, bus_load, loop_schedule
+from lvvactl.hil.bus import BusSettings, has_bit_time
 from lvvactl.hil.drive_guard import COMMAND_WATCHDOG_S
 from lvvactl.hil.plant_node import HostedDrive, PlantNode
 from lvvactl.hil.replay import triggers_from_log
@@ -158,10 +159,36 @@ def peer_watch(setups: list[ValveSetup], timeout_s: float = nmt.PEER_TIMEOUT_S,
     return nmt.PeerWatch(peer_names(nodes, nodes, sequencer), timeout_s)
 
 
-def budget_warning(setups: list[ValveSetup], bitrate: float = 1e6, max_load: float = 0.7
-                   ) -> tuple[str, str | None]:
-    """What this loop would load a classic CAN bus with, and a warning beyond `max_load`."""
+def _loop_load(nodes: list[int], rate: float, bitrate: float) -> LoadReport:
+    return bus_load(loop_schedule(nodes, rate, status_hz=rate / STATUS_EVERY), bitrate)
+
+
+def budget_warning(setups: list[ValveSetup], bitrate: float = 1e6, max_load: float = 0.7,
+                   bus: BusSettings | None = None) -> tuple[str, str | None]:
+    """What this loop would load a classic CAN bus with, and beyond `max_load` one line
+    saying so with the loop rate that would fit. On a `bus` with no bit time (virtual,
+    udp_multicast, a vcan) the line is a note about a real bus, not a warning about this run
+    (the paper's two valves at 3 kHz, 146 %, warned on every default run).
+
+    >>> from lvvactl.hil.scenario import load_scenario
+    >>> _, line = budget_warning(setups_for(load_scenario("leg-10hz")))
+    >>> line.startswith("warning: bus load 146%") and "fits up to 1420 Hz" in line
+    True
+    """
+    nodes = [s.valve.node for s in setups]
     rate = setups[0].gains.control_rate_hz
-    report = bus_load(loop_schedule([s.valve.node for s in setups], rate,
-                                    status_hz=rate / STATUS_EVERY), bitrate)
-    return report.format(), report.warning(max_load)
+    report = _loop_load(nodes, rate, bitrate)
+    if report.load <= max_load:
+        return report.format(), None
+    lo, hi = 0.0, rate  # the load grows with the rate: the highest that fits, to 10 Hz
+    while hi - lo > 10.0:
+        mid = 0.5 * (lo + hi)
+        lo, hi = (mid, hi) if _loop_load(nodes, mid, bitrate).load <= max_load else (lo, mid)
+    load = (f"{report.load:.0%} (worst-case stuffing; {report.load_unstuffed:.0%} unstuffed), "
+            f"over the {max_load:.0%} a bus should carry at {bitrate / 1e3:g} kbit/s: this "
+            f"loop ({len(nodes)} valve(s) at {rate:g} Hz) fits up to {10 * (lo // 10):.0f} Hz "
+            "(or fewer frames a period, or CAN FD)")
+    if bus is not None and not has_bit_time(bus):
+        return report.format(), (f"note: {bus.interface}:{bus.channel} has no bit time; a "
+                                 f"classic CAN bus would carry this loop at {load}")
+    return report.format(), f"warning: bus load {load}"

@@ -162,6 +162,14 @@ class CopyingVirtualBus(VirtualBus):
             raise can.CanOperationError("Could not send message to one or more recipients")
 
 
+def has_bit_time(bus: BusSettings) -> bool:
+    """Whether frames on this bus take wire time: not python-can's `virtual`, not
+    `udp_multicast`, not a SocketCAN vcan (a real adapter's bit rate is the budget's)."""
+    if bus.interface in ("virtual", "udp_multicast"):
+        return False
+    return not (bus.interface == "socketcan" and str(bus.channel).startswith("vcan"))
+
+
 class BusUnavailableError(ConfigError):
     """The bus named by the settings cannot be opened on this machine."""
 

@@ -125,3 +125,30 @@ def test_schedule_from_frames() -> None:
     with pytest.raises(ValueError, match="duration_s"):
         schedule_from_frames(msgs[:1])
     assert bus_load(sched).load == pytest.approx((1000 * 135 + 500 * 95) / 1e6)
+
+
+def test_an_overloaded_loop_names_the_rate_that_fits_and_whether_this_bus_has_bit_time():
+    """The paper's two valves at 3 kHz load a 1 Mbit/s bus 146 %: on a real adapter that is a
+    warning, on a bus with no bit time (virtual, udp_multicast, vcan) a note about a real one;
+    either names the loop rate that fits, and that rate does fit (the next 10 % does not)."""
+    import re
+
+    from lvvactl.hil import assemble
+    from lvvactl.hil.bus import BusSettings
+    from lvvactl.hil.scenario import load_scenario
+
+    setups = assemble.setups_for(load_scenario("leg-10hz"))
+    lines = {b: assemble.budget_warning(setups, bus=BusSettings.parse(b))[1]
+             for b in ("virtual", "udp_multicast:239.74.163.9", "socketcan:vcan0",
+                       "socketcan:can0")}
+    assert all(lines[b].startswith("note: ") for b in list(lines)[:3]), lines
+    assert lines["socketcan:can0"].startswith("warning: bus load 146%"), lines
+    fits = {float(re.search(r"fits up to (\d+) Hz", t).group(1)) for t in lines.values()}
+    assert len(fits) == 1
+    (hz,) = fits
+    nodes = [s.valve.node for s in setups]
+    load = [bus_load(loop_schedule(nodes, r, status_hz=r / assemble.STATUS_EVERY)).load
+            for r in (hz, 1.1 * hz)]
+    assert load[0] <= 0.7 < load[1], load
+    one = assemble.setups_for(load_scenario("exhaust-1khz"))  # one valve at 1 kHz: no line
+    assert assemble.budget_warning(one, bus=BusSettings.parse("socketcan:can0"))[1] is None

@@ -80,9 +80,9 @@ def run(args: argparse.Namespace) -> int:
             check_output_file(args.trace, "--trace", factor * size)
 
     def build(bus, sc, setups):  # noqa: ANN001, ANN202
-        _, warning = assemble.budget_warning(setups)
+        _, warning = assemble.budget_warning(setups, bus=args.bus)
         if warning:
-            say(f"lvvactl plant: warning: {warning}")
+            say(f"lvvactl plant: {warning}")
         n_ticks = setups[0].timebase.ticks(args.duration or sc.duration_s)
         node = assemble.plant_node(bus, setups, n_ticks, args.record_every if args.trace else 0,
                                    lockstep=not args.realtime,

@@ -194,9 +194,9 @@ def _run_over_bus(sc, bus, record: Path | None) -> tuple[dict, dict]:  # noqa: A
     from lvvactl.hil import assemble
     from lvvactl.hil.lockstep import run_over_bus
 
-    table, warning = assemble.budget_warning(assemble.setups_for(sc))
+    table, warning = assemble.budget_warning(assemble.setups_for(sc), bus=bus)
     if warning:
-        _say(f"lvvactl run: warning: {warning}")
+        _say(f"lvvactl run: {warning}")
     res = run_over_bus(sc, bus, record)
     return res.traces, {"bus": {"interface": str(bus), "counters": res.counters,
                                 "realtime_factor": res.simulated_s / res.wall_s,
@@ -211,5 +211,5 @@ def _bus_text(extra: dict) -> str:
              f"rejected frames {rej}", "what a classic CAN bus at 1 Mbit/s would carry:",
              b["budget_1Mbit"]]
     if b["budget_warning"]:
-        lines.append(f"warning: {b['budget_warning']}")
+        lines.append(b["budget_warning"])
     return "\n".join(lines)
