@@ -122,8 +122,14 @@ class HostedDrive:
         return self.guard.at_rest_on_seat(self.counts, self.counts_prev, self.command)
 
     def trip(self, tick: int, reason: str) -> None:
+        # the load the valve carries is judged from the current it was getting (the drive's
+        # own current sensor), not from the last command taken: a late command taken as the
+        # stand-in after a rebound had accelerated the valve under another current primed the
+        # close with −0.96 A of "load" and it fell on the seat at 0.16 m/s (helper-41's late
+        # answers on the exhaust close's rebound); after a command conflict the command
+        # before the stranger's (the current then was the stranger's doing)
         self.guard.trip(tick, reason, (self.counts, self.counts_prev, self.counts_prev2),
-                        self.command)
+                        self.command if reason == "conflict" else self.current)
 
     def advance(self, tick: int = -1) -> None:
         """One control period (`tick`: its number, for the guard's record of a trip)."""
@@ -401,7 +407,13 @@ class PlantNode:
         d.command = current if enable else 0.0
         d.command_tick = tick
         d.command_data = bytes(msg.data)
-        d.last_fresh_tick = self.tick  # the controller is alive
+        if tick == self.tick:
+            # the controller is alive: it answered this tick in time. A late answer stands in
+            # (the newest command the drive has) but the watchdog counts on: answers a tick
+            # late, every one, kept it from tripping while the loop, a period slower, lifted
+            # the exhaust to 7.11 mm (+0.87) each cycle, and three late in a row on its
+            # close landed it at 0.11 m/s (helper-41)
+            d.last_fresh_tick = self.tick
         if fault_reset:
             # hands the valve back only once the safe close has landed, to a seat-ward command
             d.guard.reset(d.command, self.tick)

@@ -1393,10 +1393,16 @@ def test_csp_follows_the_set_points_within_the_limits_and_a_jump_is_a_following_
     assert refs[0] > 2.5e-3 and steps.max() < 3e-3 / (0.25 * len(refs)), steps.max()
 
 
-def _sync(bus: can.BusABC, x: int) -> None:
-    """The master's set-point `x` (counts) and its SYNC, no tick stepped."""
+def _sync(bus: can.BusABC, x: int, node=None) -> None:  # noqa: ANN001
+    """The master's set-point `x` (counts) and its SYNC, no tick stepped; with the served
+    `node`, until it has read the SYNC (a fixed 3 ms, in a CI run with other work beside it,
+    once left the SYNC unread when the test stepped the tick: [1000, 1000, 1000])."""
     assert _sdo(bus, [0x23, 0x7A, 0x60, 0, *struct.pack("<l", x)])[0] == 0x60
+    seen = node.counters.received if node is not None else 0
     bus.send(can.Message(arbitration_id=0x80, data=b"", is_extended_id=False))
+    end = time.monotonic() + 1.0
+    while node is not None and node.counters.received == seen and time.monotonic() < end:
+        time.sleep(0.0005)
     time.sleep(0.003)
 
 
@@ -1419,7 +1425,7 @@ def test_csp_a_late_set_point_is_extrapolated_one_period_and_a_burst_never_jumps
     ref = lambda: round(s[cascade.X_REF] / v.consts.enc_res)  # noqa: E731
     k = 0
     for x in range(100, 1001, 100):  # 0.1 mm a period, the valve where its reference is
-        _sync(bus, x)
+        _sync(bus, x, node)
         _run(node, v, range(k, k + 1), ref())
         k += 1
     refs = []
@@ -1428,12 +1434,12 @@ def test_csp_a_late_set_point_is_extrapolated_one_period_and_a_burst_never_jumps
         refs.append(ref())
     k += 3
     assert refs == [1000, 1100, 1100], refs  # the last segment on for one period, then held
-    _sync(bus, 1100)  # the late one: where the extrapolation is, the reference waits there
+    _sync(bus, 1100, node)  # the late one: where the extrapolation is, the reference waits there
     _run(node, v, range(k, k + 1), ref())
     k += 1
     assert ref() == 1100
-    _sync(bus, 1200)
-    _sync(bus, 1300)  # two in one period
+    _sync(bus, 1200, node)
+    _sync(bus, 1300, node)  # two in one period
     refs = []
     for j in range(k, k + 4):  # and the next one late again
         _run(node, v, range(j, j + 1), ref())
@@ -1446,11 +1452,11 @@ def test_csp_a_late_set_point_is_extrapolated_one_period_and_a_burst_never_jumps
     assert refs == [1100, 1200, 1300, 1400], refs
     # a late master's burst: set-points 0.5 mm apart, each followable, 2 mm ahead in all
     for x in range(1800, 3301, 500):
-        _sync(bus, x)
+        _sync(bus, x, node)
     refs = []
     for j in range(k, k + 12):  # the master holds its target, past the software limit: the
         if j >= k + 4:          # reference brakes to the limit on the way (helper-38)
-            _sync(bus, 3300)
+            _sync(bus, 3300, node)
         _run(node, v, range(j, j + 1), ref())
         refs.append(ref())
     k += 12
@@ -1483,15 +1489,15 @@ def test_csp_a_master_sending_too_fast_waits_a_bounded_time_and_the_landing_come
     for _ in range(10):  # two set-points a period, 10 counts apart: the master's 20 um/ms
         for _ in range(2):
             x += 10
-            _sync(bus, x)
+            _sync(bus, x, node)
         waiting = [p[0] for p in v.pending if p[1] == CSP_ACTION]
         assert waiting and max(waiting) <= v.tick + 1 + device.CSP_BUFFER_PERIODS, waiting
         _run(node, v, range(k, k + 1), ref())
         k += 1
     assert x - ref() <= (device.CSP_BUFFER_PERIODS + 1) * 20 + 1 and not v.flags, (x, ref())
-    _sync(bus, x + 10)
-    _sync(bus, 0)  # the landing, with set-points still waiting for their slots
-    _sync(bus, 0)  # and another: one close
+    _sync(bus, x + 10, node)
+    _sync(bus, 0, node)  # the landing, with set-points still waiting for their slots
+    _sync(bus, 0, node)  # and another: one close
     closes = [p[0] for p in v.pending if p[1] == cascade.CLOSE_ACTION]
     assert len(closes) == 1, v.pending
     # (in the same tick the close, queued after, is taken last)

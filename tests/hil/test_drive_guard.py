@@ -159,12 +159,9 @@ def test_a_controller_dead_at_any_phase_leaves_the_valve_within_its_lift_and_lan
 # mm above the seat in the exhaust's close (0.89 m/s): the drive stood in with the last command
 # because braking at its own 15 A could still stop the valve, the loop answered again a period
 # later and braked at its own, far lower, deceleration. This scan measured 0.12 and 0.27 m/s
-# (ticks 59 and 60 of the 1 kHz cycle) before the approach rule counted on the loop's braking.
-# Left: a command missing as the close's rebound in the cracking region rises (0.27 mm, +0.11
-# m/s, tick 67 of the 1 kHz cycle) lands at 0.070 m/s (strict xfail below).
-ONE_MISS_REBOUND = {"exhaust-1khz": 67}
-
-
+# (ticks 59 and 60 of the 1 kHz cycle) before the approach rule counted on the loop's braking,
+# and 0.070 m/s at tick 67 (a command missing as the close rebounded in the cracking region,
+# 0.27 mm, +0.11 m/s; also helper-41's) before a 1 kHz loop's miss there was the drive's.
 @pytest.mark.parametrize(("scenario", "every"), [("exhaust-1khz", 1), ("leg-10hz", 3)])
 def test_one_missing_command_anywhere_in_the_cycle_lands_softly(scenario, every):
     sc = load_scenario(scenario)
@@ -173,8 +170,6 @@ def test_one_missing_command_anywhere_in_the_cycle_lands_softly(scenario, every)
     lifts = _lifts(scenario)
     trips = 0
     for k in range(0, period, every):
-        if k == ONE_MISS_REBOUND.get(scenario):
-            continue
         # in the second cycle (the first starts from rest), measured until the third has
         # closed (a trip's safe close and hand-back take most of a cycle)
         out = run_rig(scenario, 2 * sc.sequence.period_s + 0.09,
@@ -185,17 +180,10 @@ def test_one_missing_command_anywhere_in_the_cycle_lands_softly(scenario, every)
             assert out.seated_at_end[name], (k, name)
             trips += out.guards[name]["trips"]
     # the price: a trip (a lost cycle, closed by the drive) where the loop could not land it
-    # after one miss; most of the cycle stands a late answer (1 kHz: 13 of 100 ticks trip)
+    # after one miss; most of the cycle stands a late answer (1 kHz: 19 of 100 ticks trip,
+    # leg-10hz 23 of 200)
     assert trips <= 0.25 * len(lifts) * period / every, trips
     print(scenario, "one miss tripped", trips, "of", len(lifts) * period // every)
-
-
-@pytest.mark.xfail(strict=True, reason="a command missing on the exhaust close's rebound in "
-                   "its cracking region (0.27 mm, rising at 0.11 m/s) lands at 0.070 m/s")
-def test_one_missing_command_on_the_close_s_rebound_lands_softly():
-    k = ONE_MISS_REBOUND["exhaust-1khz"]
-    out = run_rig("exhaust-1khz", 0.2, absent=range(100 + k, 100 + k + 1))
-    assert out.seat_v_max["exhaust"] <= SEAT_V_MAX, out.seat_v_max
 
 
 @pytest.mark.slow

@@ -60,14 +60,46 @@ def _scaled(o: int, factor: float, k: int):
     return lambda t, cur, _state: cur * factor if CYCLE + o <= t < CYCLE + o + k else cur
 
 
+@pytest.mark.slow
+@pytest.mark.parametrize("k", [2, 3])
+def test_answers_late_in_a_row_anywhere_in_the_cycle_leave_the_valve_safe(k):
+    """Broke (helper-41): three answers in a row one tick late landed at 0.108-0.112 m/s (at
+    the close's start and on its rebound) and lifted 6.77-6.90 mm mid-rise, no trip: a late
+    answer stood in and kept the watchdog from counting. Now only an answer in time resets
+    the watchdog (two ticks without one trip it), and the safe close takes the load from the
+    current the valve was getting, not from the late command (primed with it, a trip on the
+    rebound fell on the seat at 0.16 m/s). Every offset of the 1 kHz cycle: the valve safe
+    (in 69 of 100 offsets the drive takes it, and the next cycle may be lost: the price)."""
+    bad = [(o, s) for o in range(CYCLE) if not _safe(s := _run(_pattern("late", o, k)))]
+    assert not bad, bad
+
+
+def test_a_loop_whose_every_answer_is_late_never_gets_the_valve():
+    """Broke (helper-41): every answer a tick late lifted the exhaust to 7.11 mm (+0.87) each
+    cycle, the drive tripping only 4 times in 4 cycles. Now the drive closes it and keeps it
+    closed while no answer comes in time: safe, and the LEG stays shut (no cycle opens)."""
+    s = _run(lambda t: "late" if t >= CYCLE else "ok")
+    assert _safe(s), s
+    assert max(s["peaks_mm"][2:]) < 0.5, s
+
+
+def _safe(s: dict) -> bool:
+    return s["max_x_mm"] <= (LIFT_M + 0.5e-3) * 1e3 and s["worst_seat_v"] <= SEAT_V_MAX
+
+
+@pytest.mark.parametrize("o", [12, 68, 69])
+def test_a_controller_restarted_mid_rise_or_on_the_close_s_rebound_lands_it_softly(o):
+    """Broke (helper-41): restarted on the close's rebound (offsets 68, 69) 0.052 and 0.124
+    m/s, at the crack (12) 0.083 m/s. Now a 1 kHz loop's missing command with the valve off
+    its seat and rising in the cracking region is the drive's (hil/drive_guard.py)."""
+    s = _run(_pattern("restart", o))
+    assert _safe(s), s
+
+
 BROKEN = {  # case: (behaviour, current transform, what helper-41 measured)
-    "three-late-at-close-start": (_pattern("late", 52, 3), None, "0.112 m/s, no trip"),
-    "three-late-on-the-rebound": (_pattern("late", 66, 3), None, "0.109 m/s, no trip"),
-    "restart-on-the-rebound": (_pattern("restart", 69), None, "0.124 m/s"),
     "frozen-at-the-trigger": (_pattern("freeze", 10, 5), None,
                               "6.82 mm: seated, held by the drive, then the loop caught up "
                               "on a reference that had run ahead"),
-    "every-answer-late": (lambda t: "late" if t >= CYCLE else "ok", None, "7.11 mm a cycle"),
     "braking-at-half-for-3-ticks": (lambda t: "ok", _scaled(60, 0.5, 3),
                                     "0.528 m/s: nothing guards the seat against a wrong "
                                     "braking current on time"),
