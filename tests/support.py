@@ -98,7 +98,7 @@ class StallMonitor:
 # run is judged as before, and nothing of the code under test takes part in the probe.
 QUIET_WINDOW_S = 0.8
 QUIET_LATE_S = 1e-3
-QUIET_WAIT_S = float(os.environ.get("LVVA_QUIET_WAIT_S", "240"))
+QUIET_WAIT_S = float(os.environ.get("LVVA_QUIET_WAIT_S", "120"))
 _quiet_waited = [0.0]
 
 
