@@ -172,12 +172,7 @@ class DriveGuard:
         x, v = counts * c.enc_res, (counts - counts_prev) * c.enc_res / c.dt
         if abs(v) <= APPROACH_SPEED_M_PER_S:
             return False
-        coast = abs(v) * (self.watchdog_ticks - missing_ticks) * c.dt
-        brake = self.brake_m_per_s2
-        if v < 0.0 and 0.0 < self.loop_brake_m_per_s2 < brake:
-            brake = self.loop_brake_m_per_s2
-        if v > 0.0 and x < APPROACH_MARGIN_M and self.consts.dt > 1.5 * (self.loop or
-                                                                          self.consts).dt:
+        if v > 0.0 and x < APPROACH_MARGIN_M and c.dt > 1.5 * (self.loop or c).dt:
             # off the seat and moving in the gas's cracking region, under a CAN loop slower
             # than the drive's own: a command missing as the exhaust's close rebounded there
             # (0.27 mm, +0.11 m/s) was stood in for, the 1 kHz loop answered a period late in
@@ -186,6 +181,10 @@ class DriveGuard:
             # at 3 kHz: its loop rides out a single miss there, ≤ 0.025 m/s, and the close
             # taking the intake off its seat at the first miss landed it at 0.08)
             return True
+        coast = abs(v) * (self.watchdog_ticks - missing_ticks) * c.dt
+        brake = self.brake_m_per_s2
+        if v < 0.0 and 0.0 < self.loop_brake_m_per_s2 < brake:
+            brake = self.loop_brake_m_per_s2
         reach = coast + v * v / (2.0 * brake) + APPROACH_MARGIN_M
         return x - reach < 0.0 if v < 0.0 else x + reach > self.stop_m
 
