@@ -61,6 +61,69 @@ def chance(stalls: Sequence[Sequence[float]], t_from: float, t_to: float,
     return round(float(covered / (t_to - t_from)), 12)
 
 
+def held_on_every_cpu(per_cpu: Sequence[Sequence[Sequence[float]]], t_from: float,
+                      t_to: float, need_s: float) -> bool:
+    """Whether the host held every CPU during [t_from, t_to]: each CPU's probe ([due, late]
+    pairs, sorted by due) has a listed late wake-up overlapping it, and on one of them the
+    holds overlapping it add up to `need_s` at least. Only the host can do that: this VM is
+    booted `preempt=none`, so a loop's own system call holds the probe on its own CPU (a 20 MB
+    os.write: 2-4 ms), never the other one's, while the host's waves hold both at once (40 s
+    measured here in a wave: of 122 and 116 wake-ups over 1 ms late on either CPU, 91 and 89
+    overlapped one on the other; half had 77 % or more of their length held on the other too).
+
+    >>> cpu0, cpu1 = [(1.0, 0.003)], [(1.0005, 0.001)]
+    >>> held_on_every_cpu([cpu0, cpu1], 1.0, 1.003, 0.002)  # both held, 3 ms on cpu0
+    True
+    >>> held_on_every_cpu([cpu0, []], 1.0, 1.003, 0.002)  # cpu0 alone: a system call's own
+    False
+    """
+    if not per_cpu:
+        return False
+    longest = 0.0
+    for stalls in per_cpu:
+        s = np.asarray(stalls, float).reshape(-1, 2)
+        if not len(s):
+            return False
+        start, end = s[:, 0] - PROBE_SLEEP_S, s[:, 0] + s[:, 1]  # asleep, then held
+        hit = (start <= t_to) & (end >= t_from)
+        if not hit.any():
+            return False
+        held = np.minimum(end[hit], t_to) - np.maximum(s[hit, 0], t_from)
+        longest = max(longest, float(np.clip(held, 0.0, None).sum()))
+    return longest >= need_s
+
+
+def chance_every_cpu(per_cpu: Sequence[Sequence[Sequence[float]]], t_from: float,
+                     t_to: float) -> float:
+    """The share of [t_from, t_to] in which every CPU's probe was held at once: how often a
+    stretch at a moment chosen blind would meet `held_on_every_cpu`'s first condition.
+
+    >>> chance_every_cpu([[(1.0, 0.001)], [(1.0005, 0.001)]], 0.0, 2.0)  # 1.0-1.001 on both
+    0.0005
+    """
+    if not per_cpu or t_to <= t_from:
+        return 0.0
+    edges: list[tuple[float, int]] = []
+    for stalls in per_cpu:
+        s = np.asarray(stalls, float).reshape(-1, 2)
+        lo = np.clip(s[:, 0] - PROBE_SLEEP_S, t_from, t_to)
+        hi = np.clip(s[:, 0] + s[:, 1], t_from, t_to)
+        order = np.argsort(lo)
+        end = t_from
+        for a, b in zip(lo[order], hi[order], strict=True):  # this CPU's union of spans
+            a = max(a, end)
+            if b > a:
+                edges += [(a, 1), (b, -1)]
+                end = b
+    covered, depth, since = 0.0, 0, t_from
+    for t, step in sorted(edges, key=lambda e: (e[0], e[1])):
+        if depth == len(per_cpu):
+            covered += t - since
+        depth += step
+        since = t
+    return round(float(covered / (t_to - t_from)), 12)
+
+
 # A stretch of a loop's work is its own doing when it used more of its own CPU than this
 # share of a period: in clean 5-60 s runs at 1 kHz (load 4-6.5, a CI run and other agents
 # beside) the answers of the controller took p99.99 0.26-0.44 ms of their own CPU and any
@@ -84,21 +147,34 @@ class OwnTime:
 
     def __init__(self, answers: Sequence[Sequence[float]], unanswered_at: Sequence[float],
                  unanswered: int, plant_work: Sequence[Sequence[float]], dt: float,
-                 gaps: Sequence[Sequence[float]] = (), unkept: int = 0) -> None:
+                 gaps: Sequence[Sequence[float]] = (), unkept: int = 0,
+                 per_cpu: Sequence[Sequence[Sequence[float]]] = ()) -> None:
         self.budget_s = OWN_CPU_PERIODS * dt
         # slow stretches the logs counted but did not keep (past own_time.SPANS_KEPT): what
         # they did is not known, so no excuse may rest on their absence (an outside tester
         # filled the log at start-up and its bug then passed 8 of 10 runs: helper-33)
         self.unkept = unkept
-        own = [(a, e) for a, e, cpu, vol in [*answers, *plant_work, *gaps]
-               if own_use(e - a, cpu, int(vol), self.budget_s)]
+        own, self.host, self.per_cpu = [], 0, per_cpu
+        for a, e, cpu, vol in [*answers, *plant_work, *gaps]:
+            if not own_use(e - a, cpu, int(vol), self.budget_s):
+                continue
+            # charged the CPU the host took (this kernel has no steal for a vCPU held in the
+            # host's own work: answers of 0.35 ms were charged 1-13 ms in its waves) and the
+            # host held every CPU's probe for at least the excess meanwhile: the host's. Never
+            # a stretch that blocked of its own accord (a sleep is the loop's, wherever)
+            if int(vol) == 0 and held_on_every_cpu(per_cpu, a, e, cpu - self.budget_s):
+                self.host += 1
+                continue
+            own.append((a, e))
         own += [(a, a) for a in unanswered_at]
         self.spans = np.array(sorted(own), float).reshape(-1, 2)
         self.untimed = unanswered - len(unanswered_at)  # unanswered beyond those timed
 
     @classmethod
-    def of_reports(cls, plant: dict, controller: dict, dt: float) -> OwnTime:
-        """From the plant's and the controller's --json reports."""
+    def of_reports(cls, plant: dict, controller: dict, dt: float,
+                   per_cpu: Sequence[Sequence[Sequence[float]]] = ()) -> OwnTime:
+        """From the plant's and the controller's --json reports (and, to tell the host's
+        time from the loops', each CPU's probe stalls: `held_on_every_cpu`)."""
         ct, rt = controller["own_time"], plant["realtime"]
         # the stretches between the loops' waits (every report of a real-time run has them;
         # a hand-made one in a test may not)
@@ -113,7 +189,7 @@ class OwnTime:
         gaps = [*(ct.get("gaps") or {}).get("spans", []),
                 *(rt.get("own_gaps") or {}).get("spans", [])]
         own = cls(ct["answers"]["spans"], ct["unanswered_at"], ct["unanswered"],
-                  rt["own_time"]["spans"], dt, gaps, unkept)
+                  rt["own_time"]["spans"], dt, gaps, unkept, per_cpu)
         own.untimed += lost
         return own
 
@@ -157,6 +233,11 @@ def attribute(realtime: dict, fault_at: Sequence[float], counted_faults: int,
         # command the tick wanted did not come, whatever the clocks say
         out["late"]["own"] += realtime.get("wrong_commands", 0)
     out["unkept"] = own.unkept if own is not None else 0
+    # stretches over their CPU budget that the host held every CPU through (OwnTime), and
+    # how often a stretch at a moment chosen blind would have met that
+    out["host_stretches"] = own.host if own is not None else 0
+    out["every_cpu_chance"] = (chance_every_cpu(own.per_cpu, *realtime["span_s"])
+                               if own is not None else 0.0)
     out["ticks"] = max(realtime["ticks"], 1)
     out["chance"] = chance(s, *realtime["span_s"], dt, dt)
     out["fault_chance"] = chance(s, *realtime["span_s"], 2 * feedback_timeout_s, 0.0)
@@ -204,7 +285,7 @@ def spoiled(u: dict) -> bool:
     a fault at a moment chosen blind would be excused in more than CHANCE_MAX of the run, so
     excuses say nothing."""
     return (u["faults"]["all"] > u["faults"]["unexplained"] or u["chance"] > CHANCE_MAX
-            or u["fault_chance"] > CHANCE_MAX)
+            or u["fault_chance"] > CHANCE_MAX or u.get("every_cpu_chance", 0.0) > CHANCE_MAX)
 
 
 def retry_allowed(u: dict, comparable: bool = True) -> bool:

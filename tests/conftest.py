@@ -59,6 +59,16 @@ def pytest_terminal_summary(terminalreporter, config: pytest.Config) -> None:  #
                                     "the cross-process udp_multicast tests skipped")
 
 
+def pytest_collection_modifyitems(config: pytest.Config, items: list) -> None:
+    """Every test's run may be measured once more when it failed in one of the host's
+    waves, if it made a real-time run (support.measure_again_after_a_wave says when)."""
+    from support import measure_again_after_a_wave
+
+    for item in items:
+        if isinstance(item, pytest.Function):
+            item.runtest = measure_again_after_a_wave(item.runtest)
+
+
 @pytest.hookimpl(hookwrapper=True)
 def pytest_runtest_makereport(item, call):
     """Under CI a skipped test is a failed one: each CI stage selects the tests whose premise

@@ -104,4 +104,5 @@ def judgement(rep: dict) -> dict:
     ctrl = rep["controller"]
     return attribute(rep["plant"]["realtime"], ctrl["faults_latched_at_s"]["2"],
                      ctrl["faults_latched"]["2"], rep["stall"]["stalls"], DT_S, FB_TIMEOUT_S,
-                     OwnTime.of_reports(rep["plant"], ctrl, DT_S))
+                     OwnTime.of_reports(rep["plant"], ctrl, DT_S,
+                                        rep["stall"].get("per_cpu_stalls", ())))

@@ -79,11 +79,10 @@ class StallMonitor:
             got.append(json.loads(out) if out.strip() else {"max_s": float("nan"),
                                                             "over_2ms": 0})
         stalls = sorted(s for g in got for s in g.get("stalls", []))
-        for g in got:
-            g.pop("stalls", None)
+        per_cpu = [sorted(g.pop("stalls", [])) for g in got]
         self.result = {"max_s": max(g["max_s"] for g in got),
                        "over_2ms": sum(g["over_2ms"] for g in got), "per_cpu": got,
-                       "stalls": stalls}
+                       "stalls": stalls, "per_cpu_stalls": per_cpu}
         return self.result
 
 
@@ -102,27 +101,87 @@ QUIET_WAIT_S = float(os.environ.get("LVVA_QUIET_WAIT_S", "120"))
 _quiet_waited = [0.0]
 
 
+# how many real-time runs the current test has started (quiet_moment counts them): only a
+# test with one may be measured again after a wave (conftest.py)
+realtime_runs = [0]
+
+
+def machine_now() -> dict:
+    """The idle machine for one QUIET_WINDOW_S, nothing of this project's running: the worst
+    wake-up of the probes (one per CPU) and whether that was a wave."""
+    import time
+
+    mon = StallMonitor()
+    time.sleep(0.4)  # the probes' own start-up (imports) is not the machine's
+    mon.start()
+    time.sleep(QUIET_WINDOW_S)
+    got = mon.stop()
+    worst = got["max_s"]
+    return {"wave": not worst < QUIET_LATE_S,  # nan (a probe that said nothing): no quiet
+            "worst_late_s": worst, "late_wakeups": len(got["stalls"])}
+
+
 def quiet_moment() -> dict:
     """Wait for a quiet window of the machine (see QUIET_*), within what is left of the
     session's budget: {"quiet", "windows", "waited_s", "worst_late_s"} (a run's report can
     carry it, so a failure says what the machine was like just before)."""
     import time
 
-    t0, windows, worst = time.monotonic(), 0, float("nan")
+    realtime_runs[0] += 1
+    t0, windows = time.monotonic(), 0
     while True:
-        mon = StallMonitor()
-        time.sleep(0.4)  # the probes' own start-up (imports) is not the machine's
-        mon.start()
-        time.sleep(QUIET_WINDOW_S)
-        worst = mon.stop()["max_s"]
+        now = machine_now()
         windows += 1
-        quiet = worst < QUIET_LATE_S  # nan (a probe that said nothing) is not quiet
+        quiet = not now["wave"]
         spent = time.monotonic() - t0
         if quiet or _quiet_waited[0] + spent >= QUIET_WAIT_S:
             break
     _quiet_waited[0] += spent
     return {"quiet": quiet, "windows": windows, "waited_s": round(spent, 2),
-            "worst_late_s": worst}
+            "worst_late_s": now["worst_late_s"]}
+
+
+# A real-time test that failed is measured once more when the idle machine, right after its
+# runs (their processes ended), is in one of the host's waves: what it measured then was the
+# host's as much as the code's, and no node of the project can make the machine wave once it
+# has exited. The second attempt starts at a quiet moment like the first and is judged as
+# the first was; a bug that shows in every run fails both (tests/hil/test_realtime_bugs.py).
+# A test measured again says so (its report's sections, the first failure kept whole).
+def measure_again_after_a_wave(runtest):
+    """`item.runtest` wrapped: once more if it failed in a wave (see above)."""
+    import functools
+
+    @functools.wraps(runtest)
+    def run() -> None:
+        realtime_runs[0] = 0
+        import pytest
+
+        try:
+            return runtest()
+        except (Exception, pytest.fail.Exception) as first:  # an assertion, a rig's error
+            if not realtime_runs[0] or isinstance(first, pytest.xfail.Exception):
+                raise
+            after = machine_now()
+            if not after["wave"]:
+                raise
+            item = getattr(runtest, "__self__", None)
+            why = (f"measured again: the first attempt failed ({type(first).__name__}: "
+                   f"{str(first)[:2000]}) and the idle machine right after it woke its probes "
+                   f"up to {after['worst_late_s'] * 1e3:.1f} ms late "
+                   f"({after['late_wakeups']} listed in {QUIET_WINDOW_S} s)")
+            if item is not None:
+                item.add_report_section("call", "measured again", why)
+                tmp = item.funcargs.get("tmp_path")
+                if tmp is not None:  # a fresh folder: the rigs make theirs inside
+                    again = tmp / "measured-again"
+                    again.mkdir()
+                    item.funcargs["tmp_path"] = again
+            import sys
+
+            print(f"lvvactl tests: {why}", file=sys.stderr, flush=True)
+            realtime_runs[0] = 0
+            return runtest()
+    return run
 
 
 # SCHED_FIFO priorities of the nodes in real-time tests (as tools/bench_realtime.sh): the

@@ -349,3 +349,45 @@ def test_the_bounds_and_the_blind_share_are_limits_a_run_may_reach():
 def test_a_stretch_of_the_loops_own_starting_as_a_window_ends_still_counts():
     own = _own([[4.0 + DT, 4.003, 0.002, 0]])  # starts exactly as the window closes
     assert attribute(RT, [], 0, HELD, DT, 0.01, own)["late"]["own"] == 1
+
+
+# The host's own time (stalls.held_on_every_cpu): on this VM an answer of 0.35 ms was charged
+# 1-13 ms of CPU in the host's waves, with no steal to show it; the host then held the probes
+# on every CPU at once. A loop's own system call (the kernel is booted preempt=none) holds
+# its own CPU's probe only: judged its own, as ever.
+WAVE = [[(2.0, 0.003)], [(2.0008, 0.0015)]]  # cpu0 held 3 ms at 2 s, cpu1 1.5 ms meanwhile
+
+
+def test_an_answer_charged_the_time_the_host_held_every_cpu_is_the_hosts():
+    answer = [(1.9995, 2.0035, 0.0032, 0)]  # 3.2 ms of CPU in 4 ms: 2.3 ms over its budget
+    got = attribute(RT, [], 0, sorted(WAVE[0] + WAVE[1] + HELD), DT, 0.01,
+                    OwnTime(answer, [], 0, [], DT, per_cpu=WAVE))
+    assert got["late"]["own"] == 0 and got["host_stretches"] == 1
+    assert judged(got) == []
+    # blind, a stretch meets every CPU held in 2.0003-2.0023 only: 2 ms of 10 s
+    assert got["every_cpu_chance"] == pytest.approx(0.002 / 10)
+
+
+@pytest.mark.parametrize("why, answer, per_cpu", [
+    # one CPU held: what the loop's own 20 MB write does to the probe beside it
+    ("one cpu", [(1.9995, 2.0035, 0.0032, 0)], [WAVE[0], []]),
+    ("one cpu, the other held elsewhere", [(1.9995, 2.0035, 0.0032, 0)],
+     [WAVE[0], [(3.0, 0.002)]]),
+    # both held, but for less than what the answer used over its budget
+    ("too short", [(1.9995, 2.0065, 0.0062, 0)], WAVE),
+    # blocked of its own accord: a sleep is the loop's, whatever the host did
+    ("slept", [(1.9995, 2.0035, 0.0032, 1)], WAVE),
+])
+def test_an_answer_the_host_did_not_hold_every_cpu_through_stays_the_loops(why, answer,
+                                                                          per_cpu):
+    got = attribute(RT, [], 0, HELD, DT, 0.01, OwnTime(answer, [], 0, [], DT,
+                                                        per_cpu=per_cpu))
+    assert got["late"]["own"] == 1 and got["host_stretches"] == 0, why
+    assert judged(got) and not retry_allowed(got), why
+
+
+def test_a_host_holding_every_cpu_most_of_the_run_spoils_it():
+    busy = [[(k * 0.001, 0.0008) for k in range(10_000)]] * 2
+    got = attribute(RT, [], 0, [], DT, 0.01, OwnTime([], [], 0, [], DT, per_cpu=busy))
+    assert got["every_cpu_chance"] > 0.99 and spoiled(got)
+    assert stalls.chance_every_cpu([[(1.0, 0.001)], []], 0.0, 2.0) == 0.0
