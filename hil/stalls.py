@@ -15,6 +15,7 @@ rest is the code's, and a real-time bound is judged on it.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable, Sequence
 
 import numpy as np
@@ -61,67 +62,76 @@ def chance(stalls: Sequence[Sequence[float]], t_from: float, t_to: float,
     return round(float(covered / (t_to - t_from)), 12)
 
 
+def _held(stalls: Sequence[Sequence[float]], t_from: float, t_to: float
+          ) -> list[tuple[float, float]]:
+    """One CPU's probe holds ([due, due + late]: the wake-up it wanted and did not get) inside
+    [t_from, t_to], overlapping ones merged; none for a figure that is not finite."""
+    s = np.asarray(stalls, float).reshape(-1, 2)
+    if not np.isfinite(s).all():
+        return []
+    out: list[tuple[float, float]] = []
+    for due, late in sorted(map(tuple, s.tolist())):
+        a, b = max(due, t_from), min(due + late, t_to)
+        if b <= a:
+            continue
+        if out and a <= out[-1][1]:
+            out[-1] = (out[-1][0], max(out[-1][1], b))
+        else:
+            out.append((a, b))
+    return out
+
+
 def held_on_every_cpu(per_cpu: Sequence[Sequence[Sequence[float]]], t_from: float,
                       t_to: float, need_s: float) -> bool:
-    """Whether the host held every CPU during [t_from, t_to]: each CPU's probe ([due, late]
-    pairs, sorted by due) has a listed late wake-up overlapping it, and on one of them the
-    holds overlapping it add up to `need_s` at least. Only the host can do that: this VM is
-    booted `preempt=none`, so a loop's own system call holds the probe on its own CPU (a 20 MB
+    """Whether the host held every CPU at once during [t_from, t_to]: on two CPUs or more,
+    the probes' holds ([due, due + late], each CPU's merged) overlap one another inside it, and
+    on one CPU they add up to `need_s` at least. Only the host can do that: this VM is booted
+    `preempt=none`, so a loop's own system call holds the probe on its own CPU (a 20 MB
     os.write: 2-4 ms), never the other one's, while the host's waves hold both at once (40 s
     measured here in a wave: of 122 and 116 wake-ups over 1 ms late on either CPU, 91 and 89
     overlapped one on the other; half had 77 % or more of their length held on the other too).
+    On one CPU a probe held is what the loop's own system call does: never.
 
     >>> cpu0, cpu1 = [(1.0, 0.003)], [(1.0005, 0.001)]
     >>> held_on_every_cpu([cpu0, cpu1], 1.0, 1.003, 0.002)  # both held, 3 ms on cpu0
     True
     >>> held_on_every_cpu([cpu0, []], 1.0, 1.003, 0.002)  # cpu0 alone: a system call's own
     False
+    >>> held_on_every_cpu([cpu0, [(1.0031, 0.001)]], 1.0, 1.004, 0.002)  # not at once
+    False
     """
-    if not per_cpu:
+    if len(per_cpu) < 2 or not (math.isfinite(t_from) and math.isfinite(t_to)
+                                and math.isfinite(need_s)):
         return False
-    longest = 0.0
-    for stalls in per_cpu:
-        s = np.asarray(stalls, float).reshape(-1, 2)
-        if not len(s):
+    holds = [_held(stalls, t_from, t_to) for stalls in per_cpu]
+    if not all(holds):
+        return False
+    common = holds[0]  # the moments every CPU was held: the intersection, CPU by CPU
+    for other in holds[1:]:
+        common = [(max(a, c), min(b, d)) for a, b in common for c, d in other
+                  if min(b, d) > max(a, c)]
+        if not common:
             return False
-        start, end = s[:, 0] - PROBE_SLEEP_S, s[:, 0] + s[:, 1]  # asleep, then held
-        hit = (start <= t_to) & (end >= t_from)
-        if not hit.any():
-            return False
-        held = np.minimum(end[hit], t_to) - np.maximum(s[hit, 0], t_from)
-        longest = max(longest, float(np.clip(held, 0.0, None).sum()))
-    return longest >= need_s
+    return bool(max(sum(b - a for a, b in h) for h in holds) >= need_s)
 
 
 def chance_every_cpu(per_cpu: Sequence[Sequence[Sequence[float]]], t_from: float,
                      t_to: float) -> float:
-    """The share of [t_from, t_to] in which every CPU's probe was held at once: how often a
-    stretch at a moment chosen blind would meet `held_on_every_cpu`'s first condition.
+    """The share of [t_from, t_to] in which every CPU's probe was held at once (on two CPUs
+    or more: on one the excuse never applies): how often a stretch at a moment chosen blind
+    would meet `held_on_every_cpu`'s first condition.
 
-    >>> chance_every_cpu([[(1.0, 0.001)], [(1.0005, 0.001)]], 0.0, 2.0)  # 1.0-1.001 on both
-    0.0005
+    >>> chance_every_cpu([[(1.0, 0.001)], [(1.0005, 0.001)]], 0.0, 2.0)  # 1.0005-1.001 on both
+    0.00025
     """
-    if not per_cpu or t_to <= t_from:
+    if len(per_cpu) < 2 or not t_to > t_from:
         return 0.0
-    edges: list[tuple[float, int]] = []
-    for stalls in per_cpu:
-        s = np.asarray(stalls, float).reshape(-1, 2)
-        lo = np.clip(s[:, 0] - PROBE_SLEEP_S, t_from, t_to)
-        hi = np.clip(s[:, 0] + s[:, 1], t_from, t_to)
-        order = np.argsort(lo)
-        end = t_from
-        for a, b in zip(lo[order], hi[order], strict=True):  # this CPU's union of spans
-            a = max(a, end)
-            if b > a:
-                edges += [(a, 1), (b, -1)]
-                end = b
-    covered, depth, since = 0.0, 0, t_from
-    for t, step in sorted(edges, key=lambda e: (e[0], e[1])):
-        if depth == len(per_cpu):
-            covered += t - since
-        depth += step
-        since = t
-    return round(float(covered / (t_to - t_from)), 12)
+    common = _held(per_cpu[0], t_from, t_to)
+    for other in per_cpu[1:]:
+        held = _held(other, t_from, t_to)
+        common = [(max(a, c), min(b, d)) for a, b in common for c, d in held
+                  if min(b, d) > max(a, c)]
+    return round(float(sum(b - a for a, b in common) / (t_to - t_from)), 12)
 
 
 # A stretch of a loop's work is its own doing when it used more of its own CPU than this
@@ -161,8 +171,11 @@ class OwnTime:
             # charged the CPU the host took (this kernel has no steal for a vCPU held in the
             # host's own work: answers of 0.35 ms were charged 1-13 ms in its waves) and the
             # host held every CPU's probe for at least the excess meanwhile: the host's. Never
-            # a stretch that blocked of its own accord (a sleep is the loop's, wherever)
-            if int(vol) == 0 and held_on_every_cpu(per_cpu, a, e, cpu - self.budget_s):
+            # a stretch that blocked of its own accord (a sleep is the loop's, wherever), nor
+            # one charged more CPU than its wall time: a second thread of the node ran beside
+            # it (two threads of a node in system calls at once could hold both probes)
+            if (vol == 0 and cpu <= e - a
+                    and held_on_every_cpu(per_cpu, a, e, cpu - self.budget_s)):
                 self.host += 1
                 continue
             own.append((a, e))

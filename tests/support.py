@@ -102,7 +102,7 @@ _quiet_waited = [0.0]
 
 
 # how many real-time runs the current test has started (quiet_moment counts them): only a
-# test with one may be measured again after a wave (conftest.py)
+# test that made at least one may be measured again after a wave (conftest.py)
 realtime_runs = [0]
 
 
@@ -165,11 +165,12 @@ def measure_again_after_a_wave(runtest):
             if not after["wave"]:
                 raise
             item = getattr(runtest, "__self__", None)
-            why = (f"measured again: the first attempt failed ({type(first).__name__}: "
-                   f"{str(first)[:2000]}) and the idle machine right after it woke its probes "
-                   f"up to {after['worst_late_s'] * 1e3:.1f} ms late "
-                   f"({after['late_wakeups']} listed in {QUIET_WINDOW_S} s)")
-            if item is not None:
+            wave = (f"the idle machine right after it woke its probes up to "
+                    f"{after['worst_late_s'] * 1e3:.1f} ms late ({after['late_wakeups']} "
+                    f"listed in {QUIET_WINDOW_S} s)")
+            whole = f"{type(first).__name__}: {first}"
+            why = f"measured again: the first attempt failed ({whole}) and {wave}"
+            if item is not None:  # the report keeps the first failure whole
                 item.add_report_section("call", "measured again", why)
                 tmp = item.funcargs.get("tmp_path")
                 if tmp is not None:  # a fresh folder: the rigs make theirs inside
@@ -178,7 +179,9 @@ def measure_again_after_a_wave(runtest):
                     item.funcargs["tmp_path"] = again
             import sys
 
-            print(f"lvvactl tests: {why}", file=sys.stderr, flush=True)
+            print(f"lvvactl tests: measured again: the first attempt failed "
+                  f"({whole[:2000]}{' …' if len(whole) > 2000 else ''}) and {wave}",
+                  file=sys.stderr, flush=True)
             realtime_runs[0] = 0
             return runtest()
     return run

@@ -74,3 +74,35 @@ def test_the_machine_is_measured_by_the_real_probes():
     got = support.machine_now()  # one window of the idle probes, one per CPU
     assert set(got) == {"wave", "worst_late_s", "late_wakeups"}
     assert got["worst_late_s"] > 0 and got["wave"] == (not got["worst_late_s"] < 1e-3)
+
+
+class _Item:
+    """What pytest's item offers the rule: its report sections and its fixtures."""
+
+    def __init__(self, tmp_path) -> None:
+        self.sections: list = []
+        self.funcargs = {"tmp_path": tmp_path}
+
+    def add_report_section(self, when: str, key: str, text: str) -> None:
+        self.sections.append((when, key, text))
+
+
+def test_the_first_failure_is_kept_whole_and_the_second_attempt_gets_a_fresh_folder(
+        machine, tmp_path):
+    """helper-42: a 5003-character failure had been cut at 2000 in the report."""
+    machine["wave"] = True
+    item, seen = _Item(tmp_path), []
+    long = "x" * 5000 + "END"
+
+    class Bound(_Test):
+        def __call__(self) -> None:
+            seen.append(item.funcargs["tmp_path"])
+            super().__call__()
+
+    t = Bound([AssertionError(long), None])
+    t.__self__ = item  # as a bound item.runtest carries its item
+    support.measure_again_after_a_wave(t)()
+    (when, key, text), = item.sections
+    assert key == "measured again" and long in text and "4.0 ms late" in text
+    assert seen[0] == tmp_path and seen[1] == tmp_path / "measured-again"
+    assert seen[1].is_dir()

@@ -46,7 +46,15 @@ def own_use(wall_s: float, cpu_s: float, voluntary: int, budget_s: float) -> boo
     or system) than `budget_s` (hil/stalls.py sets it from the loops' own figures), or it
     took longer than that and blocked of its own accord on the way (`voluntary` > 0; < 0:
     not known, which no excuse can rest on). A switch in a stretch that still came in time
-    costs nothing (one in 60 000 clean answers: 0.08 ms, one voluntary switch)."""
+    costs nothing (one in 60 000 clean answers: 0.08 ms, one voluntary switch). A figure
+    that is not a number is not known either: the stretch is the loop's (an outside tester's
+    NaN CPU had dropped it from both accounts: helper-42).
+
+    >>> own_use(0.001, float("nan"), 0, 0.0009), own_use(0.0005, 0.0004, 0, 0.0009)
+    (True, False)
+    """
+    if not (math.isfinite(wall_s) and math.isfinite(cpu_s)):
+        return True
     return cpu_s > budget_s or (voluntary != 0 and wall_s > budget_s)
 
 

@@ -364,8 +364,8 @@ def test_an_answer_charged_the_time_the_host_held_every_cpu_is_the_hosts():
                     OwnTime(answer, [], 0, [], DT, per_cpu=WAVE))
     assert got["late"]["own"] == 0 and got["host_stretches"] == 1
     assert judged(got) == []
-    # blind, a stretch meets every CPU held in 2.0003-2.0023 only: 2 ms of 10 s
-    assert got["every_cpu_chance"] == pytest.approx(0.002 / 10)
+    # blind, a stretch meets every CPU held at once in 2.0008-2.0023 only: 1.5 ms of 10 s
+    assert got["every_cpu_chance"] == pytest.approx(0.0015 / 10)
 
 
 @pytest.mark.parametrize("why, answer, per_cpu", [
@@ -377,6 +377,9 @@ def test_an_answer_charged_the_time_the_host_held_every_cpu_is_the_hosts():
     ("too short", [(1.9995, 2.0065, 0.0062, 0)], WAVE),
     # blocked of its own accord: a sleep is the loop's, whatever the host did
     ("slept", [(1.9995, 2.0035, 0.0032, 1)], WAVE),
+    # more CPU than wall time: a second thread of the node ran beside it (two of its threads
+    # in system calls at once would hold both probes)
+    ("two threads", [(1.9995, 2.0025, 0.0041, 0)], WAVE),
 ])
 def test_an_answer_the_host_did_not_hold_every_cpu_through_stays_the_loops(why, answer,
                                                                           per_cpu):
@@ -389,5 +392,34 @@ def test_an_answer_the_host_did_not_hold_every_cpu_through_stays_the_loops(why, 
 def test_a_host_holding_every_cpu_most_of_the_run_spoils_it():
     busy = [[(k * 0.001, 0.0008) for k in range(10_000)]] * 2
     got = attribute(RT, [], 0, [], DT, 0.01, OwnTime([], [], 0, [], DT, per_cpu=busy))
-    assert got["every_cpu_chance"] > 0.99 and spoiled(got)
+    assert got["every_cpu_chance"] == pytest.approx(0.8) and spoiled(got)  # held 0.8 ms in 1
     assert stalls.chance_every_cpu([[(1.0, 0.001)], []], 0.0, 2.0) == 0.0
+    assert stalls.chance_every_cpu([[(1.0, 0.001)]], 0.0, 2.0) == 0.0  # one CPU: never
+
+
+# helper-42's attacks on the excuse (an outside tester, from the README's claim alone): each
+# had excused a bug's stretch as the host's
+SPIN = (1.0, 1.004, 0.004, 0)  # 4 ms of the loop's own CPU: 3.1 ms over its budget
+
+
+@pytest.mark.parametrize("why, span, per_cpu", [
+    # each CPU held inside the stretch, never at the same moment (the probe's sleep before a
+    # due time had counted as held)
+    ("never at once", (1.0, 1.01, 0.01, 0), [[(1.0005, 0.0091)], [(1.0102, 0.0003)]]),
+    # the same 2 ms listed twice, or two overlapping holds, had been summed (4 ms, 3.8 ms)
+    ("listed twice", SPIN, [[(1.0, 0.002), (1.0, 0.002)], [(1.0, 0.002)]]),
+    ("overlapping", SPIN, [[(1.0, 0.002), (1.0005, 0.0018)], [(1.0, 0.002)]]),
+    # one CPU: its probe held is what the loop's own system call does
+    ("one cpu", SPIN, [[(1.0, 0.004)]]),
+    # figures that are not numbers: nothing can be known from them
+    ("nan cpu", (1.0, 1.004, float("nan"), 0), [[(1.0, 0.004)], [(1.0, 0.004)]]),
+    ("inf", (1.0, 1.004, float("inf"), 0), [[(1.0, float("inf"))], [(1.0, float("inf"))]]),
+    # a voluntary-switch count that is not a whole 0 is a switch
+    ("vol 0.5", (1.0, 1.004, 0.004, 0.5), [[(1.0, 0.004)], [(1.0, 0.004)]]),
+])
+def test_helper42_stretches_of_a_bug_are_never_the_hosts(why, span, per_cpu):
+    rt = {**RT, "late_commands": 1, "late_at": [1.003]}
+    got = attribute(rt, [], 0, [(1.0, 0.004)], DT, 0.01,
+                    OwnTime([span], [], 0, [], DT, per_cpu=per_cpu))
+    assert got["host_stretches"] == 0 and got["late"]["own"] == 1, why
+    assert judged(got), why
