@@ -69,6 +69,7 @@ def _held(stalls: Sequence[Sequence[float]], t_from: float, t_to: float
     s = np.asarray(stalls, float).reshape(-1, 2)
     if not np.isfinite(s).all():
         return []
+    s = s[(s[:, 0] < t_to) & (s[:, 0] + s[:, 1] > t_from)]  # a run's 50 000: only these
     out: list[tuple[float, float]] = []
     for due, late in sorted(map(tuple, s.tolist())):
         a, b = max(due, t_from), min(due + late, t_to)
@@ -79,6 +80,23 @@ def _held(stalls: Sequence[Sequence[float]], t_from: float, t_to: float
         else:
             out.append((a, b))
     return out
+
+
+def _at_once(holds: Sequence[list[tuple[float, float]]]) -> list[tuple[float, float]]:
+    """The moments inside every one of the CPUs' merged holds: their intersection."""
+    common = list(holds[0])
+    for other in holds[1:]:  # both sorted and merged: one walk along the two (a run's
+        got, i, j = [], 0, 0  # thousands of holds in a wave, not every pair of them)
+        while i < len(common) and j < len(other):
+            a, b = max(common[i][0], other[j][0]), min(common[i][1], other[j][1])
+            if b > a:
+                got.append((a, b))
+            if common[i][1] < other[j][1]:
+                i += 1
+            else:
+                j += 1
+        common = got
+    return common
 
 
 def held_on_every_cpu(per_cpu: Sequence[Sequence[Sequence[float]]], t_from: float,
@@ -104,14 +122,8 @@ def held_on_every_cpu(per_cpu: Sequence[Sequence[Sequence[float]]], t_from: floa
                                 and math.isfinite(need_s)):
         return False
     holds = [_held(stalls, t_from, t_to) for stalls in per_cpu]
-    if not all(holds):
+    if not _at_once(holds):
         return False
-    common = holds[0]  # the moments every CPU was held: the intersection, CPU by CPU
-    for other in holds[1:]:
-        common = [(max(a, c), min(b, d)) for a, b in common for c, d in other
-                  if min(b, d) > max(a, c)]
-        if not common:
-            return False
     return bool(max(sum(b - a for a, b in h) for h in holds) >= need_s)
 
 
@@ -126,11 +138,7 @@ def chance_every_cpu(per_cpu: Sequence[Sequence[Sequence[float]]], t_from: float
     """
     if len(per_cpu) < 2 or not t_to > t_from:
         return 0.0
-    common = _held(per_cpu[0], t_from, t_to)
-    for other in per_cpu[1:]:
-        held = _held(other, t_from, t_to)
-        common = [(max(a, c), min(b, d)) for a, b in common for c, d in held
-                  if min(b, d) > max(a, c)]
+    common = _at_once([_held(stalls, t_from, t_to) for stalls in per_cpu])
     return round(float(sum(b - a for a, b in common) / (t_to - t_from)), 12)
 
 

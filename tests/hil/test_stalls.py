@@ -423,3 +423,24 @@ def test_helper42_stretches_of_a_bug_are_never_the_hosts(why, span, per_cpu):
                     OwnTime([span], [], 0, [], DT, per_cpu=per_cpu))
     assert got["host_stretches"] == 0 and got["late"]["own"] == 1, why
     assert judged(got), why
+
+
+def test_every_cpu_at_once_agrees_with_a_clock_sampled_by_brute_force():
+    """chance_every_cpu's walk along the CPUs' merged holds, against a fine grid of moments
+    marked held per CPU (an expectation that shares none of its interval arithmetic)."""
+    import numpy as np
+
+    rng = np.random.default_rng(7)
+    grid = np.linspace(0.0, 1.0, 200_001)
+    for cpus in (2, 3, 2):
+        per_cpu, held = [], []
+        for _ in range(cpus):
+            due = np.sort(rng.uniform(0.0, 1.0, 40))
+            late = rng.uniform(1e-3, 3e-2, 40)
+            per_cpu.append(np.c_[due, late].tolist())
+            m = np.zeros(grid.size, bool)
+            for d, x in zip(due, late, strict=True):
+                m |= (grid >= d) & (grid < d + x)
+            held.append(m)
+        brute = np.logical_and.reduce(held).mean()
+        assert stalls.chance_every_cpu(per_cpu, 0.0, 1.0) == pytest.approx(brute, abs=2e-5)
