@@ -80,6 +80,60 @@ def pytest_runtest_makereport(item, call):
         reason = rep.longrepr[2] if isinstance(rep.longrepr, tuple) else str(rep.longrepr)
         rep.outcome = "failed"
         rep.longrepr = f"CI: this test would have skipped ({reason}); its stage must provide it"
+    if rep.failed and not hasattr(rep, "wasxfail"):
+        _record_failure(rep.nodeid, rep.when != "teardown" and _made_realtime_run(item),
+                        getattr(item, "_lvva_after", None))
+
+
+@pytest.hookimpl(hookwrapper=True)
+def pytest_fixture_setup(fixturedef, request):  # noqa: ANN001
+    """Which fixtures started a real-time run (a module's one run its tests judge): a test
+    that failed on one made a real-time run too (support.failure_record)."""
+    import support
+
+    before = support.realtime_runs[0]
+    yield
+    if support.realtime_runs[0] > before:
+        support.realtime_fixtures.add((fixturedef.baseid, fixturedef.argname))
+
+
+def _made_realtime_run(item) -> bool:  # noqa: ANN001
+    import support
+
+    if getattr(item, "_lvva_realtime", False):
+        return True
+    defs = getattr(getattr(item, "_fixtureinfo", None), "name2fixturedefs", {})
+    return any((d.baseid, d.argname) in support.realtime_fixtures
+               for name in getattr(item, "fixturenames", ()) for d in defs.get(name, ()))
+
+
+def _record_failure(nodeid: str, realtime: bool, after: dict | None) -> None:
+    """One line for the later pass that may measure real-time failures again (support.py,
+    FAILURES_FILE_ENV); nothing unless that file is named."""
+    import json
+
+    import support
+
+    path = os.environ.get(support.FAILURES_FILE_ENV)
+    if path:
+        with open(path, "a") as f:
+            f.write(json.dumps(support.failure_record(nodeid, realtime, after)) + "\n")
+
+
+def pytest_collectreport(report) -> None:  # noqa: ANN001
+    if report.failed:  # a module that does not import: never the machine's
+        _record_failure(report.nodeid, False, None)
+
+
+def pytest_sessionfinish(session, exitstatus) -> None:  # noqa: ANN001
+    import json
+
+    import support
+
+    path = os.environ.get(support.FAILURES_FILE_ENV)
+    if path:  # the session ended (an interrupted one writes no such line)
+        with open(path, "a") as f:
+            f.write(json.dumps({"session_exit": int(exitstatus)}) + "\n")
 
 
 @pytest.fixture(scope="session")

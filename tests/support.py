@@ -162,9 +162,11 @@ def measure_again_after_a_wave(runtest):
             if not realtime_runs[0] or isinstance(first, pytest.xfail.Exception):
                 raise
             after = machine_now()
+            item = getattr(runtest, "__self__", None)
+            if item is not None:  # for the failure's record (failure_record)
+                item._lvva_realtime, item._lvva_after = True, after
             if not after["wave"]:
                 raise
-            item = getattr(runtest, "__self__", None)
             wave = (f"the idle machine right after it woke its probes up to "
                     f"{after['worst_late_s'] * 1e3:.1f} ms late ({after['late_wakeups']} "
                     f"listed in {QUIET_WINDOW_S} s)")
@@ -183,8 +185,64 @@ def measure_again_after_a_wave(runtest):
                   f"({whole[:2000]}{' …' if len(whole) > 2000 else ''}) and {wave}",
                   file=sys.stderr, flush=True)
             realtime_runs[0] = 0
-            return runtest()
+            try:
+                return runtest()
+            except (Exception, pytest.fail.Exception):
+                if item is not None:  # what the machine was right after the second failure
+                    item._lvva_after = machine_now()
+                raise
     return run
+
+
+# A later pass (.ci/run, tools/measure_again.py) may measure once more, in a new session
+# minutes on, a real-time test whose last failure fell in a wave: the host's waves come in
+# spells of minutes, and a test whose run is a module fixture's (made once for its tests)
+# cannot be measured again inside the session. What that pass needs is written here, one
+# JSON line per failed test or collector, when LVVA_FAILURES_FILE names a file: every
+# failure, so the pass can tell that each was a real-time one in a wave (else it measures
+# nothing again and the stage's failure stands).
+FAILURES_FILE_ENV = "LVVA_FAILURES_FILE"
+# (module, fixture name) of the fixtures that started a real-time run (quiet_moment counts)
+realtime_fixtures: set[tuple[str, str]] = set()
+
+
+def lingering_nodes() -> list[int]:
+    """Processes of this project still running that are not this session or its parents
+    (`lvvactl` in their command line): a test's node left running can make the idle machine
+    look like a wave, so a failure with one lingering is never measured again."""
+    mine = set()
+    pid = os.getpid()
+    while pid > 1:  # this process and its parents (a folder named lvvactl, netns-run.sh)
+        mine.add(pid)
+        try:
+            with open(f"/proc/{pid}/stat") as f:
+                pid = int(f.read().rsplit(")", 1)[1].split()[1])
+        except (OSError, ValueError, IndexError):
+            break
+    found = []
+    for d in os.listdir("/proc"):
+        if not d.isdigit() or int(d) in mine:
+            continue
+        try:
+            with open(f"/proc/{d}/cmdline", "rb") as f:
+                cmd = f.read()
+        except OSError:
+            continue
+        if b"lvvactl" in cmd:
+            found.append(int(d))
+    return sorted(found)
+
+
+def failure_record(nodeid: str, realtime: bool, after: dict | None) -> dict:
+    """One failed test as the later pass reads it (see FAILURES_FILE_ENV): `wave` only for a
+    test that made a real-time run, with the idle machine right after its last failure in a
+    wave and none of the project's processes left running."""
+    rec = {"nodeid": nodeid, "realtime": realtime, "wave": False}
+    if realtime:
+        after = after if after is not None else machine_now()
+        left = lingering_nodes()
+        rec.update(after=after, lingering=left, wave=bool(after["wave"]) and not left)
+    return rec
 
 
 # SCHED_FIFO priorities of the nodes in real-time tests (as tools/bench_realtime.sh): the

@@ -1,11 +1,22 @@
-"""The rule that measures a failed real-time test once more (support.py
-measure_again_after_a_wave): only a test that made a real-time run, only when the idle
-machine right after it is in a wave, only once, and the second attempt's failure stands."""
+"""The rules that measure a failed real-time test once more: in the session (support.py
+measure_again_after_a_wave), only a test that made a real-time run, only when the idle
+machine right after it is in a wave, only once, and the second attempt's failure stands; and
+in a new session (tools/measure_again.py, .ci/run), only when every failure of the session
+was a real-time one whose last attempt fell in a wave, nothing of the project left running."""
 
 from __future__ import annotations
 
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
 import pytest
 import support
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tools"))
+import measure_again  # noqa: E402  (tools/ is no package)
 
 
 class _Test:
@@ -106,3 +117,136 @@ def test_the_first_failure_is_kept_whole_and_the_second_attempt_gets_a_fresh_fol
     assert key == "measured again" and long in text and "4.0 ms late" in text
     assert seen[0] == tmp_path and seen[1] == tmp_path / "measured-again"
     assert seen[1].is_dir()
+
+
+# --- the later pass: a new session for the real-time failures that fell in a wave ---------
+
+_WAVE = {"wave": True, "worst_late_s": 0.004, "late_wakeups": 40}
+_QUIET = {"wave": False, "worst_late_s": 0.0003, "late_wakeups": 0}
+
+
+def _lines(*recs: dict, code: int | None = 1) -> list[str]:
+    tail = [] if code is None else [{"session_exit": code}]
+    return [json.dumps(r) for r in (*recs, *tail)]
+
+
+def _rt(nodeid: str, after: dict = _WAVE, lingering: tuple = ()) -> dict:
+    return {"nodeid": nodeid, "realtime": True, "after": after, "lingering": list(lingering),
+            "wave": after["wave"] and not lingering}
+
+
+def test_the_later_pass_measures_again_only_real_time_failures_in_a_wave():
+    again, why = measure_again.decide(_lines(_rt("t.py::a"), _rt("t.py::b"), _rt("t.py::a")))
+    assert again == ["t.py::a", "t.py::b"] and why == []
+
+
+@pytest.mark.parametrize("rec, said", [
+    ({"nodeid": "t.py::x", "realtime": False, "wave": False}, "no real-time run"),
+    (_rt("t.py::x", _QUIET), "quiet"),
+    (_rt("t.py::x", _WAVE, (4242,)), "left running"),
+])
+def test_one_failure_not_in_a_wave_makes_every_failure_stand(rec, said):
+    again, why = measure_again.decide(_lines(_rt("t.py::a"), rec))
+    assert again == [] and len(why) == 1 and said in why[0] and "t.py::x" in why[0]
+
+
+@pytest.mark.parametrize("lines, said", [
+    (_lines(_rt("t.py::a"), code=None), "did not end"),  # an interrupted session
+    (_lines(_rt("t.py::a"), code=2), "exit status 2"),   # interrupted, a usage error
+    (_lines(code=1), "no failure written"),
+    (["{not json"], "not JSON"),
+    (["[1, 2]", '{"session_exit": 1}'], "not a record"),
+])
+def test_a_session_the_pass_cannot_read_is_never_measured_again(lines, said):
+    again, why = measure_again.decide(lines)
+    assert again == [] and len(why) == 1 and said in why[0]
+
+
+def test_a_session_that_passed_needs_nothing():
+    assert measure_again.decide(_lines(code=0)) == ([], [])
+    assert measure_again.main(["/nonexistent/failures", "--", "true"]) == 1
+    assert measure_again.main(["only-one"]) == 2
+
+
+_PROJECT_CONFTEST = Path(__file__).resolve().parent / "conftest.py"
+_SESSION = '''
+import importlib.util, os, sys
+sys.path.insert(0, {tests!r})
+import support
+spec = importlib.util.spec_from_file_location("lvva_conftest", {conftest!r})
+mod = importlib.util.module_from_spec(spec)
+spec.loader.exec_module(mod)
+globals().update({{k: v for k, v in vars(mod).items() if k.startswith("pytest_")}})
+support.machine_now = lambda: {{"wave": os.environ["WAVE"] == "1", "worst_late_s": 0.004,
+                                "late_wakeups": 40}}
+support.quiet_moment = lambda: support.realtime_runs.__setitem__(0, support.realtime_runs[0] + 1)
+'''
+_TESTS = '''
+import os, pathlib, pytest, support
+
+COUNT = pathlib.Path(os.environ["COUNT"])
+
+def _attempt():
+    n = int(COUNT.read_text()) + 1 if COUNT.exists() else 1
+    COUNT.write_text(str(n))
+    return n
+
+@pytest.fixture(scope="module")
+def first():
+    support.quiet_moment()  # a real-time run made once for the module's tests
+    return _attempt()
+
+def test_on_the_fixtures_run(first):
+    assert first > 1, "late"  # the first session's fixture run fails, a new one passes
+
+def test_no_real_time_run():
+    assert os.environ.get("PLAIN_OK") == "1", "wrong"
+'''
+
+
+def _session(tmp_path, wave: bool, plain_ok: bool) -> tuple[int, list[str], dict]:
+    (tmp_path / "conftest.py").write_text(_SESSION.format(
+        tests=str(_PROJECT_CONFTEST.parent), conftest=str(_PROJECT_CONFTEST)))
+    (tmp_path / "test_tiny.py").write_text(_TESTS)
+    failures = tmp_path / "failures.jsonl"
+    env = {**os.environ, "LVVA_NO_NETNS": "1", "WAVE": "1" if wave else "0",
+           "PLAIN_OK": "1" if plain_ok else "0", "COUNT": str(tmp_path / "count"),
+           "LVVA_FAILURES_FILE": str(failures)}
+    env.pop("CI", None)
+    cmd = [sys.executable, "-m", "pytest", "-q", "-p", "no:cacheprovider", "-p", "no:randomly"]
+    first = subprocess.run([*cmd, str(tmp_path)], cwd=tmp_path, env=env, capture_output=True,
+                           text=True)
+    assert first.returncode == 1, first.stdout + first.stderr
+    lines = failures.read_text().splitlines()
+    again = subprocess.run([sys.executable, measure_again.__file__, str(failures), "--", *cmd],
+                           cwd=tmp_path, env=env, capture_output=True, text=True)
+    return again.returncode, lines, {"out": again.stdout, "err": again.stderr}
+
+
+def test_a_module_fixtures_run_in_a_wave_is_measured_again_in_a_new_session(tmp_path):
+    """The whole chain, real sessions: the conftest's records, the pass, the new session."""
+    code, lines, out = _session(tmp_path, wave=True, plain_ok=True)
+    recs = [json.loads(x) for x in lines]
+    assert recs[0]["nodeid"].endswith("test_on_the_fixtures_run") and recs[0]["realtime"]
+    assert recs[0]["wave"] and recs[-1] == {"session_exit": 1}
+    assert code == 0, out  # measured again, and the new session's fixture run passed
+    assert "measured again in a new session" in out["out"] and "1 passed" in out["out"]
+    assert (tmp_path / "count").read_text() == "2"
+
+
+@pytest.mark.parametrize("wave, plain_ok", [(False, True), (True, False)])
+def test_nothing_is_measured_again_unless_every_failure_fell_in_a_wave(tmp_path, wave,
+                                                                       plain_ok):
+    code, lines, out = _session(tmp_path, wave=wave, plain_ok=plain_ok)
+    assert code == 1 and "stands" in out["out"], out
+    assert (tmp_path / "count").read_text() == "1"  # nothing ran again
+
+
+def test_a_node_left_running_is_seen():
+    p = subprocess.Popen([sys.executable, "-c", "import time; time.sleep(30)", "lvvactl"])
+    try:
+        assert p.pid in support.lingering_nodes()
+    finally:
+        p.kill()
+        p.wait()
+    assert p.pid not in support.lingering_nodes() and os.getpid() not in support.lingering_nodes()

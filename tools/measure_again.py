@@ -1,0 +1,101 @@
+"""Measure again, in a new session, the real-time tests whose last failure fell in one of the
+host's waves; every other failure stands.
+
+    python tools/measure_again.py FAILURES_FILE -- COMMAND...
+
+FAILURES_FILE is what a pytest session wrote with LVVA_FAILURES_FILE set (tests/support.py,
+failure_record: one JSON line per failure, and the session's exit status last). The failed
+tests are run once more by COMMAND (a pytest command line, the node ids appended) only if the
+session ended with failed tests and every one of them made a real-time run, the idle machine
+right after its last failure was in a wave and none of the project's processes were left
+running: then the new session's exit status is this tool's. Otherwise nothing runs again and
+the exit status is 1, each failure that stands on one line.
+
+Why a new session: this VM's host waves come in spells of minutes (an idle SCHED_FIFO task
+woke over 0.9 ms late 0-245 times in the 5 s windows of two minutes), a real-time run in one is
+charged CPU no judgement can tell from a bug's, and a run a module fixture makes once for its
+tests cannot be measured again inside the session (tests/support.py). A bug that shows in every
+run fails the new session too: it is judged as the first was, by the same tests.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+TESTS_FAILED = 1  # pytest.ExitCode.TESTS_FAILED
+
+
+def decide(lines: list[str]) -> tuple[list[str], list[str]]:
+    """(node ids to measure again, reasons nothing is): exactly one of the two is empty,
+    unless there was nothing to do (both empty: the session passed)."""
+    records, exits, why = [], [], []
+    for n, line in enumerate(lines, 1):
+        if not line.strip():
+            continue
+        try:
+            rec = json.loads(line)
+        except json.JSONDecodeError as e:
+            return [], [f"line {n}: not JSON ({e.msg}): nothing measured again"]
+        if not isinstance(rec, dict):
+            return [], [f"line {n}: not a record: nothing measured again"]
+        (exits if "session_exit" in rec else records).append(rec)
+    if not exits:
+        return [], ["the session did not end (no exit status written): nothing measured again"]
+    code = exits[-1]["session_exit"]
+    if code == 0 and not records:
+        return [], []
+    if code != TESTS_FAILED:
+        return [], [f"the session ended with exit status {code}, not failed tests: "
+                    "nothing measured again"]
+    if not records:
+        return [], ["the session failed with no failure written: nothing measured again"]
+    for rec in records:
+        nodeid = rec.get("nodeid", "?")
+        if not rec.get("realtime"):
+            why.append(f"{nodeid}: failed with no real-time run of its own")
+        elif rec.get("lingering"):
+            why.append(f"{nodeid}: failed with the project's processes {rec['lingering']} "
+                       "left running")
+        elif not rec.get("wave"):
+            after = rec.get("after") or {}
+            why.append(f"{nodeid}: failed with the idle machine right after it quiet "
+                       f"(worst wake-up {1e3 * after.get('worst_late_s', float('nan')):.2f} ms)")
+    if why:
+        return [], why
+    return list(dict.fromkeys(rec["nodeid"] for rec in records)), []
+
+
+def main(argv: list[str] | None = None) -> int:
+    argv = sys.argv[1:] if argv is None else argv
+    if len(argv) < 3 or argv[1] != "--":
+        print("usage: python tools/measure_again.py FAILURES_FILE -- COMMAND...",
+              file=sys.stderr)
+        return 2
+    path, command = Path(argv[0]), argv[2:]
+    try:
+        lines = path.read_text().splitlines()
+    except OSError as e:
+        print(f"measure_again: {path}: cannot read ({e.strerror})", file=sys.stderr)
+        return 1
+    again, why = decide(lines)
+    for line in why:
+        print(f"measure_again: stands: {line}", flush=True)
+    if not again:
+        return 1 if why else 0
+    for rec in (json.loads(x) for x in lines if x.strip()):
+        if rec.get("nodeid") in again:
+            a = rec["after"]
+            print(f"measure_again: {rec['nodeid']}: its last failure fell in a wave (the idle "
+                  f"machine right after woke its probes up to {1e3 * a['worst_late_s']:.1f} ms "
+                  f"late, {a['late_wakeups']} listed): measured again in a new session",
+                  flush=True)
+    env = {k: v for k, v in os.environ.items() if k != "LVVA_FAILURES_FILE"}  # once only
+    return subprocess.call([*command, *again], env=env)
+
+
+if __name__ == "__main__":
+    sys.exit(main())
