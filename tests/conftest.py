@@ -34,6 +34,9 @@ def pytest_configure(config: pytest.Config) -> None:
     namespaces), so the udp_multicast processes meet there (it skipped 44 of them: issue 20).
     Not under CI (its stages choose their own), not twice, not with LVVA_NO_NETNS=1; where no
     namespace can be made the tests that need one skip, saying so."""
+    import support
+
+    support.adopt_orphans()  # what a test abandons stays ours (support.lingering_nodes)
     if IN_CI or os.environ.get("LVVA_IN_NETNS") or os.environ.get("LVVA_NO_NETNS"):
         return
     from lvvactl.hil.bus import multicast_on_loopback
@@ -82,7 +85,15 @@ def pytest_runtest_makereport(item, call):
         rep.longrepr = f"CI: this test would have skipped ({reason}); its stage must provide it"
     if rep.failed and not hasattr(rep, "wasxfail"):
         _record_failure(rep.nodeid, rep.when != "teardown" and _made_realtime_run(item),
-                        getattr(item, "_lvva_after", None))
+                        getattr(item, "_lvva_after", None),
+                        getattr(item, "_lvva_since", None))
+
+
+@pytest.hookimpl(tryfirst=True)
+def pytest_runtest_setup(item) -> None:  # noqa: ANN001
+    import support
+
+    item._lvva_since = support.boot_s() - 0.01  # processes started since: the test's
 
 
 @pytest.hookimpl(hookwrapper=True)
@@ -107,7 +118,8 @@ def _made_realtime_run(item) -> bool:  # noqa: ANN001
                for name in getattr(item, "fixturenames", ()) for d in defs.get(name, ()))
 
 
-def _record_failure(nodeid: str, realtime: bool, after: dict | None) -> None:
+def _record_failure(nodeid: str, realtime: bool, after: dict | None,
+                    since_s: float | None = None) -> None:
     """One line for the later pass that may measure real-time failures again (support.py,
     FAILURES_FILE_ENV); nothing unless that file is named."""
     import json
@@ -117,7 +129,7 @@ def _record_failure(nodeid: str, realtime: bool, after: dict | None) -> None:
     path = os.environ.get(support.FAILURES_FILE_ENV)
     if path:
         with open(path, "a") as f:
-            f.write(json.dumps(support.failure_record(nodeid, realtime, after)) + "\n")
+            f.write(json.dumps(support.failure_record(nodeid, realtime, after, since_s)) + "\n")
 
 
 def pytest_collectreport(report) -> None:  # noqa: ANN001

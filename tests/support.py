@@ -154,6 +154,7 @@ def measure_again_after_a_wave(runtest):
     @functools.wraps(runtest)
     def run() -> None:
         realtime_runs[0] = 0
+        started = boot_s() - 0.01  # /proc's start stamps are in clock ticks
         import pytest
 
         try:
@@ -165,7 +166,7 @@ def measure_again_after_a_wave(runtest):
             item = getattr(runtest, "__self__", None)
             if item is not None:  # for the failure's record (failure_record)
                 item._lvva_realtime, item._lvva_after = True, after
-            if not after["wave"]:
+            if not after["wave"] or lingering_nodes(started):
                 raise
             wave = (f"the idle machine right after it woke its probes up to "
                     f"{after['worst_late_s'] * 1e3:.1f} ms late ({after['late_wakeups']} "
@@ -206,41 +207,74 @@ FAILURES_FILE_ENV = "LVVA_FAILURES_FILE"
 realtime_fixtures: set[tuple[str, str]] = set()
 
 
-def lingering_nodes() -> list[int]:
-    """Processes of this project still running that are not this session or its parents
-    (`lvvactl` in their command line): a test's node left running can make the idle machine
-    look like a wave, so a failure with one lingering is never measured again."""
-    mine = set()
-    pid = os.getpid()
-    while pid > 1:  # this process and its parents (a folder named lvvactl, netns-run.sh)
-        mine.add(pid)
-        try:
-            with open(f"/proc/{pid}/stat") as f:
-                pid = int(f.read().rsplit(")", 1)[1].split()[1])
-        except (OSError, ValueError, IndexError):
-            break
-    found = []
+def boot_s() -> float:
+    """Seconds since boot, on the clock /proc stamps a process's start with."""
+    with open("/proc/uptime") as f:
+        return float(f.read().split()[0])
+
+
+def adopt_orphans() -> bool:
+    """Make this session the reaper of its orphans (Linux PR_SET_CHILD_SUBREAPER): whatever a
+    test forks and abandons (a daemon, a double fork) stays this session's descendant, where
+    lingering_nodes finds it. False where the kernel refuses."""
+    import ctypes
+
+    try:
+        return ctypes.CDLL(None, use_errno=True).prctl(36, 1, 0, 0, 0) == 0
+    except (OSError, AttributeError):
+        return False
+
+
+def lingering_nodes(since_s: float | None = None) -> list[int]:
+    """Processes still running (not zombies) that a test may have left: this session's
+    descendants started since `since_s` (boot_s(); all of them without it). A process a test
+    left running (a node, or what a bug forked off: a spinner, a writer) can make the idle
+    machine look like a wave, so a failure with one left is never measured again
+    (adopt_orphans keeps the abandoned ones in the tree). What else runs on the machine is
+    the machine's, which the probes measure."""
+    tick = os.sysconf("SC_CLK_TCK")
+    procs = {}
     for d in os.listdir("/proc"):
-        if not d.isdigit() or int(d) in mine:
+        if not d.isdigit():
             continue
         try:
             with open(f"/proc/{d}/cmdline", "rb") as f:
                 cmd = f.read()
-        except OSError:
+            with open(f"/proc/{d}/stat") as f:
+                fields = f.read().rsplit(")", 1)[1].split()
+        except (OSError, IndexError):
             continue
-        if b"lvvactl" in cmd:
-            found.append(int(d))
+        # fields: state, ppid, ... starttime (the 22nd of stat, in clock ticks since boot)
+        procs[int(d)] = (fields[0], int(fields[1]), int(fields[19]) / tick, cmd)
+    me = os.getpid()
+
+    def mine(pid: int) -> bool:
+        seen = set()
+        while pid in procs and pid not in seen:
+            if pid == me:
+                return True
+            seen.add(pid)
+            pid = procs[pid][1]
+        return False
+
+    found = []
+    for pid, (state, _, started, cmd) in procs.items():
+        if pid == me or not cmd or state == "Z":  # a kernel thread, or exited, not reaped
+            continue
+        if mine(pid) and (since_s is None or started >= since_s):
+            found.append(pid)
     return sorted(found)
 
 
-def failure_record(nodeid: str, realtime: bool, after: dict | None) -> dict:
+def failure_record(nodeid: str, realtime: bool, after: dict | None,
+                   since_s: float | None = None) -> dict:
     """One failed test as the later pass reads it (see FAILURES_FILE_ENV): `wave` only for a
     test that made a real-time run, with the idle machine right after its last failure in a
     wave and none of the project's processes left running."""
     rec = {"nodeid": nodeid, "realtime": realtime, "wave": False}
     if realtime:
         after = after if after is not None else machine_now()
-        left = lingering_nodes()
+        left = lingering_nodes(since_s)
         rec.update(after=after, lingering=left, wave=bool(after["wave"]) and not left)
     return rec
 

@@ -34,11 +34,22 @@ class _Test:
 
 @pytest.fixture
 def machine(monkeypatch):
-    state = {"wave": False}
+    state = {"wave": False, "left": []}
     monkeypatch.setattr(support, "machine_now", lambda: {
         "wave": state["wave"], "worst_late_s": 0.004 if state["wave"] else 0.0003,
         "late_wakeups": 40 if state["wave"] else 0})
+    monkeypatch.setattr(support, "lingering_nodes", lambda since_s=None: state["left"])
     return state
+
+
+def test_a_process_the_test_left_running_is_never_measured_away(machine):
+    """A bug that forks a spinner or a writer which outlives the run would make the idle
+    machine after it look like a wave: with anything left running the failure stands."""
+    machine["wave"], machine["left"] = True, [4242]
+    t = _Test([AssertionError("late"), None])
+    with pytest.raises(AssertionError, match="late"):
+        support.measure_again_after_a_wave(t)()
+    assert t.calls == 1
 
 
 def test_a_failure_in_a_wave_is_measured_once_more_and_a_pass_then_stands(machine):
@@ -242,11 +253,27 @@ def test_nothing_is_measured_again_unless_every_failure_fell_in_a_wave(tmp_path,
     assert (tmp_path / "count").read_text() == "1"  # nothing ran again
 
 
-def test_a_node_left_running_is_seen():
-    p = subprocess.Popen([sys.executable, "-c", "import time; time.sleep(30)", "lvvactl"])
+def test_anything_started_since_the_test_and_left_running_is_seen():
+    """Whatever its name: a spinner a bug forked off names no lvvactl."""
+    since = support.boot_s() - 0.01
+    p = subprocess.Popen(["sleep", "30"])
     try:
-        assert p.pid in support.lingering_nodes()
+        assert p.pid in support.lingering_nodes(since)
+        assert p.pid not in support.lingering_nodes(since + 5.0)  # started before that
     finally:
         p.kill()
         p.wait()
-    assert p.pid not in support.lingering_nodes() and os.getpid() not in support.lingering_nodes()
+    assert p.pid not in support.lingering_nodes(since)  # reaped: gone
+
+
+def test_a_process_a_test_abandoned_is_still_found():
+    """A double fork (a daemon): its parent exits at once, the orphan is this session's."""
+    since = support.boot_s() - 0.01
+    out = subprocess.run(["sh", "-c", "sleep 30 >/dev/null 2>&1 & echo $!"],
+                         capture_output=True, text=True, check=True)
+    orphan = int(out.stdout)
+    try:
+        assert orphan in support.lingering_nodes(since)
+    finally:
+        os.kill(orphan, 9)
+        os.waitpid(orphan, 0)  # ours now (adopt_orphans): reaped here
