@@ -15,6 +15,7 @@ rest is the code's, and a real-time bound is judged on it.
 
 from __future__ import annotations
 
+import functools
 import math
 from collections.abc import Callable, Sequence
 
@@ -26,10 +27,21 @@ PROBE_SLEEP_S = 0.0005  # the probe's own sleep: a stall may begin anywhere in i
 LISTED_LATE_S = 0.0002  # the probe lists a wake-up this late: twice this VM's usual latency
 
 
+def _pairs(rows: Sequence[Sequence[float]]) -> np.ndarray:
+    """[a, b] rows as an (n, 2) array, none as (0, 2)."""
+    return np.asarray(rows, float).reshape(-1, 2)
+
+
+def _share(covered: float, t_from: float, t_to: float) -> float:
+    """`covered` seconds as a share of [t_from, t_to] (rounded off the float's last digits,
+    so a share reads as the stalls' figures give it)."""
+    return round(float(covered / (t_to - t_from)), 12)
+
+
 def stalled_between(stalls: Sequence[Sequence[float]], t_from: float, t_to: float) -> bool:
     """Whether a probe's late wake-up ([due, late] pairs, sorted by due) overlaps the span
     [t_from, t_to]: the sleep before it was due, then the delay."""
-    s = np.asarray(stalls, float).reshape(-1, 2)
+    s = _pairs(stalls)
     if not len(s):
         return False
     lo = np.searchsorted(s[:, 0], t_from - s[:, 1].max())
@@ -47,7 +59,7 @@ def chance(stalls: Sequence[Sequence[float]], t_from: float, t_to: float,
     >>> chance([(1.0, 0.001)], 0.0, 2.0, 0.0005, 0.0005)  # held 0.9995-1.001, widened: 2.5 ms
     0.00125
     """
-    s = np.asarray(stalls, float).reshape(-1, 2)
+    s = _pairs(stalls)
     if not len(s) or t_to <= t_from:
         return 0.0
     lo = np.clip(s[:, 0] - PROBE_SLEEP_S - after, t_from, t_to)
@@ -59,22 +71,22 @@ def chance(stalls: Sequence[Sequence[float]], t_from: float, t_to: float,
         if b > a:
             covered += b - a
             end = b
-    return round(float(covered / (t_to - t_from)), 12)
+    return _share(covered, t_from, t_to)
 
 
 def _held(stalls: Sequence[Sequence[float]], t_from: float, t_to: float
           ) -> list[tuple[float, float]]:
     """One CPU's probe holds ([due, due + late]: the wake-up it wanted and did not get) inside
     [t_from, t_to], overlapping ones merged; none for a figure that is not finite."""
-    s = np.asarray(stalls, float).reshape(-1, 2)
+    s = _pairs(stalls)
     if not np.isfinite(s).all():
         return []
-    s = s[(s[:, 0] < t_to) & (s[:, 0] + s[:, 1] > t_from)]  # a run's 50 000: only these
+    # a run's 50 000: only those inside (each then of positive length inside, if late > 0; a
+    # hold of no length or less adds nothing, takes nothing away from what is held at once)
+    s = s[(s[:, 0] < t_to) & (s[:, 0] + s[:, 1] > t_from)]
     out: list[tuple[float, float]] = []
     for due, late in sorted(map(tuple, s.tolist())):
         a, b = max(due, t_from), min(due + late, t_to)
-        if b <= a:
-            continue
         if out and a <= out[-1][1]:
             out[-1] = (out[-1][0], max(out[-1][1], b))
         else:
@@ -82,21 +94,25 @@ def _held(stalls: Sequence[Sequence[float]], t_from: float, t_to: float
     return out
 
 
+def _meet(x: list[tuple[float, float]], y: list[tuple[float, float]]
+          ) -> list[tuple[float, float]]:
+    """The moments inside both of two CPUs' merged holds (each sorted and merged: one walk
+    along the two, not every pair: a run's thousands of holds in a wave)."""
+    got, i, j = [], 0, 0
+    while i < len(x) and j < len(y):
+        a, b = max(x[i][0], y[j][0]), min(x[i][1], y[j][1])
+        if b > a:
+            got.append((a, b))
+        if x[i][1] < y[j][1]:
+            i += 1
+        else:
+            j += 1
+    return got
+
+
 def _at_once(holds: Sequence[list[tuple[float, float]]]) -> list[tuple[float, float]]:
     """The moments inside every one of the CPUs' merged holds: their intersection."""
-    common = list(holds[0])
-    for other in holds[1:]:  # both sorted and merged: one walk along the two (a run's
-        got, i, j = [], 0, 0  # thousands of holds in a wave, not every pair of them)
-        while i < len(common) and j < len(other):
-            a, b = max(common[i][0], other[j][0]), min(common[i][1], other[j][1])
-            if b > a:
-                got.append((a, b))
-            if common[i][1] < other[j][1]:
-                i += 1
-            else:
-                j += 1
-        common = got
-    return common
+    return functools.reduce(_meet, holds)
 
 
 def held_on_every_cpu(per_cpu: Sequence[Sequence[Sequence[float]]], t_from: float,
@@ -139,7 +155,7 @@ def chance_every_cpu(per_cpu: Sequence[Sequence[Sequence[float]]], t_from: float
     if len(per_cpu) < 2 or not t_to > t_from:
         return 0.0
     common = _at_once([_held(stalls, t_from, t_to) for stalls in per_cpu])
-    return round(float(sum(b - a for a, b in common) / (t_to - t_from)), 12)
+    return _share(sum(b - a for a, b in common), t_from, t_to)
 
 
 # A stretch of a loop's work is its own doing when it used more of its own CPU than this
@@ -188,7 +204,7 @@ class OwnTime:
                 continue
             own.append((a, e))
         own += [(a, a) for a in unanswered_at]
-        self.spans = np.array(sorted(own), float).reshape(-1, 2)
+        self.spans = _pairs(sorted(own))
         self.untimed = unanswered - len(unanswered_at)  # unanswered beyond those timed
 
     @classmethod
@@ -235,7 +251,7 @@ def attribute(realtime: dict, fault_at: Sequence[float], counted_faults: int,
     {"all": n, "own": n, "unexplained": n}}, "ticks", and the chance levels: the share of the
     run (its `span_s`) in which a late command ("chance") or a fault ("fault_chance", its
     window is two feedback timeouts wide) would have been excused blind."""
-    s = np.asarray(stalls, float).reshape(-1, 2)  # once, not for every event
+    s = _pairs(stalls)  # once, not for every event
     windows = {"missed": [(d - dt, d + late) for d, late in realtime["missed_at"]],
                "late": [(d - dt, d + dt) for d in realtime["late_at"]],
                "faults": [(f - 2 * feedback_timeout_s, f) for f in fault_at]}
@@ -243,11 +259,11 @@ def attribute(realtime: dict, fault_at: Sequence[float], counted_faults: int,
                "faults": counted_faults}
     out: dict = {}
     for kind, spans in windows.items():
-        mine = [own is not None and own.between(a, b) for a, b in spans]
-        excused = sum(not m and stalled_between(s, a, b)
-                      for m, (a, b) in zip(mine, spans, strict=True))
-        out[kind] = {"all": counted[kind], "own": sum(mine),
-                     "unexplained": counted[kind] - excused}
+        # each event: the loops' own (then no probe may excuse it), and held by a probe or not
+        marks = [(own is not None and own.between(a, b), stalled_between(s, a, b))
+                 for a, b in spans]
+        out[kind] = {"all": counted[kind], "own": sum(m for m, _ in marks),
+                     "unexplained": counted[kind] - sum(st and not m for m, st in marks)}
     if own is not None:  # a feedback not answered, of those the report could not time
         out["late"]["own"] += own.untimed
         # and a command no loop sends (hil/node_loops.py RealtimeReport.wrong_commands): the

@@ -97,6 +97,11 @@ class StallMonitor:
 # run is judged as before, and nothing of the code under test takes part in the probe.
 QUIET_WINDOW_S = 0.8
 QUIET_LATE_S = 1e-3
+# A failed run's machine is looked at for longer (the rule below): one window of 0.8 s right
+# after two runs in the host's waves (8 and 10 of their late commands charged CPU, "own",
+# 2.7 ms stalls beside them) saw 0.80 and 0.89 ms and called the machine quiet (CI, 02:02
+# 2026-12-25); the waves come and go in seconds.
+AFTER_WINDOW_S = 2.4
 QUIET_WAIT_S = float(os.environ.get("LVVA_QUIET_WAIT_S", "120"))
 _quiet_waited = [0.0]
 
@@ -106,15 +111,15 @@ _quiet_waited = [0.0]
 realtime_runs = [0]
 
 
-def machine_now() -> dict:
-    """The idle machine for one QUIET_WINDOW_S, nothing of this project's running: the worst
+def machine_now(window_s: float = QUIET_WINDOW_S) -> dict:
+    """The idle machine for `window_s`, nothing of this project's running: the worst
     wake-up of the probes (one per CPU) and whether that was a wave."""
     import time
 
     mon = StallMonitor()
     time.sleep(0.4)  # the probes' own start-up (imports) is not the machine's
     mon.start()
-    time.sleep(QUIET_WINDOW_S)
+    time.sleep(window_s)
     got = mon.stop()
     worst = got["max_s"]
     return {"wave": not worst < QUIET_LATE_S,  # nan (a probe that said nothing): no quiet
@@ -162,7 +167,7 @@ def measure_again_after_a_wave(runtest):
         except (Exception, pytest.fail.Exception) as first:  # an assertion, a rig's error
             if not realtime_runs[0] or isinstance(first, pytest.xfail.Exception):
                 raise
-            after = machine_now()
+            after = machine_now(AFTER_WINDOW_S)
             item = getattr(runtest, "__self__", None)
             if item is not None:  # for the failure's record (failure_record)
                 item._lvva_realtime, item._lvva_after = True, after
@@ -170,7 +175,7 @@ def measure_again_after_a_wave(runtest):
                 raise
             wave = (f"the idle machine right after it woke its probes up to "
                     f"{after['worst_late_s'] * 1e3:.1f} ms late ({after['late_wakeups']} "
-                    f"listed in {QUIET_WINDOW_S} s)")
+                    f"listed in {AFTER_WINDOW_S} s)")
             whole = f"{type(first).__name__}: {first}"
             why = f"measured again: the first attempt failed ({whole}) and {wave}"
             if item is not None:  # the report keeps the first failure whole
@@ -190,7 +195,7 @@ def measure_again_after_a_wave(runtest):
                 return runtest()
             except (Exception, pytest.fail.Exception):
                 if item is not None:  # what the machine was right after the second failure
-                    item._lvva_after = machine_now()
+                    item._lvva_after = machine_now(AFTER_WINDOW_S)
                 raise
     return run
 
@@ -273,7 +278,7 @@ def failure_record(nodeid: str, realtime: bool, after: dict | None,
     wave and none of the project's processes left running."""
     rec = {"nodeid": nodeid, "realtime": realtime, "wave": False}
     if realtime:
-        after = after if after is not None else machine_now()
+        after = after if after is not None else machine_now(AFTER_WINDOW_S)
         left = lingering_nodes(since_s)
         rec.update(after=after, lingering=left, wave=bool(after["wave"]) and not left)
     return rec

@@ -35,7 +35,7 @@ class _Test:
 @pytest.fixture
 def machine(monkeypatch):
     state = {"wave": False, "left": []}
-    monkeypatch.setattr(support, "machine_now", lambda: {
+    monkeypatch.setattr(support, "machine_now", lambda window_s=0.8: {
         "wave": state["wave"], "worst_late_s": 0.004 if state["wave"] else 0.0003,
         "late_wakeups": 40 if state["wave"] else 0})
     monkeypatch.setattr(support, "lingering_nodes", lambda since_s=None: state["left"])
@@ -57,6 +57,16 @@ def test_a_failure_in_a_wave_is_measured_once_more_and_a_pass_then_stands(machin
     t = _Test([AssertionError("late"), None])
     support.measure_again_after_a_wave(t)()
     assert t.calls == 2
+
+
+def test_a_failed_runs_machine_is_looked_at_longer_than_one_quiet_window(monkeypatch):
+    """One 0.8 s window right after two runs in a wave had called the machine quiet."""
+    seen = []
+    monkeypatch.setattr(support, "machine_now", lambda window_s=0.8: seen.append(window_s) or {
+        "wave": False, "worst_late_s": 0.0003, "late_wakeups": 0})
+    with pytest.raises(AssertionError):
+        support.measure_again_after_a_wave(_Test([AssertionError("late")]))()
+    assert seen == [support.AFTER_WINDOW_S] and support.AFTER_WINDOW_S > 2 * support.QUIET_WINDOW_S
 
 
 @pytest.mark.parametrize("outcome", [AssertionError("late"), pytest.fail.Exception("x")])
@@ -188,8 +198,8 @@ spec = importlib.util.spec_from_file_location("lvva_conftest", {conftest!r})
 mod = importlib.util.module_from_spec(spec)
 spec.loader.exec_module(mod)
 globals().update({{k: v for k, v in vars(mod).items() if k.startswith("pytest_")}})
-support.machine_now = lambda: {{"wave": os.environ["WAVE"] == "1", "worst_late_s": 0.004,
-                                "late_wakeups": 40}}
+support.machine_now = lambda window_s=0.8: {{"wave": os.environ["WAVE"] == "1",
+                                            "worst_late_s": 0.004, "late_wakeups": 40}}
 support.quiet_moment = lambda: support.realtime_runs.__setitem__(0, support.realtime_runs[0] + 1)
 '''
 _TESTS = '''

@@ -444,3 +444,101 @@ def test_every_cpu_at_once_agrees_with_a_clock_sampled_by_brute_force():
             held.append(m)
         brute = np.logical_and.reduce(held).mean()
         assert stalls.chance_every_cpu(per_cpu, 0.0, 1.0) == pytest.approx(brute, abs=2e-5)
+
+
+# The host excuse's edges, each a survivor of tools/mutate.py on this module (binary-exact
+# figures where a tie is the point: 2**-9 s is 1.953125 ms, exactly)
+T0, H = 1024.0, 2.0 ** -9  # a perf_counter stamp of a run, not 0: e - a is not e + a
+
+
+def _host(span, per_cpu, rest=()) -> OwnTime:
+    return OwnTime([span, *rest], [], 0, [], DT, per_cpu=per_cpu)
+
+
+def test_a_stretch_charged_exactly_its_wall_time_may_be_the_hosts_and_a_hair_more_not():
+    both = [[(T0, 2 * H)], [(T0, 2 * H)]]
+    assert _host((T0, T0 + H, H, 0), both).host == 1  # cpu == wall: one thread
+    assert _host((T0, T0 + H, H + 1e-9, 0), both).host == 0  # more: a second thread
+
+
+def test_more_cpu_than_wall_is_the_loops_with_every_cpu_held_throughout():
+    """The host held both CPUs the whole 3 ms, longer than the excess: only the 3.2 ms of CPU
+    in 3 ms of wall (a second thread) keeps it the loop's."""
+    own = _host((2.0, 2.003, 0.0032, 0), WAVE)
+    assert own.host == 0 and len(own.spans) == 1
+    assert _host((2.0, 2.003, 0.0029, 0), WAVE).host == 1  # the same within its wall time
+
+
+def test_every_stretch_is_judged_past_one_within_budget_and_past_one_excused():
+    ok = (T0 - 1.0, T0 - 0.9998, 0.0001, 0)  # 0.1 ms of CPU: within budget
+    spin = (T0 + 1.0, T0 + 1.004, 0.004, 0)  # the loop's own, nothing held there
+    both = [[(T0, 2 * H)], [(T0, 2 * H)]]
+    assert len(_host(ok, both, [spin]).spans) == 1
+    own = _host((T0, T0 + H, H, 0), both, [spin])  # the host's first, the loop's after
+    assert own.host == 1 and len(own.spans) == 1
+
+
+def test_holds_that_only_touch_are_not_at_once():
+    cpu0, cpu1 = [(T0, H)], [(T0 + H, H)]  # cpu0 held until T0 + H, cpu1 from then on
+    assert not stalls.held_on_every_cpu([cpu0, cpu1], T0, T0 + 2 * H, 0.0)
+    assert stalls.chance_every_cpu([cpu0, cpu1], T0, T0 + 2 * H) == 0.0
+    assert stalls.held_on_every_cpu([cpu0, [(T0 + H / 2, H)]], T0, T0 + 2 * H, 0.0)
+
+
+def test_a_hold_exactly_the_excess_is_enough_and_three_cpus_count_as_every_cpu():
+    both = [[(T0, H)], [(T0, H)]]
+    assert stalls.held_on_every_cpu(both, T0, T0 + H, H)  # held H, H needed
+    assert not stalls.held_on_every_cpu(both, T0, T0 + H, H + 1e-9)
+    three = [[(T0, H)]] * 3
+    assert stalls.held_on_every_cpu(three, T0, T0 + H, H / 2)
+    assert not stalls.held_on_every_cpu([[(T0, H)], [(T0, H)], []], T0, T0 + H, H / 2)
+
+
+@pytest.mark.parametrize("t_from, t_to, need", [
+    (T0, float("inf"), 0.0),        # a stretch with no end: nothing can be known
+    (float("-inf"), T0 + H, 0.0),   # nor with no start
+    (T0, T0 + H, float("-inf")),    # an excess of minus infinity is always met
+    (T0, T0 + H, float("nan")),
+])
+def test_no_excuse_on_a_stretch_or_an_excess_that_is_not_finite(t_from, t_to, need):
+    both = [[(T0, 4 * H)], [(T0, 4 * H)]]
+    assert not stalls.held_on_every_cpu(both, t_from, t_to, need)
+
+
+def test_the_every_cpu_share_is_of_the_span_given_and_none_of_an_empty_one():
+    both = [[(3.0, 0.5)], [(3.25, 0.5)]]  # both held 3.25-3.5: 0.25 s of the 2 s 2.0-4.0
+    assert stalls.chance_every_cpu(both, 2.0, 4.0) == 0.125
+    assert stalls.chance_every_cpu(both, 3.0, 3.0) == 0.0  # no span: no share (not 0 / 0)
+    assert stalls.chance_every_cpu(both, 4.0, 2.0) == 0.0
+
+
+def test_holds_outside_the_stretch_add_nothing_to_what_it_held():
+    """Only holds inside count, and only their part inside: one before, one after, one
+    across each edge."""
+    cpu = [(T0 - 0.01, 0.002), (T0 - H / 2, H), (T0 + 3 * H, 2 * H), (T0 + 0.01, 0.002)]
+    assert stalls._held(cpu, T0, T0 + 4 * H) == [(T0, T0 + H / 2), (T0 + 3 * H, T0 + 4 * H)]
+
+
+def test_what_no_own_time_was_given_for_counts_nothing_of_it():
+    got = attribute(RT, [], 0, HELD, DT, 0.01)
+    assert got["unkept"] == 0 and got["host_stretches"] == 0
+    assert got["every_cpu_chance"] == 0.0
+
+
+def test_the_every_cpu_share_spoils_a_run_above_its_bound_only():
+    u = attribute(RT, [], 0, [], DT, 0.01, _own())
+    assert not spoiled({**u, "every_cpu_chance": stalls.CHANCE_MAX})
+    assert spoiled({**u, "every_cpu_chance": stalls.CHANCE_MAX + 1e-9})
+    assert not spoiled({k: v for k, v in u.items() if k != "every_cpu_chance"})
+
+
+@pytest.mark.parametrize("unechoed, drops, lost", [
+    (3, None, 3),  # no socket counter: every unechoed command lost
+    (3, 0, 3), (3, 1, 2), (1, 3, 0),  # the socket dropped more echoes than went missing
+])
+def test_a_command_sent_and_never_on_the_bus_is_the_nodes(unechoed, drops, lost):
+    span = {"slow": 0, "spans": []}
+    ct = {"own_time": {"answers": span, "unanswered_at": [], "unanswered": 0,
+                       "unechoed": unechoed, "socket_drops": drops}}
+    rt = {"realtime": {"own_time": span}}
+    assert OwnTime.of_reports(rt, ct, DT).untimed == lost
