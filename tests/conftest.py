@@ -37,6 +37,10 @@ def pytest_configure(config: pytest.Config) -> None:
     import support
 
     support.adopt_orphans()  # what a test abandons stays ours (support.lingering_nodes)
+    # the failures file is this session's alone: taken out of the environment before any
+    # test starts a node (a node's child had rewritten its record: helper-43), the records
+    # kept here and written once, when the session ends
+    _FAILURES["file"] = os.environ.pop(support.FAILURES_FILE_ENV, None)
     if IN_CI or os.environ.get("LVVA_IN_NETNS") or os.environ.get("LVVA_NO_NETNS"):
         return
     from lvvactl.hil.bus import multicast_on_loopback
@@ -51,6 +55,8 @@ def pytest_configure(config: pytest.Config) -> None:
           "so the cross-process udp_multicast tests run too (LVVA_NO_NETNS=1: here instead)",
           file=sys.stderr, flush=True)
     env = {**os.environ, "LVVA_IN_NETNS": "1"}
+    if _FAILURES["file"]:  # the session run again inside keeps the file
+        env[support.FAILURES_FILE_ENV] = _FAILURES["file"]
     os.execve("/bin/sh", ["sh", str(NETNS), sys.executable, "-m", "pytest",
                           *config.invocation_params.args], env)
 
@@ -85,15 +91,7 @@ def pytest_runtest_makereport(item, call):
         rep.longrepr = f"CI: this test would have skipped ({reason}); its stage must provide it"
     if rep.failed and not hasattr(rep, "wasxfail"):
         _record_failure(rep.nodeid, rep.when != "teardown" and _made_realtime_run(item),
-                        getattr(item, "_lvva_after", None),
-                        getattr(item, "_lvva_since", None))
-
-
-@pytest.hookimpl(tryfirst=True)
-def pytest_runtest_setup(item) -> None:  # noqa: ANN001
-    import support
-
-    item._lvva_since = support.boot_s() - 0.01  # processes started since: the test's
+                        getattr(item, "_lvva_after", None))
 
 
 @pytest.hookimpl(hookwrapper=True)
@@ -118,18 +116,16 @@ def _made_realtime_run(item) -> bool:  # noqa: ANN001
                for name in getattr(item, "fixturenames", ()) for d in defs.get(name, ()))
 
 
-def _record_failure(nodeid: str, realtime: bool, after: dict | None,
-                    since_s: float | None = None) -> None:
-    """One line for the later pass that may measure real-time failures again (support.py,
-    FAILURES_FILE_ENV); nothing unless that file is named."""
-    import json
+_FAILURES: dict = {"file": None, "records": []}  # this session's, written when it ends
 
+
+def _record_failure(nodeid: str, realtime: bool, after: dict | None) -> None:
+    """One record for the later pass that may measure real-time failures again (support.py,
+    FAILURES_FILE_ENV); nothing unless that file was named."""
     import support
 
-    path = os.environ.get(support.FAILURES_FILE_ENV)
-    if path:
-        with open(path, "a") as f:
-            f.write(json.dumps(support.failure_record(nodeid, realtime, after, since_s)) + "\n")
+    if _FAILURES["file"]:
+        _FAILURES["records"].append(support.failure_record(nodeid, realtime, after))
 
 
 def pytest_collectreport(report) -> None:  # noqa: ANN001
@@ -140,12 +136,11 @@ def pytest_collectreport(report) -> None:  # noqa: ANN001
 def pytest_sessionfinish(session, exitstatus) -> None:  # noqa: ANN001
     import json
 
-    import support
-
-    path = os.environ.get(support.FAILURES_FILE_ENV)
-    if path:  # the session ended (an interrupted one writes no such line)
-        with open(path, "a") as f:
-            f.write(json.dumps({"session_exit": int(exitstatus)}) + "\n")
+    path = _FAILURES["file"]
+    if path:  # the session ended (an interrupted one writes nothing): every record at once
+        lines = [*_FAILURES["records"], {"session_exit": int(exitstatus)}]
+        with open(path, "w") as f:
+            f.write("".join(json.dumps(x) + "\n" for x in lines))
 
 
 @pytest.fixture(scope="session")

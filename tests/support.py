@@ -126,6 +126,19 @@ def machine_now(window_s: float = QUIET_WINDOW_S) -> dict:
             "worst_late_s": worst, "late_wakeups": len(got["stalls"])}
 
 
+def machine_after() -> dict:
+    """The idle machine right after a failure (machine_now for AFTER_WINDOW_S) and what the
+    test left running, looked for before the window and after it (a spinner that waited for
+    the probes, spun in their window and exited before the look had passed: helper-43)."""
+    before = lingering_nodes()
+    now = machine_now(AFTER_WINDOW_S)
+    return {**now, "lingering": sorted({*before, *lingering_nodes()})}
+
+
+# set in a session that measures again (tools/measure_again.py): no second attempt inside it
+MEASURED_AGAIN_ENV = "LVVA_MEASURED_AGAIN"
+
+
 def quiet_moment() -> dict:
     """Wait for a quiet window of the machine (see QUIET_*), within what is left of the
     session's budget: {"quiet", "windows", "waited_s", "worst_late_s"} (a run's report can
@@ -159,7 +172,6 @@ def measure_again_after_a_wave(runtest):
     @functools.wraps(runtest)
     def run() -> None:
         realtime_runs[0] = 0
-        started = boot_s() - 0.01  # /proc's start stamps are in clock ticks
         import pytest
 
         try:
@@ -167,11 +179,11 @@ def measure_again_after_a_wave(runtest):
         except (Exception, pytest.fail.Exception) as first:  # an assertion, a rig's error
             if not realtime_runs[0] or isinstance(first, pytest.xfail.Exception):
                 raise
-            after = machine_now(AFTER_WINDOW_S)
+            after = machine_after()
             item = getattr(runtest, "__self__", None)
             if item is not None:  # for the failure's record (failure_record)
                 item._lvva_realtime, item._lvva_after = True, after
-            if not after["wave"] or lingering_nodes(started):
+            if not after["wave"] or after["lingering"] or os.environ.get(MEASURED_AGAIN_ENV):
                 raise
             wave = (f"the idle machine right after it woke its probes up to "
                     f"{after['worst_late_s'] * 1e3:.1f} ms late ({after['late_wakeups']} "
@@ -195,7 +207,7 @@ def measure_again_after_a_wave(runtest):
                 return runtest()
             except (Exception, pytest.fail.Exception):
                 if item is not None:  # what the machine was right after the second failure
-                    item._lvva_after = machine_now(AFTER_WINDOW_S)
+                    item._lvva_after = machine_after()
                 raise
     return run
 
@@ -212,12 +224,6 @@ FAILURES_FILE_ENV = "LVVA_FAILURES_FILE"
 realtime_fixtures: set[tuple[str, str]] = set()
 
 
-def boot_s() -> float:
-    """Seconds since boot, on the clock /proc stamps a process's start with."""
-    with open("/proc/uptime") as f:
-        return float(f.read().split()[0])
-
-
 def adopt_orphans() -> bool:
     """Make this session the reaper of its orphans (Linux PR_SET_CHILD_SUBREAPER): whatever a
     test forks and abandons (a daemon, a double fork) stays this session's descendant, where
@@ -230,27 +236,24 @@ def adopt_orphans() -> bool:
         return False
 
 
-def lingering_nodes(since_s: float | None = None) -> list[int]:
-    """Processes still running (not zombies) that a test may have left: this session's
-    descendants started since `since_s` (boot_s(); all of them without it). A process a test
-    left running (a node, or what a bug forked off: a spinner, a writer) can make the idle
-    machine look like a wave, so a failure with one left is never measured again
-    (adopt_orphans keeps the abandoned ones in the tree). What else runs on the machine is
-    the machine's, which the probes measure."""
-    tick = os.sysconf("SC_CLK_TCK")
+def lingering_nodes() -> list[int]:
+    """This session's descendants still alive, whenever they started (a daemon a bug forked in
+    an earlier test, and spins only now, counts: helper-43): a process a test left running (a
+    node, or what a bug forked off: a spinner, a writer) can make the idle machine look like a
+    wave, so a failure with one left is never measured again (adopt_orphans keeps the
+    abandoned ones in the tree). A process whose leader has exited while a thread of it runs
+    on is alive (its leader shows as a zombie with no command line). What else runs on the
+    machine is the machine's, which the probes measure."""
     procs = {}
     for d in os.listdir("/proc"):
         if not d.isdigit():
             continue
         try:
-            with open(f"/proc/{d}/cmdline", "rb") as f:
-                cmd = f.read()
             with open(f"/proc/{d}/stat") as f:
                 fields = f.read().rsplit(")", 1)[1].split()
         except (OSError, IndexError):
             continue
-        # fields: state, ppid, ... starttime (the 22nd of stat, in clock ticks since boot)
-        procs[int(d)] = (fields[0], int(fields[1]), int(fields[19]) / tick, cmd)
+        procs[int(d)] = (fields[0], int(fields[1]))  # state, parent
     me = os.getpid()
 
     def mine(pid: int) -> bool:
@@ -262,25 +265,31 @@ def lingering_nodes(since_s: float | None = None) -> list[int]:
             pid = procs[pid][1]
         return False
 
-    found = []
-    for pid, (state, _, started, cmd) in procs.items():
-        if pid == me or not cmd or state == "Z":  # a kernel thread, or exited, not reaped
-            continue
-        if mine(pid) and (since_s is None or started >= since_s):
-            found.append(pid)
-    return sorted(found)
+    def alive(pid: int, state: str) -> bool:
+        if state not in ("Z", "X"):
+            return True
+        try:  # a zombie leader: any of its threads still running
+            for t in os.listdir(f"/proc/{pid}/task"):
+                with open(f"/proc/{pid}/task/{t}/stat") as f:
+                    if f.read().rsplit(")", 1)[1].split()[0] not in ("Z", "X"):
+                        return True
+        except (OSError, IndexError):
+            pass
+        return False
+
+    return sorted(pid for pid, (state, _) in procs.items()
+                  if pid != me and mine(pid) and alive(pid, state))
 
 
-def failure_record(nodeid: str, realtime: bool, after: dict | None,
-                   since_s: float | None = None) -> dict:
+def failure_record(nodeid: str, realtime: bool, after: dict | None) -> dict:
     """One failed test as the later pass reads it (see FAILURES_FILE_ENV): `wave` only for a
     test that made a real-time run, with the idle machine right after its last failure in a
     wave and none of the project's processes left running."""
     rec = {"nodeid": nodeid, "realtime": realtime, "wave": False}
     if realtime:
-        after = after if after is not None else machine_now(AFTER_WINDOW_S)
-        left = lingering_nodes(since_s)
-        rec.update(after=after, lingering=left, wave=bool(after["wave"]) and not left)
+        after = after if after is not None else machine_after()
+        rec.update(after=after, lingering=after["lingering"],
+                   wave=bool(after["wave"]) and not after["lingering"])
     return rec
 
 

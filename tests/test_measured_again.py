@@ -10,6 +10,7 @@ import json
 import os
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import pytest
@@ -38,7 +39,7 @@ def machine(monkeypatch):
     monkeypatch.setattr(support, "machine_now", lambda window_s=0.8: {
         "wave": state["wave"], "worst_late_s": 0.004 if state["wave"] else 0.0003,
         "late_wakeups": 40 if state["wave"] else 0})
-    monkeypatch.setattr(support, "lingering_nodes", lambda since_s=None: state["left"])
+    monkeypatch.setattr(support, "lingering_nodes", lambda: state["left"])
     return state
 
 
@@ -157,23 +158,36 @@ def _rt(nodeid: str, after: dict = _WAVE, lingering: tuple = ()) -> dict:
 
 
 def test_the_later_pass_measures_again_only_real_time_failures_in_a_wave():
-    again, why = measure_again.decide(_lines(_rt("t.py::a"), _rt("t.py::b"), _rt("t.py::a")))
-    assert again == ["t.py::a", "t.py::b"] and why == []
+    a, b = "tests/t.py::a", "tests/t.py::b"
+    again, why = measure_again.decide(_lines(_rt(a), _rt(b), _rt(a)))
+    assert again == ["tests/t.py::a", "tests/t.py::b"] and why == []
 
 
 @pytest.mark.parametrize("rec, said", [
-    ({"nodeid": "t.py::x", "realtime": False, "wave": False}, "no real-time run"),
-    (_rt("t.py::x", _QUIET), "quiet"),
-    (_rt("t.py::x", _WAVE, (4242,)), "left running"),
+    ({"nodeid": "tests/t.py::x", "realtime": False, "wave": False}, "no real-time run"),
+    (_rt("tests/t.py::x", _QUIET), "quiet"),
+    (_rt("tests/t.py::x", _WAVE, (4242,)), "left running"),
 ])
 def test_one_failure_not_in_a_wave_makes_every_failure_stand(rec, said):
-    again, why = measure_again.decide(_lines(_rt("t.py::a"), rec))
-    assert again == [] and len(why) == 1 and said in why[0] and "t.py::x" in why[0]
+    again, why = measure_again.decide(_lines(_rt("tests/t.py::a"), rec))
+    assert again == [] and len(why) == 1 and said in why[0] and "tests/t.py::x" in why[0]
 
 
 @pytest.mark.parametrize("lines, said", [
-    (_lines(_rt("t.py::a"), code=None), "did not end"),  # an interrupted session
-    (_lines(_rt("t.py::a"), code=2), "exit status 2"),   # interrupted, a usage error
+    # helper-43's crafted files: each had been acted on, or had crashed the tool
+    (_lines(_rt("--collect-only")), "not a test's node id"),
+    (_lines(_rt("tests/t.py")), "not a test's node id"),
+    (_lines(_rt("tests/t.py::a"), code=True), "not one whole number"),
+    (_lines(_rt("tests/t.py::a"), code=1.0), "not one whole number"),
+    ([*_lines(_rt("tests/t.py::a"), code=0), '{"session_exit": 1}'], "not one whole number"),
+    (_lines({**_rt("tests/t.py::a"), "wave": "no"}), "quiet"),
+    (_lines({**_rt("tests/t.py::a"), "realtime": 1}), "no real-time run"),
+    (_lines({"nodeid": "tests/t.py::a", "realtime": True, "wave": True, "lingering": []}),
+     "quiet"),  # no figures of the machine
+    (_lines({"realtime": True, "wave": True}), "not a test's node id"),
+    (_lines({**_rt("tests/t.py::a"), "lingering": None}), "left running"),
+    (_lines(_rt("tests/t.py::a"), code=None), "did not end"),  # an interrupted session
+    (_lines(_rt("tests/t.py::a"), code=2), "exit status 2"),   # interrupted, a usage error
     (_lines(code=1), "no failure written"),
     (["{not json"], "not JSON"),
     (["[1, 2]", '{"session_exit": 1}'], "not a record"),
@@ -181,6 +195,16 @@ def test_one_failure_not_in_a_wave_makes_every_failure_stand(rec, said):
 def test_a_session_the_pass_cannot_read_is_never_measured_again(lines, said):
     again, why = measure_again.decide(lines)
     assert again == [] and len(why) == 1 and said in why[0]
+
+
+def test_a_session_measuring_again_makes_no_second_attempt_inside(machine, monkeypatch):
+    """helper-43: "once more" had been up to four runs (twice in each session)."""
+    machine["wave"] = True
+    monkeypatch.setenv(support.MEASURED_AGAIN_ENV, "1")
+    t = _Test([AssertionError("late"), None])
+    with pytest.raises(AssertionError, match="late"):
+        support.measure_again_after_a_wave(t)()
+    assert t.calls == 1
 
 
 def test_a_session_that_passed_needs_nothing():
@@ -218,6 +242,7 @@ def first():
     return _attempt()
 
 def test_on_the_fixtures_run(first):
+    assert "LVVA_FAILURES_FILE" not in os.environ  # no node a test starts can reach it
     assert first > 1, "late"  # the first session's fixture run fails, a new one passes
 
 def test_no_real_time_run():
@@ -226,20 +251,22 @@ def test_no_real_time_run():
 
 
 def _session(tmp_path, wave: bool, plain_ok: bool) -> tuple[int, list[str], dict]:
-    (tmp_path / "conftest.py").write_text(_SESSION.format(
+    (tmp_path / "tests").mkdir()  # node ids as the project's: tests/…::name
+    (tmp_path / "tests" / "conftest.py").write_text(_SESSION.format(
         tests=str(_PROJECT_CONFTEST.parent), conftest=str(_PROJECT_CONFTEST)))
-    (tmp_path / "test_tiny.py").write_text(_TESTS)
+    (tmp_path / "tests" / "test_tiny.py").write_text(_TESTS)
     failures = tmp_path / "failures.jsonl"
     env = {**os.environ, "LVVA_NO_NETNS": "1", "WAVE": "1" if wave else "0",
            "PLAIN_OK": "1" if plain_ok else "0", "COUNT": str(tmp_path / "count"),
            "LVVA_FAILURES_FILE": str(failures)}
     env.pop("CI", None)
     cmd = [sys.executable, "-m", "pytest", "-q", "-p", "no:cacheprovider", "-p", "no:randomly"]
-    first = subprocess.run([*cmd, str(tmp_path)], cwd=tmp_path, env=env, capture_output=True,
-                           text=True)
+    first = subprocess.run([*cmd, "--rootdir", str(tmp_path), "tests"], cwd=tmp_path, env=env,
+                           capture_output=True, text=True)
     assert first.returncode == 1, first.stdout + first.stderr
     lines = failures.read_text().splitlines()
-    again = subprocess.run([sys.executable, measure_again.__file__, str(failures), "--", *cmd],
+    again = subprocess.run([sys.executable, measure_again.__file__, str(failures), "--", *cmd,
+                            "--rootdir", str(tmp_path)],
                            cwd=tmp_path, env=env, capture_output=True, text=True)
     return again.returncode, lines, {"out": again.stdout, "err": again.stderr}
 
@@ -263,27 +290,62 @@ def test_nothing_is_measured_again_unless_every_failure_fell_in_a_wave(tmp_path,
     assert (tmp_path / "count").read_text() == "1"  # nothing ran again
 
 
-def test_anything_started_since_the_test_and_left_running_is_seen():
-    """Whatever its name: a spinner a bug forked off names no lvvactl."""
-    since = support.boot_s() - 0.01
+def test_anything_the_session_started_and_left_running_is_seen_whenever_it_started():
+    """Whatever its name or its start (a daemon forked in an earlier test: helper-43)."""
     p = subprocess.Popen(["sleep", "30"])
     try:
-        assert p.pid in support.lingering_nodes(since)
-        assert p.pid not in support.lingering_nodes(since + 5.0)  # started before that
+        assert p.pid in support.lingering_nodes()
     finally:
         p.kill()
         p.wait()
-    assert p.pid not in support.lingering_nodes(since)  # reaped: gone
+    assert p.pid not in support.lingering_nodes()  # reaped: gone
+
+
+def test_a_process_whose_leader_exited_while_a_thread_runs_on_is_alive():
+    """helper-43's hole A: the leader calls the exit system call (a zombie with no command
+    line) while a thread of it spins on."""
+    code = ("import ctypes, threading, time\n"
+            "threading.Thread(target=lambda: time.sleep(30), daemon=True).start()\n"
+            "time.sleep(0.2)\n"
+            "ctypes.CDLL(None).syscall(60, 0)\n")  # SYS_exit: this thread only
+    p = subprocess.Popen([sys.executable, "-c", code])
+    try:
+        deadline = time.monotonic() + 10
+        while time.monotonic() < deadline:
+            with open(f"/proc/{p.pid}/stat") as f:
+                if f.read().rsplit(")", 1)[1].split()[0] == "Z":
+                    break
+            time.sleep(0.05)
+        else:
+            pytest.fail("the leader never exited")
+        assert p.pid in support.lingering_nodes()
+    finally:
+        p.kill()
+        p.wait()
 
 
 def test_a_process_a_test_abandoned_is_still_found():
     """A double fork (a daemon): its parent exits at once, the orphan is this session's."""
-    since = support.boot_s() - 0.01
     out = subprocess.run(["sh", "-c", "sleep 30 >/dev/null 2>&1 & echo $!"],
                          capture_output=True, text=True, check=True)
     orphan = int(out.stdout)
     try:
-        assert orphan in support.lingering_nodes(since)
+        assert orphan in support.lingering_nodes()
     finally:
         os.kill(orphan, 9)
         os.waitpid(orphan, 0)  # ours now (adopt_orphans): reaped here
+
+
+def test_a_process_gone_by_the_end_of_the_look_was_still_left_running(monkeypatch):
+    """helper-43's hole C: a spinner waits for the probes, spins in their window and exits
+    before a look after it: it is looked for before the window too."""
+    p = subprocess.Popen(["sleep", "30"])
+
+    def window(window_s=0.8):
+        p.kill()
+        p.wait()
+        return {"wave": True, "worst_late_s": 0.004, "late_wakeups": 40}
+
+    monkeypatch.setattr(support, "machine_now", window)
+    got = support.machine_after()
+    assert got["wave"] and p.pid in got["lingering"]

@@ -29,6 +29,20 @@ from pathlib import Path
 TESTS_FAILED = 1  # pytest.ExitCode.TESTS_FAILED
 
 
+def _test_id(nodeid: object) -> bool:
+    """A pytest node id of a test under tests/ (never an option: a record's `--collect-only`
+    would have made the new session pass with nothing run: helper-43)."""
+    return (isinstance(nodeid, str) and nodeid.startswith("tests/") and "::" in nodeid
+            and nodeid.split("::", 1)[0].endswith(".py") and not any(c in nodeid for c in "\n\0"))
+
+
+def _machine(after: object) -> bool:
+    """The idle machine's figures as support.machine_now writes them, a wave among them."""
+    return (isinstance(after, dict) and after.get("wave") is True
+            and isinstance(after.get("worst_late_s"), float)
+            and type(after.get("late_wakeups")) is int)
+
+
 def decide(lines: list[str]) -> tuple[list[str], list[str]]:
     """(node ids to measure again, reasons nothing is): exactly one of the two is empty,
     unless there was nothing to do (both empty: the session passed)."""
@@ -46,6 +60,9 @@ def decide(lines: list[str]) -> tuple[list[str], list[str]]:
     if not exits:
         return [], ["the session did not end (no exit status written): nothing measured again"]
     code = exits[-1]["session_exit"]
+    if type(code) is not int or len(exits) > 1:  # 1.0, true, "1", or two sessions' ends
+        return [], [f"the session's exit status {code!r} is not one whole number: nothing "
+                    "measured again"]
     if code == 0 and not records:
         return [], []
     if code != TESTS_FAILED:
@@ -55,15 +72,19 @@ def decide(lines: list[str]) -> tuple[list[str], list[str]]:
         return [], ["the session failed with no failure written: nothing measured again"]
     for rec in records:
         nodeid = rec.get("nodeid", "?")
-        if not rec.get("realtime"):
+        if not _test_id(nodeid):
+            why.append(f"{nodeid!r}: not a test's node id (tests/…::name)")
+        elif rec.get("realtime") is not True:
             why.append(f"{nodeid}: failed with no real-time run of its own")
-        elif rec.get("lingering"):
-            why.append(f"{nodeid}: failed with the project's processes {rec['lingering']} "
-                       "left running")
-        elif not rec.get("wave"):
-            after = rec.get("after") or {}
+        elif rec.get("lingering") != []:
+            why.append(f"{nodeid}: failed with processes it started left running "
+                       f"({rec.get('lingering')!r})")
+        elif rec.get("wave") is not True or not _machine(rec.get("after")):
+            after = rec.get("after") if isinstance(rec.get("after"), dict) else {}
+            late = after.get("worst_late_s")
+            late = f"{1e3 * late:.2f} ms" if isinstance(late, float) else repr(late)
             why.append(f"{nodeid}: failed with the idle machine right after it quiet "
-                       f"(worst wake-up {1e3 * after.get('worst_late_s', float('nan')):.2f} ms)")
+                       f"(worst wake-up {late})")
     if why:
         return [], why
     return list(dict.fromkeys(rec["nodeid"] for rec in records)), []
@@ -93,8 +114,10 @@ def main(argv: list[str] | None = None) -> int:
                   f"machine right after woke its probes up to {1e3 * a['worst_late_s']:.1f} ms "
                   f"late, {a['late_wakeups']} listed): measured again in a new session",
                   flush=True)
-    env = {k: v for k, v in os.environ.items() if k != "LVVA_FAILURES_FILE"}  # once only
-    return subprocess.call([*command, *again], env=env)
+    # once only: no failures file for a pass after this one, no second attempt inside it
+    env = {k: v for k, v in os.environ.items() if k != "LVVA_FAILURES_FILE"}
+    env["LVVA_MEASURED_AGAIN"] = "1"
+    return subprocess.call([*command, "--", *again], env=env)
 
 
 if __name__ == "__main__":
