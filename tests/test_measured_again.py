@@ -258,7 +258,7 @@ def _session(tmp_path, wave: bool, plain_ok: bool) -> tuple[int, list[str], dict
     failures = tmp_path / "failures.jsonl"
     env = {**os.environ, "LVVA_NO_NETNS": "1", "WAVE": "1" if wave else "0",
            "PLAIN_OK": "1" if plain_ok else "0", "COUNT": str(tmp_path / "count"),
-           "LVVA_FAILURES_FILE": str(failures)}
+           "LVVA_FAILURES_FILE": str(failures), "LVVA_MEASURE_AGAIN_WAIT_S": "0"}
     env.pop("CI", None)
     cmd = [sys.executable, "-m", "pytest", "-q", "-p", "no:cacheprovider", "-p", "no:randomly"]
     first = subprocess.run([*cmd, "--rootdir", str(tmp_path), "tests"], cwd=tmp_path, env=env,
@@ -349,3 +349,17 @@ def test_a_process_gone_by_the_end_of_the_look_was_still_left_running(monkeypatc
     monkeypatch.setattr(support, "machine_now", window)
     got = support.machine_after()
     assert got["wave"] and p.pid in got["lingering"]
+
+
+def test_the_new_session_waits_for_the_machine_quiet_several_looks_in_a_row():
+    waves = iter([True, False, False, True, False, False, False, True])
+    seen = []
+
+    def now(window_s):
+        seen.append(window_s)
+        return {"wave": next(waves)}
+
+    got = measure_again.wait_for_quiet(now, 2.4, looks=3, wait_s=60)
+    assert got["quiet"] and got["looks"] == 7 and seen == [2.4] * 7
+    always = measure_again.wait_for_quiet(lambda w: {"wave": True}, 2.4, looks=3, wait_s=0.0)
+    assert not always["quiet"] and always["looks"] == 1  # the wait is bounded

@@ -24,9 +24,32 @@ import json
 import os
 import subprocess
 import sys
+import time
+from collections.abc import Callable
 from pathlib import Path
 
 TESTS_FAILED = 1  # pytest.ExitCode.TESTS_FAILED
+ROOT = Path(__file__).resolve().parents[1]
+# Before the new session, the idle machine must be quiet for QUIET_LOOKS looks in a row
+# (support.machine_now over AFTER_WINDOW_S each), waiting at most WAIT_S: CI's first new
+# session, started right after its stage, met the same wave (4 of 5 failed again, each at
+# 1.0-3.4 ms wake-ups just before: CI 33, 2026-12-25).
+QUIET_LOOKS = 3
+WAIT_S = float(os.environ.get("LVVA_MEASURE_AGAIN_WAIT_S", "300"))
+
+
+def wait_for_quiet(machine_now: Callable[[float], dict], window_s: float,
+                   looks: int = QUIET_LOOKS, wait_s: float = WAIT_S) -> dict:
+    """Look at the idle machine until `looks` windows in a row are quiet, at most `wait_s`:
+    {"quiet", "waited_s", "looks"} (then the new session starts as it is)."""
+    t0, row, n = time.monotonic(), 0, 0
+    while True:
+        now = machine_now(window_s)
+        n += 1
+        row = 0 if now["wave"] else row + 1
+        waited = time.monotonic() - t0
+        if row >= looks or waited >= wait_s:
+            return {"quiet": row >= looks, "waited_s": round(waited, 1), "looks": n}
 
 
 def _test_id(nodeid: object) -> bool:
@@ -114,6 +137,14 @@ def main(argv: list[str] | None = None) -> int:
                   f"machine right after woke its probes up to {1e3 * a['worst_late_s']:.1f} ms "
                   f"late, {a['late_wakeups']} listed): measured again in a new session",
                   flush=True)
+    sys.path.insert(0, str(ROOT / "tests"))
+    import support
+
+    print(f"measure_again: waiting for {QUIET_LOOKS} quiet looks at the idle machine in a row "
+          f"(at most {WAIT_S:.0f} s)", flush=True)
+    got = wait_for_quiet(support.machine_now, support.AFTER_WINDOW_S)
+    print(f"measure_again: {'quiet' if got['quiet'] else 'still in its waves'} after "
+          f"{got['waited_s']} s ({got['looks']} looks): the new session starts", flush=True)
     # once only: no failures file for a pass after this one, no second attempt inside it
     env = {k: v for k, v in os.environ.items() if k != "LVVA_FAILURES_FILE"}
     env["LVVA_MEASURED_AGAIN"] = "1"
