@@ -222,8 +222,13 @@ spec = importlib.util.spec_from_file_location("lvva_conftest", {conftest!r})
 mod = importlib.util.module_from_spec(spec)
 spec.loader.exec_module(mod)
 globals().update({{k: v for k, v in vars(mod).items() if k.startswith("pytest_")}})
-support.machine_now = lambda window_s=0.8: {{"wave": os.environ["WAVE"] == "1",
-                                            "worst_late_s": 0.004, "late_wakeups": 40}}
+def _wave():  # a wave after each attempt before the WAVE_UNTIL-th
+    count = os.environ["COUNT"]
+    n = int(open(count).read()) if os.path.exists(count) else 0
+    return os.environ["WAVE"] == "1" and n < int(os.environ["WAVE_UNTIL"])
+support.machine_now = lambda window_s=0.8: {{"wave": _wave(),
+                                            "worst_late_s": 0.004 if _wave() else 0.0004,
+                                            "late_wakeups": 40}}
 support.quiet_moment = lambda: support.realtime_runs.__setitem__(0, support.realtime_runs[0] + 1)
 '''
 _TESTS = '''
@@ -243,14 +248,16 @@ def first():
 
 def test_on_the_fixtures_run(first):
     assert "LVVA_FAILURES_FILE" not in os.environ  # no node a test starts can reach it
-    assert first > 1, "late"  # the first session's fixture run fails, a new one passes
+    # the first session's fixture run fails, a new one (the PASS_AT-th attempt) passes
+    assert first >= int(os.environ.get("PASS_AT", "2")), "late"
 
 def test_no_real_time_run():
     assert os.environ.get("PLAIN_OK") == "1", "wrong"
 '''
 
 
-def _session(tmp_path, wave: bool, plain_ok: bool) -> tuple[int, list[str], dict]:
+def _session(tmp_path, wave: bool, plain_ok: bool, pass_at: int = 2,
+             rounds: int = 3, wave_until: int = 99) -> tuple[int, list[str], dict]:
     (tmp_path / "tests").mkdir()  # node ids as the project's: tests/…::name
     (tmp_path / "tests" / "conftest.py").write_text(_SESSION.format(
         tests=str(_PROJECT_CONFTEST.parent), conftest=str(_PROJECT_CONFTEST)))
@@ -258,7 +265,9 @@ def _session(tmp_path, wave: bool, plain_ok: bool) -> tuple[int, list[str], dict
     failures = tmp_path / "failures.jsonl"
     env = {**os.environ, "LVVA_NO_NETNS": "1", "WAVE": "1" if wave else "0",
            "PLAIN_OK": "1" if plain_ok else "0", "COUNT": str(tmp_path / "count"),
-           "LVVA_FAILURES_FILE": str(failures), "LVVA_MEASURE_AGAIN_WAIT_S": "0"}
+           "LVVA_FAILURES_FILE": str(failures), "LVVA_MEASURE_AGAIN_WAIT_S": "0",
+           "PASS_AT": str(pass_at), "LVVA_MEASURE_AGAIN_ROUNDS": str(rounds),
+           "WAVE_UNTIL": str(wave_until)}
     env.pop("CI", None)
     cmd = [sys.executable, "-m", "pytest", "-q", "-p", "no:cacheprovider", "-p", "no:randomly"]
     first = subprocess.run([*cmd, "--rootdir", str(tmp_path), "tests"], cwd=tmp_path, env=env,
@@ -279,6 +288,26 @@ def test_a_module_fixtures_run_in_a_wave_is_measured_again_in_a_new_session(tmp_
     assert recs[0]["wave"] and recs[-1] == {"session_exit": 1}
     assert code == 0, out  # measured again, and the new session's fixture run passed
     assert "measured again in a new session" in out["out"] and "1 passed" in out["out"]
+    assert (tmp_path / "count").read_text() == "2"
+
+
+@pytest.mark.parametrize("rounds, code, attempts", [(3, 0, 3), (2, 0, 3), (1, 1, 2)])
+def test_a_new_sessions_failure_in_a_wave_is_measured_again_at_most_rounds_times(
+        tmp_path, rounds, code, attempts):
+    """A run that fails in the first new session too, in a wave again, gets the next round
+    (CI 34: one new session met the wave again); never more than ROUNDS new sessions."""
+    got, _, out = _session(tmp_path, wave=True, plain_ok=True, pass_at=3, rounds=rounds)
+    assert got == code, out
+    assert (tmp_path / "count").read_text() == str(attempts)
+    if code:
+        assert f"{rounds} new sessions failed" in out["out"], out
+
+
+def test_a_new_sessions_failure_on_a_quiet_machine_ends_the_rounds(tmp_path):
+    """The round after judges the new session's failures afresh: one with the machine quiet
+    right after it stands, and nothing runs a third time."""
+    code, _, out = _session(tmp_path, wave=True, plain_ok=True, pass_at=3, wave_until=2)
+    assert code == 1 and "stands" in out["out"] and "quiet" in out["out"], out
     assert (tmp_path / "count").read_text() == "2"
 
 

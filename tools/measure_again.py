@@ -8,7 +8,8 @@ failure_record: one JSON line per failure, and the session's exit status last). 
 tests are run once more by COMMAND (a pytest command line, the node ids appended) only if the
 session ended with failed tests and every one of them made a real-time run, the idle machine
 right after its last failure was in a wave and none of the project's processes were left
-running: then the new session's exit status is this tool's. Otherwise nothing runs again and
+running; the new session's failures are judged by the same rule, at most ROUNDS times, and
+the last session's exit status is this tool's. Otherwise nothing runs again and
 the exit status is 1, each failure that stands on one line.
 
 Why a new session: this VM's host waves come in spells of minutes (an idle SCHED_FIFO task
@@ -24,6 +25,7 @@ import json
 import os
 import subprocess
 import sys
+import tempfile
 import time
 from collections.abc import Callable
 from pathlib import Path
@@ -36,6 +38,12 @@ ROOT = Path(__file__).resolve().parents[1]
 # 1.0-3.4 ms wake-ups just before: CI 33, 2026-12-25).
 QUIET_LOOKS = 3
 WAIT_S = float(os.environ.get("LVVA_MEASURE_AGAIN_WAIT_S", "300"))
+# At most ROUNDS new sessions, each one only for the failures of the one before that fell in a
+# wave again (the same rule as the first): CI 34's one new session met a wave again after its
+# quiet looks (3 of 3 failed again, the idle machine right after woke its probes 2.9 ms late,
+# 252 listed in 2.4 s, 2026-12-25). A bug that shows in every run fails every round; each
+# round's failures are judged by the rule afresh, so one failure on a quiet machine ends it.
+ROUNDS = int(os.environ.get("LVVA_MEASURE_AGAIN_ROUNDS", "3"))
 
 
 def wait_for_quiet(machine_now: Callable[[float], dict], window_s: float,
@@ -125,30 +133,47 @@ def main(argv: list[str] | None = None) -> int:
     except OSError as e:
         print(f"measure_again: {path}: cannot read ({e.strerror})", file=sys.stderr)
         return 1
-    again, why = decide(lines)
-    for line in why:
-        print(f"measure_again: stands: {line}", flush=True)
-    if not again:
-        return 1 if why else 0
+    sys.path.insert(0, str(ROOT / "tests"))
+    import support
+
+    code = 1
+    for n in range(1, ROUNDS + 1):
+        again, why = decide(lines)
+        for line in why:
+            print(f"measure_again: stands: {line}", flush=True)
+        if not again:
+            return code if why or n > 1 else 0
+        _say_why(lines, again, n)
+        print(f"measure_again: waiting for {QUIET_LOOKS} quiet looks at the idle machine in a "
+              f"row (at most {WAIT_S:.0f} s)", flush=True)
+        got = wait_for_quiet(support.machine_now, support.AFTER_WINDOW_S)
+        print(f"measure_again: {'quiet' if got['quiet'] else 'still in its waves'} after "
+              f"{got['waited_s']} s ({got['looks']} looks): new session {n} of at most "
+              f"{ROUNDS} starts", flush=True)
+        # no second attempt inside the new session; its failures written for the next round
+        fd, name = tempfile.mkstemp(prefix="lvva-measured-again-", suffix=".jsonl")
+        os.close(fd)
+        env = {**os.environ, "LVVA_MEASURED_AGAIN": "1", "LVVA_FAILURES_FILE": name}
+        try:
+            code = subprocess.call([*command, "--", *again], env=env)
+            lines = Path(name).read_text().splitlines()
+        finally:
+            os.unlink(name)
+        if code == 0:
+            return 0
+    print(f"measure_again: {ROUNDS} new sessions failed: the failures stand", flush=True)
+    return code
+
+
+def _say_why(lines: list[str], again: list[str], round_: int) -> None:
     for rec in (json.loads(x) for x in lines if x.strip()):
         if rec.get("nodeid") in again:
             a = rec["after"]
             print(f"measure_again: {rec['nodeid']}: its last failure fell in a wave (the idle "
                   f"machine right after woke its probes up to {1e3 * a['worst_late_s']:.1f} ms "
-                  f"late, {a['late_wakeups']} listed): measured again in a new session",
+                  f"late, {a['late_wakeups']} listed): measured again in a new session (round "
+                  f"{round_})",
                   flush=True)
-    sys.path.insert(0, str(ROOT / "tests"))
-    import support
-
-    print(f"measure_again: waiting for {QUIET_LOOKS} quiet looks at the idle machine in a row "
-          f"(at most {WAIT_S:.0f} s)", flush=True)
-    got = wait_for_quiet(support.machine_now, support.AFTER_WINDOW_S)
-    print(f"measure_again: {'quiet' if got['quiet'] else 'still in its waves'} after "
-          f"{got['waited_s']} s ({got['looks']} looks): the new session starts", flush=True)
-    # once only: no failures file for a pass after this one, no second attempt inside it
-    env = {k: v for k, v in os.environ.items() if k != "LVVA_FAILURES_FILE"}
-    env["LVVA_MEASURED_AGAIN"] = "1"
-    return subprocess.call([*command, "--", *again], env=env)
 
 
 if __name__ == "__main__":
