@@ -102,6 +102,12 @@ QUIET_LATE_S = 1e-3
 # 2.7 ms stalls beside them) saw 0.80 and 0.89 ms and called the machine quiet (CI, 02:02
 # 2026-12-25); the waves come and go in seconds.
 AFTER_WINDOW_S = 2.4
+# ... and for up to AFTER_LOOKS such windows, the first wave ending the look: 2.4 s right after
+# a replay whose run was charged CPU in a wave read 0.82 ms, while the idle machine a minute
+# later woke its probes late 407 times in 5 s (CI 35, 04:55 2026-12-25). Waves come and go
+# within seconds; none can be a node's once every node has exited (nothing is left running:
+# looked for before the first window and after the last).
+AFTER_LOOKS = 3
 QUIET_WAIT_S = float(os.environ.get("LVVA_QUIET_WAIT_S", "120"))
 _quiet_waited = [0.0]
 
@@ -127,12 +133,18 @@ def machine_now(window_s: float = QUIET_WINDOW_S) -> dict:
 
 
 def machine_after() -> dict:
-    """The idle machine right after a failure (machine_now for AFTER_WINDOW_S) and what the
-    test left running, looked for before the window and after it (a spinner that waited for
-    the probes, spun in their window and exited before the look had passed: helper-43)."""
+    """The idle machine right after a failure (machine_now for AFTER_WINDOW_S, up to
+    AFTER_LOOKS times until one is a wave) and what the test left running, looked for before
+    the first window and after the last (a spinner that waited for the probes, spun in their
+    window and exited before the look had passed: helper-43)."""
     before = lingering_nodes()
-    now = machine_now(AFTER_WINDOW_S)
-    return {**now, "lingering": sorted({*before, *lingering_nodes()})}
+    looks = 0
+    while looks < AFTER_LOOKS:
+        looks += 1
+        now = machine_now(AFTER_WINDOW_S)
+        if now["wave"]:
+            break
+    return {**now, "looks": looks, "lingering": sorted({*before, *lingering_nodes()})}
 
 
 # set in a session that measures again (tools/measure_again.py): no second attempt inside it
@@ -187,7 +199,7 @@ def measure_again_after_a_wave(runtest):
                 raise
             wave = (f"the idle machine right after it woke its probes up to "
                     f"{after['worst_late_s'] * 1e3:.1f} ms late ({after['late_wakeups']} "
-                    f"listed in {AFTER_WINDOW_S} s)")
+                    f"listed in {AFTER_WINDOW_S} s, look {after['looks']} of {AFTER_LOOKS})")
             whole = f"{type(first).__name__}: {first}"
             why = f"measured again: the first attempt failed ({whole}) and {wave}"
             if item is not None:  # the report keeps the first failure whole

@@ -67,7 +67,29 @@ def test_a_failed_runs_machine_is_looked_at_longer_than_one_quiet_window(monkeyp
         "wave": False, "worst_late_s": 0.0003, "late_wakeups": 0})
     with pytest.raises(AssertionError):
         support.measure_again_after_a_wave(_Test([AssertionError("late")]))()
-    assert seen == [support.AFTER_WINDOW_S] and support.AFTER_WINDOW_S > 2 * support.QUIET_WINDOW_S
+    assert seen == [support.AFTER_WINDOW_S] * support.AFTER_LOOKS
+    assert support.AFTER_WINDOW_S > 2 * support.QUIET_WINDOW_S and support.AFTER_LOOKS >= 3
+
+
+def test_a_wave_in_a_later_look_after_the_failure_counts_and_ends_the_look(monkeypatch):
+    """2.4 s right after a run charged in a wave read 0.82 ms (CI 35): the machine is looked
+    at again, and the first wave ends the look."""
+    looks = iter([False, True, False])
+    seen = []
+
+    def now(window_s=0.8):
+        seen.append(window_s)
+        wave = next(looks)
+        return {"wave": wave, "worst_late_s": 0.003 if wave else 0.0008, "late_wakeups": 9}
+
+    monkeypatch.setattr(support, "machine_now", now)
+    monkeypatch.setattr(support, "lingering_nodes", lambda: [])
+    got = support.machine_after()
+    assert got["wave"] and got["looks"] == 2 and len(seen) == 2 and got["lingering"] == []
+    t = _Test([AssertionError("late"), None])
+    looks = iter([False, False, True])
+    support.measure_again_after_a_wave(t)()
+    assert t.calls == 2
 
 
 @pytest.mark.parametrize("outcome", [AssertionError("late"), pytest.fail.Exception("x")])
