@@ -361,13 +361,13 @@ class SequencerNode:
             self._next = next(self._source, None)
             self.skipped += 1
 
-    def on_status(self, msg: can.Message) -> int:
+    def on_status(self, msg: can.Message) -> None:
         """A controller's status: report each fault with its cause (its fault counter tells
         one that came and went between two status frames), reset it until it clears."""
         d = frames.decode(msg)
         if isinstance(d, frames.Rejected):
             self.counters.reject(d.reason)
-            return 0
+            return
         self.counters.accepted += 1
         node, state, count = d.node, d.signals["state"], d.signals["fault_count"]
         fault = state == frames.ControllerState.FAULT
@@ -381,7 +381,7 @@ class SequencerNode:
         if not fault:
             if self.in_fault.pop(node, None) is not None:
                 self.recoveries += 1
-            return 0
+            return
         if node not in self.in_fault:
             self.in_fault[node] = self.tick - self.reset_every
         if self.tick >= 0 and self.tick - self.in_fault[node] >= self.reset_every:
@@ -389,7 +389,6 @@ class SequencerNode:
             self.send(frames.encode_control(node, (self.tick + self.lead) % MOD, True))
             self.in_fault[node] = self.tick
             self.resets_sent += 1
-        return 0
 
     def _send_due(self, upto_tick: int) -> int:
         sent = 0

@@ -19,7 +19,7 @@ import pytest
 
 from lvvactl.hil.bus import open_bus
 from lvvactl.hil.sequencer import ConflictError, SequencerNode, Trigger
-from lvvactl.protocol import frames
+from lvvactl.protocol import frames, nmt
 from lvvactl.protocol.fastcodec import layout
 
 FK = frames.FrameKind
@@ -323,3 +323,92 @@ def test_a_status_frame_that_does_not_decode_is_counted_rejected(pair):
     seq.on_status(can.Message(arbitration_id=good.arbitration_id, data=bytes(bad),
                               is_extended_id=False))
     assert seq.counters.rejected == 1 and seq.faults_seen == 0
+
+
+def test_a_clock_frame_with_a_reserved_bit_set_is_out_of_range_and_moves_no_time(pair):
+    a, b = pair
+    seq = _seq(a, [])
+    _tick(seq, b, 0)
+    good = bytearray(_clock(1).data)
+    good[7] |= 0x80  # bit 63: no signal of the feedback frame has it
+    b.send(can.Message(arbitration_id=_clock(1).arbitration_id, data=bytes(good),
+                       is_extended_id=False))
+    seq.poll()
+    assert seq.tick == 0 and seq.counters.out_of_range == 1
+    assert seq.counters.wrong_length == 0
+
+
+def test_a_different_frame_for_the_tick_is_a_conflict_whichever_its_bytes(pair):
+    """Smaller bytes than the frame taken, as well as larger ones."""
+    a, b = pair
+    seq = _seq(a, [])
+    _tick(seq, b, 0)
+    b.send(_clock(1, counts=77))
+    seq.poll()
+    b.send(_clock(1, counts=5))
+    with pytest.raises(ConflictError, match="two different clock frames"):
+        seq.poll()
+
+
+def test_a_heartbeat_on_the_sequencers_own_id_from_another_sender_ends_lockstep(pair):
+    a, b = pair
+    seq = _seq(a, [])
+    _tick(seq, b, 0)
+    b.send(frames.encode_heartbeat(frames.SEQUENCER_NODE_ID, frames.NmtState.OPERATIONAL))
+    with pytest.raises(ConflictError, match="another sender"):
+        seq.poll()
+    assert seq.counters.wrong_sender == 1
+
+
+def _watched(a: can.BusABC, trig: list[Trigger], made: list) -> SequencerNode:
+    def make():
+        made.append(1)
+        return iter(trig)
+
+    seq = SequencerNode(a, make, DT, 2, lockstep=False, nodes=(2,))
+    seq.watch = nmt.PeerWatch({frames.drive_id(2): "plant (drive 2)"})
+    return seq
+
+
+def test_the_clock_drives_boot_up_starts_the_sequence_over_once_it_has_a_tick(pair):
+    a, b = pair
+    made: list = []
+    seq = _watched(a, _trig(0, 30, 300), made)
+    boot = frames.encode_heartbeat(frames.drive_id(2), frames.NmtState.BOOT_UP)
+    b.send(boot)  # before its first tick a boot-up is the plant's start: nothing to redo
+    assert seq.poll() == 0
+    assert seq.tick == -1 and len(made) == 1
+    for k in range(200, 203):
+        _tick(seq, b, k)
+        time.sleep(DT)
+    assert seq.skipped == 2
+    b.send(boot)  # the plant restarted: its ticks start over
+    seq.poll()
+    assert seq.tick == -1 and not seq.watch.booted
+    time.sleep(DT)
+    _tick(seq, b, 0)
+    assert len(made) == 2 and seq.tick == 0  # made afresh at the new clock's first tick
+    for k in range(1, 29):
+        time.sleep(DT)
+        _tick(seq, b, k)
+    assert seq.sent == 1 and seq.counters.conflict == 0  # tick 30's, at 28: the new sequence
+
+
+def test_poll_counts_the_triggers_it_sent_and_nothing_else(pair):
+    a, b = pair
+    made: list = []
+    seq = _watched(a, _trig(5, 6), made)
+    seq.handle(_clock(0))
+    _out(b)
+    time.sleep(DT)
+    b.send(frames.encode_heartbeat(frames.drive_id(2), frames.NmtState.OPERATIONAL))
+    b.send(_status(CS.FAULT, 1))
+    b.send(_clock(1))
+    b.send(frames.encode_heartbeat(0x11, frames.NmtState.OPERATIONAL))  # nobody watched
+    time.sleep(0.002)
+    b.send(_clock(2))
+    b.send(_clock(3))
+    assert seq.poll() == 1  # tick 5's, at tick 3 (lead 2); the heartbeat and status send none
+    time.sleep(DT)
+    b.send(_clock(4))
+    assert seq.poll() == 1 and seq.sent == 2
