@@ -24,8 +24,11 @@ valve open 170 ms out of phase).
 Every frame is taken through the node's `gate` (protocol/receive.py).
 
 The sequencer watches the controllers' status frames: a controller in FAULT is reported with
-its cause (the fault flags by name) and sent a fault reset (controlword bit 7) every
-`reset_every` ticks until it is out of FAULT; the LEG then resumes with the next trigger.
+its cause (the fault flags by name) and sent a fault reset (controlword bit 7) with its first
+status frame in FAULT, then with the first status frame at least `reset_every` ticks (50 ms)
+after the last reset, until it is out of FAULT (status frames come every
+assemble.STATUS_EVERY control periods: a reset every 60 ms at 1 kHz, 50 ms at 3 kHz); the LEG
+then resumes with the next trigger.
 That reset is the stamped control frame (RPDO3), which names its tick. As a CANopen master
 (`attach_master`, hil/canopen_master.py) the sequencer also configures the drives by SDO and
 walks them to operation enabled before the run, and logs their EMCY.
@@ -292,8 +295,8 @@ class SequencerNode:
     def _on_clock(self, msg: can.Message) -> int:
         c = self.counters
         values = self._clock.unpack(msg.data)
-        if values is None:
-            c.reject("wrong_length" if len(msg.data) != self._clock.length else "out_of_range")
+        if values is None:  # a reserved bit or a range (the gate took only the right length)
+            c.reject("out_of_range")
             return 0
         now, arrived = time.perf_counter(), self.rx.arrival(msg)
         verdict = self.clock_stream.classify(int(values[0]), (now, arrived), arrived)

@@ -11,14 +11,16 @@ fault reset (controlword bit 7, the tick it lands at named) every 50 ms until it
 
 from __future__ import annotations
 
+import logging
 import time
 import uuid
 
 import can
 import pytest
 
+from lvvactl.hil import assemble
 from lvvactl.hil.bus import open_bus
-from lvvactl.hil.sequencer import ConflictError, SequencerNode, Trigger
+from lvvactl.hil.sequencer import FAULT_LOG_MAX, ConflictError, SequencerNode, Trigger
 from lvvactl.protocol import frames, nmt
 from lvvactl.protocol.fastcodec import layout
 
@@ -412,3 +414,211 @@ def test_poll_counts_the_triggers_it_sent_and_nothing_else(pair):
     time.sleep(DT)
     b.send(_clock(4))
     assert seq.poll() == 1 and seq.sent == 2
+
+
+def test_a_status_frame_taken_is_counted_accepted(pair):
+    seq, at = _fault_rig(pair)
+    before = seq.counters.accepted
+    at(5, _status(CS.SEATED, 0))
+    at(6, _status(CS.OPEN, 0))
+    assert seq.counters.accepted == before + 2
+
+
+def test_the_fault_log_keeps_the_first_thousand_and_counts_them_all(pair):
+    seq, at = _fault_rig(pair)
+    count = 0
+    at(1, _status(CS.SEATED, count))
+    for k in range(67):  # 15 new faults a frame: the most a 4-bit counter can tell
+        count = (count + 15) % 16
+        at(2 + k, _status(CS.SEATED, count))
+    assert seq.faults_seen == 67 * 15 == 1005
+    assert len(seq.fault_events) == FAULT_LOG_MAX == 1000
+    assert len(seq.report()["faults"]) == 1000
+
+
+def test_real_time_logs_the_first_ten_conflicts_and_counts_every_one(pair, caplog):
+    a, b = pair
+    seq = _seq(a, [], lockstep=False)
+    for k in range(3):
+        _tick(seq, b, k)
+        time.sleep(DT)
+    with caplog.at_level(logging.WARNING, logger="lvvactl.hil.sequencer"):
+        for n in range(12):
+            b.send(_clock(2, counts=100 + n))  # a second, different frame for tick 2
+            assert seq.poll() == 0  # a conflict sends nothing
+    assert seq.counters.conflict == 12 and seq.tick == 2
+    said = [r for r in caplog.records if "counted, not taken" in r.getMessage()]
+    assert len(said) == 10
+
+
+# --- helper-44's kills (an outside tester's 53 hand mutants of hil/sequencer.py: these are
+# the behaviour-changing survivors of the first version of this file) --------------------
+
+def _trigger_seqs(b: can.BusABC) -> list[int]:
+    return [s["seq"] for i, s in _out(b) if i == TRIGGER_ID]
+
+
+def test_a_held_lockstep_sequencer_still_sends_every_trigger(pair):
+    """Lockstep paces the plant: a held sequencer's backlog is no lateness (a mutant that
+    skipped as real time does dropped tick 150's trigger, said nowhere)."""
+    a, b = pair
+    seq = _seq(a, _trig(150))
+    for k in range(11):
+        _tick(seq, b, k)
+    b.send(_clock(11))
+    time.sleep(0.2)  # held 0.2 s with the frame waiting
+    seq.poll()
+    got = _trigger_seqs(b)
+    for k in range(12, 55):
+        b.send(_clock(k))
+        seq.poll()
+        got += _trigger_seqs(b)
+    assert got == [150] and seq.late_skipped == 0
+
+
+def test_real_time_lost_clock_frames_move_the_tick_by_what_was_lost(pair):
+    a, b = pair
+    seq = _seq(a, _trig(17), lockstep=False)
+    for k in range(11):
+        _tick(seq, b, k)
+        time.sleep(DT)
+    time.sleep(5 * DT)  # ticks 11-14 lost
+    b.send(_clock(15))
+    seq.poll()
+    assert _trigger_seqs(b) == [17]  # due by 15 + 2: not 4 ticks late for good
+    assert seq.tick == 15 and seq.counters.lost == 4 and seq.counters.conflict == 0
+
+
+def test_the_tick_unwraps_past_the_16_bit_counter(pair):
+    a, b = pair
+    seq = _seq(a, _trig(65700))
+    got = []
+    for k in range(65530, 65611):
+        b.send(_clock(k))
+        seq.poll()
+        got += _trigger_seqs(b)
+    assert seq.tick == 65610 and got == [65700 % 256]
+
+
+def test_lockstep_ends_at_a_stranger_on_the_trigger_id(pair):
+    a, b = pair
+    seq = _seq(a, [])
+    _tick(seq, b, 0)
+    b.send(frames.encode_trigger(2, 5, frames.TriggerAction.OPEN))
+    with pytest.raises(ConflictError, match=f"0x{TRIGGER_ID:03X}"):
+        seq.poll()
+
+
+def test_a_plant_that_boots_again_right_after_its_tick_0_restarts_the_clock(pair):
+    a, b = pair
+    seq = _watched(a, [], [])
+    _tick(seq, b, 0)
+    b.send(frames.encode_heartbeat(frames.drive_id(2), frames.NmtState.BOOT_UP))
+    seq.poll()
+    assert seq.tick == -1
+
+
+def test_the_reset_period_is_the_nearest_whole_tick_to_50_ms(pair):
+    """333.3 Hz (a 3 kHz loop over 9, which hil/setup.py accepts): 50 ms is 16.7 ticks, so a
+    reset every 17 ticks (51 ms), not 16."""
+    a, b = pair
+    now = [0]
+    seq = SequencerNode(a, lambda: iter(()), 9 / 3000, 2, nodes=(2,), clock=lambda: now[0])
+    sent = []
+    for k in range(10, 60):
+        now[0] = k
+        seq.poll()
+        seq.handle(_status(CS.FAULT, 1, flags=4))
+        sent += [k for i, _ in _out(b) if i == CONTROL_ID]
+    assert sent[:3] == [10, 27, 44]
+
+
+def test_with_the_cadence_on_a_spoof_of_the_next_tick_well_early_is_not_taken(pair):
+    """As `lvvactl sequence` runs in real time (hil/node_loops.py turns the cadence on): a
+    frame for the next tick 0.9 period before the plant's deadline is another sender's."""
+    a, b = pair
+    p = 0.01
+    seq = SequencerNode(a, lambda: iter(()), p, 2, lockstep=False, nodes=(2,))
+    seq.clock_stream.cadence = True
+    start = time.perf_counter()
+    for k in range(110):
+        while time.perf_counter() < start + k * p:
+            pass
+        _tick(seq, b, k)
+    while time.perf_counter() < start + 109.1 * p:
+        pass
+    b.send(_clock(110, counts=77))
+    seq.poll()
+    assert seq.tick == 109 and seq.counters.conflict == 1
+
+
+def test_its_own_heartbeat_handed_back_is_no_stranger():
+    """A bus that hands back what a node sent (udp_multicast does): the sequencer's own
+    heartbeat coming back is its echo, not a second sender."""
+    ch = f"seqecho-{uuid.uuid4().hex[:8]}"
+    with can.Bus(interface="virtual", channel=ch, receive_own_messages=True) as own:
+        seq = _seq(own, [])
+        seq.send(frames.encode_heartbeat(frames.SEQUENCER_NODE_ID, frames.NmtState.OPERATIONAL))
+        assert seq.poll() == 0 and seq.counters.wrong_sender == 0
+
+
+def test_only_the_clock_drives_boot_up_restarts_the_clock(pair):
+    a, b = pair
+    seq = _watched(a, [], [])
+    for k in range(5):
+        _tick(seq, b, k)
+        time.sleep(DT)
+    b.send(frames.encode_heartbeat(frames.drive_id(2), frames.NmtState.OPERATIONAL))
+    seq.poll()
+    assert seq.tick == 4
+
+
+def test_a_clock_that_goes_on_after_the_plants_stopped_refutes_it(pair):
+    a, b = pair
+    seq = _watched(a, [], [])
+    seq.watch.ends = frozenset({frames.drive_id(2)})
+    for k in range(3):
+        _tick(seq, b, k)
+        time.sleep(DT)
+    b.send(frames.encode_heartbeat(frames.drive_id(2), frames.NmtState.STOPPED))
+    seq.poll()
+    time.sleep(DT)
+    _tick(seq, b, 3)
+    assert seq.counters.refuted == 1 and seq.tick == 3
+
+
+def test_frames_not_taken_send_nothing_and_count_nothing_sent(pair):
+    a, b = pair
+    seq = _seq(a, _trig(3, 98, 99), lockstep=False)
+    for k in range(3):
+        _tick(seq, b, k)
+        time.sleep(DT)
+    bad = bytearray(_clock(3).data)
+    bad[7] |= 0x80
+    b.send(can.Message(arbitration_id=_clock(3).arbitration_id, data=bytes(bad),
+                       is_extended_id=False))
+    b.send(_clock(2))  # the tick again: repeated
+    b.send(_clock(1))  # an older one: stale
+    assert seq.poll() == 0
+    assert seq.counters.out_of_range == 1 and seq.counters.repeated == 1
+    assert seq.counters.stale == 1 and seq.tick == 2
+
+
+@pytest.mark.parametrize("rate, spacing", [(1000, 60), (3000, 150)])
+def test_at_the_shipped_status_rate_a_reset_goes_with_the_first_status_50_ms_on(rate,
+                                                                                spacing):
+    """A reset goes out with a status frame (one every assemble.STATUS_EVERY control
+    periods): at 1 kHz (30 ms apart) the first at least 50 ms after the last reset is 60 ms
+    on; at 3 kHz (10 ms apart), 50 ms (helper-44 measured 60 ms at 1 kHz where the README
+    said every 50 ms)."""
+    ch = f"virtual:seqrate-{uuid.uuid4().hex[:8]}"
+    with open_bus(ch) as a, open_bus(ch) as b:
+        now = [0]
+        seq = SequencerNode(a, lambda: iter(()), 1 / rate, 2, nodes=(2,), clock=lambda: now[0])
+        sent = []
+        for k in range(0, 10 * spacing, assemble.STATUS_EVERY):
+            now[0] = k
+            seq.poll()
+            seq.handle(_status(CS.FAULT, 1, flags=4))
+            sent += [k for i, _ in _out(b) if i == CONTROL_ID]
+    assert [y - x for x, y in zip(sent, sent[1:], strict=False)] == [spacing] * 9
