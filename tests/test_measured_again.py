@@ -414,3 +414,16 @@ def test_the_new_session_waits_for_the_machine_quiet_several_looks_in_a_row():
     assert got["quiet"] and got["looks"] == 7 and seen == [2.4] * 7
     always = measure_again.wait_for_quiet(lambda w: {"wave": True}, 2.4, looks=3, wait_s=0.0)
     assert not always["quiet"] and always["looks"] == 1  # the wait is bounded
+
+
+@pytest.mark.parametrize("name, value", [("LVVA_MEASURE_AGAIN_ROUNDS", "x"),
+                                         ("LVVA_MEASURE_AGAIN_ROUNDS", "0"),
+                                         ("LVVA_MEASURE_AGAIN_WAIT_S", "nan"),
+                                         ("LVVA_MEASURE_AGAIN_WAIT_S", "-1")])
+def test_a_bad_setting_of_the_tool_is_one_line_and_exit_2(tmp_path, name, value):
+    got = subprocess.run([sys.executable, measure_again.__file__, str(tmp_path / "f"), "--",
+                          "true"], env={**os.environ, name: value}, capture_output=True,
+                         text=True)
+    assert got.returncode == 2 and got.stdout == "", got
+    assert got.stderr.strip().splitlines() == [
+        f"measure_again: {name}={value!r}: give a finite number >= {0 if 'WAIT' in name else 1}"]

@@ -37,13 +37,30 @@ ROOT = Path(__file__).resolve().parents[1]
 # session, started right after its stage, met the same wave (4 of 5 failed again, each at
 # 1.0-3.4 ms wake-ups just before: CI 33, 2026-12-25).
 QUIET_LOOKS = 3
-WAIT_S = float(os.environ.get("LVVA_MEASURE_AGAIN_WAIT_S", "300"))
+WAIT_ENV, ROUNDS_ENV = "LVVA_MEASURE_AGAIN_WAIT_S", "LVVA_MEASURE_AGAIN_ROUNDS"
 # At most ROUNDS new sessions, each one only for the failures of the one before that fell in a
 # wave again (the same rule as the first): CI 34's one new session met a wave again after its
 # quiet looks (3 of 3 failed again, the idle machine right after woke its probes 2.9 ms late,
 # 252 listed in 2.4 s, 2026-12-25). A bug that shows in every run fails every round; each
 # round's failures are judged by the rule afresh, so one failure on a quiet machine ends it.
-ROUNDS = int(os.environ.get("LVVA_MEASURE_AGAIN_ROUNDS", "3"))
+
+
+def _setting(name: str, default: str, kind: type, low: float) -> float:
+    """An environment setting of this tool, or exit 2 with one line naming it."""
+    raw = os.environ.get(name, default)
+    try:
+        value = kind(raw)
+    except ValueError:
+        value = None
+    if value is None or not value >= low or value != value or value == float("inf"):
+        print(f"measure_again: {name}={raw!r}: give a finite number >= {low:g}",
+              file=sys.stderr)
+        raise SystemExit(2)
+    return value
+
+
+WAIT_S = _setting(WAIT_ENV, "300", float, 0.0)
+ROUNDS = _setting(ROUNDS_ENV, "3", int, 1)
 
 
 def wait_for_quiet(machine_now: Callable[[float], dict], window_s: float,

@@ -54,6 +54,10 @@ def _out(b: can.BusABC) -> list[tuple[int, dict]]:
     return got
 
 
+def _trigger_seqs(b: can.BusABC) -> list[int]:
+    return [s["seq"] for i, s in _out(b) if i == TRIGGER_ID]
+
+
 @pytest.fixture
 def pair():
     ch = f"virtual:seqclock-{uuid.uuid4().hex[:8]}"
@@ -119,7 +123,7 @@ def test_a_sequencer_paced_by_a_shared_clock_sends_no_sync(pair):
     now = [0]
     seq = _seq(a, _trig(10, 120), clock=lambda: now[0])
     seq.start()
-    assert [s["seq"] for i, s in _out(b) if i == TRIGGER_ID] == [10]
+    assert _trigger_seqs(b) == [10]
     for k in range(1, 40):
         now[0] = k
         assert seq.poll() == (1 if k == 120 - 96 else 0)
@@ -454,10 +458,6 @@ def test_real_time_logs_the_first_ten_conflicts_and_counts_every_one(pair, caplo
 # --- helper-44's kills (an outside tester's 53 hand mutants of hil/sequencer.py: these are
 # the behaviour-changing survivors of the first version of this file) --------------------
 
-def _trigger_seqs(b: can.BusABC) -> list[int]:
-    return [s["seq"] for i, s in _out(b) if i == TRIGGER_ID]
-
-
 def test_a_held_lockstep_sequencer_still_sends_every_trigger(pair):
     """Lockstep paces the plant: a held sequencer's backlog is no lateness (a mutant that
     skipped as real time does dropped tick 150's trigger, said nowhere)."""
@@ -533,23 +533,34 @@ def test_the_reset_period_is_the_nearest_whole_tick_to_50_ms(pair):
     assert sent[:3] == [10, 27, 44]
 
 
-def test_with_the_cadence_on_a_spoof_of_the_next_tick_well_early_is_not_taken(pair):
+def test_with_the_cadence_on_a_spoof_of_the_next_tick_well_early_is_not_taken():
     """As `lvvactl sequence` runs in real time (hil/node_loops.py turns the cadence on): a
-    frame for the next tick 0.9 period before the plant's deadline is another sender's."""
-    a, b = pair
-    p = 0.01
-    seq = SequencerNode(a, lambda: iter(()), p, 2, lockstep=False, nodes=(2,))
-    seq.clock_stream.cadence = True
-    start = time.perf_counter()
-    for k in range(110):
-        while time.perf_counter() < start + k * p:
-            pass
-        _tick(seq, b, k)
-    while time.perf_counter() < start + 109.1 * p:
-        pass
-    b.send(_clock(110, counts=77))
-    seq.poll()
-    assert seq.tick == 109 and seq.counters.conflict == 1
+    frame for the next tick 0.9 period before the plant's deadline is another sender's. The
+    estimate is judged on after 10 frames here (100 in a run), at 20 ms a tick, so the test
+    spends 0.3 s; an attempt whose spoof left later than 0.7 period early (this process held
+    beside other work: it failed once so in a loaded run) says nothing and is made again."""
+    p, n = 0.02, 12
+    for _attempt in range(3):
+        ch = f"virtual:seqcad-{uuid.uuid4().hex[:8]}"
+        with open_bus(ch) as a, open_bus(ch) as b:
+            seq = SequencerNode(a, lambda: iter(()), p, 2, lockstep=False, nodes=(2,))
+            seq.clock_stream.cadence = True
+            seq.clock_stream.cadence_min = 10
+            start = time.perf_counter()
+            for k in range(n):
+                while time.perf_counter() < start + k * p:
+                    pass
+                _tick(seq, b, k)
+            while time.perf_counter() < start + (n - 0.9) * p:
+                pass
+            b.send(_clock(n, counts=77))
+            if time.perf_counter() > start + (n - 0.7) * p:
+                continue  # not early enough to say anything
+            seq.poll()
+            assert seq.tick == n - 1 and seq.counters.conflict == 1
+            return
+    pytest.fail("in 3 attempts the spoof never left 0.7 period early: the machine held "
+                "this process each time")
 
 
 def test_its_own_heartbeat_handed_back_is_no_stranger():
