@@ -90,8 +90,10 @@ def pytest_runtest_makereport(item, call):
         rep.outcome = "failed"
         rep.longrepr = f"CI: this test would have skipped ({reason}); its stage must provide it"
     if rep.failed and not hasattr(rep, "wasxfail"):
+        import support
+
         _record_failure(rep.nodeid, rep.when != "teardown" and _made_realtime_run(item),
-                        getattr(item, "_lvva_after", None))
+                        getattr(item, "_lvva_after", None), support.steal_spans(item))
 
 
 @pytest.hookimpl(hookwrapper=True)
@@ -100,10 +102,14 @@ def pytest_fixture_setup(fixturedef, request):  # noqa: ANN001
     that failed on one made a real-time run too (support.failure_record)."""
     import support
 
-    before = support.realtime_runs[0]
+    before, start = support.realtime_runs[0], support.run_start[0]
+    support.run_start[0] = None  # the fixture's own runs' steal (support.steal_during)
     yield
     if support.realtime_runs[0] > before:
-        support.realtime_fixtures.add((fixturedef.baseid, fixturedef.argname))
+        key = (fixturedef.baseid, fixturedef.argname)
+        support.realtime_fixtures.add(key)
+        support.fixture_steal[key] = support.steal_since(support.run_start[0])
+    support.run_start[0] = start
 
 
 def _made_realtime_run(item) -> bool:  # noqa: ANN001
@@ -111,21 +117,20 @@ def _made_realtime_run(item) -> bool:  # noqa: ANN001
 
     if getattr(item, "_lvva_realtime", False):
         return True
-    defs = getattr(getattr(item, "_fixtureinfo", None), "name2fixturedefs", {})
-    return any((d.baseid, d.argname) in support.realtime_fixtures
-               for name in getattr(item, "fixturenames", ()) for d in defs.get(name, ()))
+    return any(k in support.realtime_fixtures for k in support.fixture_keys(item))
 
 
 _FAILURES: dict = {"file": None, "records": []}  # this session's, written when it ends
 
 
-def _record_failure(nodeid: str, realtime: bool, after: dict | None) -> None:
+def _record_failure(nodeid: str, realtime: bool, after: dict | None,
+                    spans: list = ()) -> None:
     """One record for the later pass that may measure real-time failures again (support.py,
     FAILURES_FILE_ENV); nothing unless that file was named."""
     import support
 
     if _FAILURES["file"]:
-        _FAILURES["records"].append(support.failure_record(nodeid, realtime, after))
+        _FAILURES["records"].append(support.failure_record(nodeid, realtime, after, spans))
 
 
 def pytest_collectreport(report) -> None:  # noqa: ANN001

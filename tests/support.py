@@ -116,6 +116,52 @@ _quiet_waited = [0.0]
 # test that made at least one may be measured again after a wave (conftest.py)
 realtime_runs = [0]
 
+# The host's own count of the CPU time it took from this VM's vCPUs while they had work
+# (/proc/stat, "steal"), over a test's real-time runs: the first run's start (quiet_moment)
+# to its failure, with the runs of the module fixtures it judges. Nothing inside the guest
+# can raise it (a bug's spin, sleep or 20 MB write stalling in the kernel least of all), so
+# it is a wave a bug cannot fake. On this VM (2026-12-25, 1 s and 5 s windows): the idle
+# machine and a 40 s run of the rejoin tests on a quiet one 0-3 ms of steal a second (summed
+# over the CPUs); in the waves 32-66 ms a second, an idle FIFO sleeper then waking late
+# 74-163 times in 5 s. A span is a wave at STEAL_WAVE_S_PER_S or more, from STEAL_TICKS_MIN
+# clock ticks on (the counter steps by one tick, 10 ms: 3 ticks are over 20 ms taken).
+STEAL_WAVE_S_PER_S = 0.010
+STEAL_TICKS_MIN = 3
+# (monotonic s, steal s) at the first real-time run of the current attempt, None before it
+run_start: list = [None]
+# (module, fixture name) -> (span s, steal s) of a fixture's real-time runs
+fixture_steal: dict = {}
+
+
+def host_steal_s() -> float:
+    """The host's steal of every CPU of this machine so far, s (nan where unreadable)."""
+    try:
+        with open("/proc/stat") as f:
+            return int(f.readline().split()[8]) / os.sysconf("SC_CLK_TCK")
+    except (OSError, IndexError, ValueError):
+        return float("nan")
+
+
+def steal_since(start: tuple | None) -> tuple[float, float]:
+    """(span s, steal s) from `start` (monotonic s, steal s) to now; (0, 0) with no start."""
+    import time
+
+    if start is None:
+        return 0.0, 0.0
+    return time.monotonic() - start[0], host_steal_s() - start[1]
+
+
+def steal_during(spans: list) -> dict:
+    """The host's steal over (span s, steal s) pairs: {"span_s", "steal_s", "s_per_s",
+    "wave"} (no wave without figures: an unreadable counter or no span)."""
+    span = sum(a for a, _ in spans)
+    steal = sum(b for _, b in spans)
+    rate = steal / span if span > 0 else float("nan")
+    ticks = steal * os.sysconf("SC_CLK_TCK")
+    wave = bool(rate >= STEAL_WAVE_S_PER_S and ticks >= STEAL_TICKS_MIN - 1e-6)
+    return {"span_s": round(span, 2), "steal_s": round(steal, 3),
+            "s_per_s": round(rate, 4) if rate == rate else None, "wave": wave}
+
 
 def machine_now(window_s: float = QUIET_WINDOW_S) -> dict:
     """The idle machine for `window_s`, nothing of this project's running: the worst
@@ -132,19 +178,53 @@ def machine_now(window_s: float = QUIET_WINDOW_S) -> dict:
             "worst_late_s": worst, "late_wakeups": len(got["stalls"])}
 
 
-def machine_after() -> dict:
-    """The idle machine right after a failure (machine_now for AFTER_WINDOW_S, up to
-    AFTER_LOOKS times until one is a wave) and what the test left running, looked for before
-    the first window and after the last (a spinner that waited for the probes, spun in their
-    window and exited before the look had passed: helper-43)."""
+def machine_after(spans: list = ()) -> dict:
+    """The machine of a failure: the host's steal over its runs (`spans`, see steal_during),
+    and the idle machine right after it (machine_now for AFTER_WINDOW_S, up to AFTER_LOOKS
+    times until one is a wave, none once the steal showed one), and what the test left
+    running, looked for before the first window and after the last (a spinner that waited
+    for the probes, spun in their window and exited before the look had passed: helper-43).
+    `wave` is either's; `probe_wave` the idle probes' alone."""
+    steal = steal_during(list(spans))
     before = lingering_nodes()
     looks = 0
-    while looks < AFTER_LOOKS:
+    while looks < (1 if steal["wave"] else AFTER_LOOKS):
         looks += 1
         now = machine_now(AFTER_WINDOW_S)
         if now["wave"]:
             break
-    return {**now, "looks": looks, "lingering": sorted({*before, *lingering_nodes()})}
+    return {**now, "probe_wave": now["wave"], "wave": bool(now["wave"] or steal["wave"]),
+            "steal": steal, "looks": looks,
+            "lingering": sorted({*before, *lingering_nodes()})}
+
+
+def fixture_keys(item) -> list:  # noqa: ANN001
+    """(module, fixture name) of the fixtures a pytest item uses."""
+    defs = getattr(getattr(item, "_fixtureinfo", None), "name2fixturedefs", {})
+    return [(d.baseid, d.argname) for name in getattr(item, "fixturenames", ())
+            for d in defs.get(name, ())]
+
+
+def steal_spans(item) -> list:  # noqa: ANN001
+    """The (span s, steal s) of an item's real-time runs: its own attempt's, its fixtures'."""
+    own = [steal_since(run_start[0])] if run_start[0] is not None else []
+    return own + [fixture_steal[k] for k in fixture_keys(item) if k in fixture_steal]
+
+
+def wave_said(after: dict) -> str:
+    """What a failure's machine showed, in words (the idle probes' and the host's steal)."""
+    st = after.get("steal") or {}
+    said = []
+    if after.get("probe_wave", after.get("wave")):
+        said.append(f"the idle machine right after it woke its probes up to "
+                    f"{after['worst_late_s'] * 1e3:.1f} ms late ({after['late_wakeups']} "
+                    f"listed in {AFTER_WINDOW_S} s, look {after.get('looks', 1)} of "
+                    f"{AFTER_LOOKS})")
+    if st.get("wave"):
+        said.append(f"the host took {1e3 * st['steal_s']:.0f} ms of CPU from this VM in its "
+                    f"{st['span_s']} s of real-time runs ({1e3 * st['s_per_s']:.0f} ms/s, a "
+                    f"wave from {1e3 * STEAL_WAVE_S_PER_S:.0f} ms/s)")
+    return " and ".join(said)
 
 
 # set in a session that measures again (tools/measure_again.py): no second attempt inside it
@@ -154,7 +234,8 @@ MEASURED_AGAIN_ENV = "LVVA_MEASURED_AGAIN"
 def quiet_moment() -> dict:
     """Wait for a quiet window of the machine (see QUIET_*), within what is left of the
     session's budget: {"quiet", "windows", "waited_s", "worst_late_s"} (a run's report can
-    carry it, so a failure says what the machine was like just before)."""
+    carry it, so a failure says what the machine was like just before). The first run of a
+    test's attempt starts the count of the host's steal (run_start)."""
     import time
 
     realtime_runs[0] += 1
@@ -167,60 +248,64 @@ def quiet_moment() -> dict:
         if quiet or _quiet_waited[0] + spent >= QUIET_WAIT_S:
             break
     _quiet_waited[0] += spent
+    if run_start[0] is None:
+        run_start[0] = (time.monotonic(), host_steal_s())
     return {"quiet": quiet, "windows": windows, "waited_s": round(spent, 2),
             "worst_late_s": now["worst_late_s"]}
 
 
-# A real-time test that failed is measured once more when the idle machine, right after its
-# runs (their processes ended), is in one of the host's waves: what it measured then was the
-# host's as much as the code's, and no node of the project can make the machine wave once it
-# has exited. The second attempt starts at a quiet moment like the first and is judged as
-# the first was; a bug that shows in every run fails both (tests/hil/test_realtime_bugs.py).
-# A test measured again says so (its report's sections, the first failure kept whole).
+# A real-time test that failed is measured again when its runs fell in one of the host's
+# waves: the host took CPU from this VM during them (its steal, steal_during), or the idle
+# machine right after them (their processes ended) woke its probes late. What it measured
+# then was the host's as much as the code's; no node of the project can raise the host's
+# steal, nor make the machine wave once it has exited. Each new attempt starts at a quiet
+# moment like the first and is judged as the first was, up to ATTEMPTS in all; a bug that
+# shows in every run fails every one (tests/hil/test_realtime_bugs.py), and so does one that
+# shows on a quiet machine (no steal, quiet probes), at once. A test measured again says so
+# (its report's sections, each failure kept whole). Three, was two: in CI's real-time stage
+# the host's waves came every few seconds for tens of minutes (CI 36, 2026-12-25: 11 of 77
+# failed in them, and three new sessions after), so a second attempt met one as often as not.
+ATTEMPTS = 3
+
+
 def measure_again_after_a_wave(runtest):
-    """`item.runtest` wrapped: once more if it failed in a wave (see above)."""
+    """`item.runtest` wrapped: again, up to ATTEMPTS in all, while it fails in a wave (see
+    above)."""
     import functools
 
     @functools.wraps(runtest)
     def run() -> None:
-        realtime_runs[0] = 0
+        import sys
+
         import pytest
 
-        try:
-            return runtest()
-        except (Exception, pytest.fail.Exception) as first:  # an assertion, a rig's error
-            if not realtime_runs[0] or isinstance(first, pytest.xfail.Exception):
-                raise
-            after = machine_after()
-            item = getattr(runtest, "__self__", None)
-            if item is not None:  # for the failure's record (failure_record)
-                item._lvva_realtime, item._lvva_after = True, after
-            if not after["wave"] or after["lingering"] or os.environ.get(MEASURED_AGAIN_ENV):
-                raise
-            wave = (f"the idle machine right after it woke its probes up to "
-                    f"{after['worst_late_s'] * 1e3:.1f} ms late ({after['late_wakeups']} "
-                    f"listed in {AFTER_WINDOW_S} s, look {after['looks']} of {AFTER_LOOKS})")
-            whole = f"{type(first).__name__}: {first}"
-            why = f"measured again: the first attempt failed ({whole}) and {wave}"
-            if item is not None:  # the report keeps the first failure whole
-                item.add_report_section("call", "measured again", why)
-                tmp = item.funcargs.get("tmp_path")
-                if tmp is not None:  # a fresh folder: the rigs make theirs inside
-                    again = tmp / "measured-again"
-                    again.mkdir()
-                    item.funcargs["tmp_path"] = again
-            import sys
-
-            print(f"lvvactl tests: measured again: the first attempt failed "
-                  f"({whole[:2000]}{' …' if len(whole) > 2000 else ''}) and {wave}",
-                  file=sys.stderr, flush=True)
-            realtime_runs[0] = 0
+        item = getattr(runtest, "__self__", None)
+        base = item.funcargs.get("tmp_path") if item is not None else None
+        for attempt in range(1, ATTEMPTS + 1):
+            realtime_runs[0], run_start[0] = 0, None
             try:
                 return runtest()
-            except (Exception, pytest.fail.Exception):
-                if item is not None:  # what the machine was right after the second failure
-                    item._lvva_after = machine_after()
-                raise
+            except (Exception, pytest.fail.Exception) as failed:  # an assertion, a rig's error
+                if not realtime_runs[0] or isinstance(failed, pytest.xfail.Exception):
+                    raise
+                after = machine_after(steal_spans(item))
+                if item is not None:  # for the failure's record (failure_record)
+                    item._lvva_realtime, item._lvva_after = True, after
+                if (not after["wave"] or after["lingering"] or attempt == ATTEMPTS
+                        or os.environ.get(MEASURED_AGAIN_ENV)):
+                    raise
+                wave = wave_said(after)
+                whole = f"{type(failed).__name__}: {failed}"
+                why = f"measured again: attempt {attempt} failed ({whole}) and {wave}"
+                if item is not None:  # the report keeps each failure whole
+                    item.add_report_section("call", f"measured again ({attempt})", why)
+                    if base is not None:  # a fresh folder: the rigs make theirs inside
+                        again = base / f"measured-again-{attempt}"
+                        again.mkdir()
+                        item.funcargs["tmp_path"] = again
+                print(f"lvvactl tests: measured again: attempt {attempt} failed "
+                      f"({whole[:2000]}{' …' if len(whole) > 2000 else ''}) and {wave}",
+                      file=sys.stderr, flush=True)
     return run
 
 
@@ -293,13 +378,14 @@ def lingering_nodes() -> list[int]:
                   if pid != me and mine(pid) and alive(pid, state))
 
 
-def failure_record(nodeid: str, realtime: bool, after: dict | None) -> dict:
+def failure_record(nodeid: str, realtime: bool, after: dict | None,
+                   spans: list = ()) -> dict:
     """One failed test as the later pass reads it (see FAILURES_FILE_ENV): `wave` only for a
-    test that made a real-time run, with the idle machine right after its last failure in a
-    wave and none of the project's processes left running."""
+    test that made a real-time run whose last failure fell in a wave (machine_after over its
+    runs' `spans`) with none of the project's processes left running."""
     rec = {"nodeid": nodeid, "realtime": realtime, "wave": False}
     if realtime:
-        after = after if after is not None else machine_after()
+        after = after if after is not None else machine_after(spans)
         rec.update(after=after, lingering=after["lingering"],
                    wave=bool(after["wave"]) and not after["lingering"])
     return rec

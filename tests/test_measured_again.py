@@ -93,12 +93,100 @@ def test_a_wave_in_a_later_look_after_the_failure_counts_and_ends_the_look(monke
 
 
 @pytest.mark.parametrize("outcome", [AssertionError("late"), pytest.fail.Exception("x")])
-def test_the_second_failure_stands_and_there_is_no_third(machine, outcome):
+def test_the_last_attempts_failure_stands_and_there_is_no_more(machine, outcome):
+    """ATTEMPTS in all (three since CI 36: a second attempt met the host's waves as often as
+    not), each failure in a wave; the last one's failure stands."""
     machine["wave"] = True
-    t = _Test([outcome, AssertionError("still late"), None])
-    with pytest.raises(AssertionError, match="still late"):
+    later = [AssertionError(f"still late {k}") for k in range(2, support.ATTEMPTS + 1)]
+    t = _Test([outcome, *later, None])
+    with pytest.raises(AssertionError, match=f"still late {support.ATTEMPTS}"):
         support.measure_again_after_a_wave(t)()
+    assert t.calls == support.ATTEMPTS == 3
+
+
+def test_a_pass_at_a_later_attempt_stands(machine):
+    machine["wave"] = True
+    t = _Test([AssertionError("late"), AssertionError("late again"), None])
+    support.measure_again_after_a_wave(t)()
+    assert t.calls == 3
+
+
+# --- the host's steal over the runs (support.steal_during) ---------------------------------
+
+class _Steal:
+    """The host's steal counter as the test sets it, s (support.host_steal_s)."""
+
+    def __init__(self, monkeypatch) -> None:
+        self.s = 100.0
+        monkeypatch.setattr(support, "host_steal_s", lambda: self.s)
+
+
+class _Stolen(_Test):
+    """A real-time test attempt during which the host takes `per_attempt` s of CPU."""
+
+    def __init__(self, outcomes: list, steal: _Steal, per_attempt: list) -> None:
+        super().__init__(outcomes)
+        self.steal, self.per_attempt = steal, list(per_attempt)
+
+    def __call__(self) -> None:
+        support.quiet_moment()  # a run starts (the steal counts from here)
+        support.realtime_runs[0] -= 1  # (quiet_moment counted it; _Test counts it again)
+        self.steal.s += self.per_attempt.pop(0)
+        super().__call__()
+
+
+@pytest.fixture
+def quiet_probes(machine, monkeypatch):
+    """The idle probes quiet before and after every run: only the steal can tell a wave."""
+    monkeypatch.setattr(support, "_quiet_waited", [0.0])
+    return machine
+
+
+def test_a_failure_while_the_host_took_the_cpu_is_measured_again_though_the_probes_were_quiet(
+        quiet_probes, monkeypatch):
+    """CI 35: the 2.4 s right after a replay charged in a wave read 0.82 ms, and the failure
+    stood. The host's own counter of what it took during the runs says what the probes
+    after could not (nothing in the guest raises it)."""
+    steal = _Steal(monkeypatch)
+    t = _Stolen([AssertionError("late"), None], steal, [0.2, 0.0])  # 200 ms taken, then none
+    support.measure_again_after_a_wave(t)()
     assert t.calls == 2
+
+
+def test_a_failure_with_neither_steal_nor_a_probe_wave_stands_at_once(quiet_probes,
+                                                                      monkeypatch):
+    """A bug that stalls in a system call, spins or sleeps raises no steal: judged as it is."""
+    steal = _Steal(monkeypatch)
+    t = _Stolen([AssertionError("late"), None], steal, [0.01, 0.0])  # one tick: no wave
+    with pytest.raises(AssertionError, match="late"):
+        support.measure_again_after_a_wave(t)()
+    assert t.calls == 1
+
+
+@pytest.mark.parametrize("span_s, steal_s, wave", [
+    (4.0, 0.060, True),     # 15 ms/s, 6 ticks: a wave (32-66 ms/s measured in them)
+    (4.0, 0.030, False),    # 7.5 ms/s: the idle machine's 0-3 ms/s with margin, no wave
+    (40.0, 0.100, False),   # 2.5 ms/s over a long run: ten ticks, still no wave
+    (0.1, 0.020, False),    # 200 ms/s but two ticks: one tick is any steal at all
+    (0.2, 0.030, True),     # three ticks: over 20 ms taken in 0.2 s
+    (0.0, 0.0, False),      # no run
+])
+def test_the_hosts_steal_is_a_wave_by_its_rate_over_the_runs_and_never_by_one_tick(
+        span_s, steal_s, wave):
+    got = support.steal_during([(span_s, steal_s)])
+    assert got["wave"] is wave and got["steal_s"] == pytest.approx(steal_s)
+
+
+def test_the_steal_of_a_module_fixtures_runs_counts_with_the_tests_own():
+    got = support.steal_during([(2.0, 0.01), (2.0, 0.05)])  # the test's, the fixture's
+    assert got["wave"] and got["span_s"] == 4.0 and got["s_per_s"] == pytest.approx(0.015)
+
+
+def test_the_hosts_steal_is_read_from_the_real_counter():
+    a = support.host_steal_s()
+    time.sleep(0.05)
+    b = support.host_steal_s()
+    assert a == a and 0.0 <= a <= b  # a counter of this machine's, never going back
 
 
 def test_a_failure_on_a_quiet_machine_is_judged_as_it_is(machine):
@@ -158,8 +246,8 @@ def test_the_first_failure_is_kept_whole_and_the_second_attempt_gets_a_fresh_fol
     t.__self__ = item  # as a bound item.runtest carries its item
     support.measure_again_after_a_wave(t)()
     (when, key, text), = item.sections
-    assert key == "measured again" and long in text and "4.0 ms late" in text
-    assert seen[0] == tmp_path and seen[1] == tmp_path / "measured-again"
+    assert key == "measured again (1)" and long in text and "4.0 ms late" in text
+    assert seen[0] == tmp_path and seen[1] == tmp_path / "measured-again-1"
     assert seen[1].is_dir()
 
 
@@ -177,6 +265,27 @@ def _lines(*recs: dict, code: int | None = 1) -> list[str]:
 def _rt(nodeid: str, after: dict = _WAVE, lingering: tuple = ()) -> dict:
     return {"nodeid": nodeid, "realtime": True, "after": after, "lingering": list(lingering),
             "wave": after["wave"] and not lingering}
+
+
+_STOLEN = {"wave": True, "probe_wave": False, "worst_late_s": 0.0004, "late_wakeups": 0,
+           "steal": {"span_s": 4.0, "steal_s": 0.2, "s_per_s": 0.05, "wave": True}}
+
+
+def test_the_later_pass_measures_again_a_failure_the_hosts_steal_shows_in_a_wave():
+    assert measure_again.decide(_lines(_rt("tests/t.py::a", _STOLEN))) == (["tests/t.py::a"],
+                                                                            [])
+
+
+@pytest.mark.parametrize("steal", [
+    {"span_s": 4.0, "steal_s": 0.02, "s_per_s": 0.005, "wave": True},  # a rate under the bar
+    {"span_s": 4.0, "steal_s": 0.2, "s_per_s": "0.05", "wave": True},  # not a number
+    {"span_s": 4.0, "steal_s": 0.2, "s_per_s": 0.05, "wave": 1},
+    None,
+])
+def test_a_record_whose_steal_figures_do_not_show_a_wave_is_not_measured_again(steal):
+    rec = _rt("tests/t.py::a", {**_STOLEN, "steal": steal})
+    again, why = measure_again.decide(_lines(rec))
+    assert again == [] and "steal" in why[0] and "quiet" in why[0]
 
 
 def test_the_later_pass_measures_again_only_real_time_failures_in_a_wave():

@@ -32,6 +32,7 @@ from pathlib import Path
 
 TESTS_FAILED = 1  # pytest.ExitCode.TESTS_FAILED
 ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT / "tests"))  # support: the rules the sessions' judgements share
 # Before the new session, the idle machine must be quiet for QUIET_LOOKS looks in a row
 # (support.machine_now over AFTER_WINDOW_S each), waiting at most WAIT_S: CI's first new
 # session, started right after its stage, met the same wave (4 of 5 failed again, each at
@@ -85,10 +86,22 @@ def _test_id(nodeid: object) -> bool:
 
 
 def _machine(after: object) -> bool:
-    """The idle machine's figures as support.machine_now writes them, a wave among them."""
-    return (isinstance(after, dict) and after.get("wave") is True
+    """The machine's figures as support.machine_after writes them, a wave among them: the
+    idle probes' right after (a wake-up over support.QUIET_LATE_S) or the host's steal over
+    the runs (at support.STEAL_WAVE_S_PER_S or more)."""
+    import support
+
+    if not (isinstance(after, dict) and after.get("wave") is True
             and isinstance(after.get("worst_late_s"), float)
-            and type(after.get("late_wakeups")) is int)
+            and type(after.get("late_wakeups")) is int):
+        return False
+    probes = (after.get("probe_wave", True) is True
+              and not after["worst_late_s"] < support.QUIET_LATE_S)
+    steal = after.get("steal")
+    stolen = (isinstance(steal, dict) and steal.get("wave") is True
+              and isinstance(steal.get("s_per_s"), float)
+              and steal["s_per_s"] >= support.STEAL_WAVE_S_PER_S)
+    return probes or stolen
 
 
 def decide(lines: list[str]) -> tuple[list[str], list[str]]:
@@ -131,8 +144,11 @@ def decide(lines: list[str]) -> tuple[list[str], list[str]]:
             after = rec.get("after") if isinstance(rec.get("after"), dict) else {}
             late = after.get("worst_late_s")
             late = f"{1e3 * late:.2f} ms" if isinstance(late, float) else repr(late)
-            why.append(f"{nodeid}: failed with the idle machine right after it quiet "
-                       f"(worst wake-up {late})")
+            steal = after.get("steal") if isinstance(after.get("steal"), dict) else {}
+            rate = steal.get("s_per_s")
+            rate = f"{1e3 * rate:.1f} ms/s" if isinstance(rate, float) else repr(rate)
+            why.append(f"{nodeid}: failed with the host's steal over its runs low ({rate}) "
+                       f"and the idle machine right after it quiet (worst wake-up {late})")
     if why:
         return [], why
     return list(dict.fromkeys(rec["nodeid"] for rec in records)), []
@@ -150,7 +166,6 @@ def main(argv: list[str] | None = None) -> int:
     except OSError as e:
         print(f"measure_again: {path}: cannot read ({e.strerror})", file=sys.stderr)
         return 1
-    sys.path.insert(0, str(ROOT / "tests"))
     import support
 
     code = 1
@@ -183,14 +198,13 @@ def main(argv: list[str] | None = None) -> int:
 
 
 def _say_why(lines: list[str], again: list[str], round_: int) -> None:
+    import support
+
     for rec in (json.loads(x) for x in lines if x.strip()):
         if rec.get("nodeid") in again:
-            a = rec["after"]
-            print(f"measure_again: {rec['nodeid']}: its last failure fell in a wave (the idle "
-                  f"machine right after woke its probes up to {1e3 * a['worst_late_s']:.1f} ms "
-                  f"late, {a['late_wakeups']} listed): measured again in a new session (round "
-                  f"{round_})",
-                  flush=True)
+            print(f"measure_again: {rec['nodeid']}: its last failure fell in a wave "
+                  f"({support.wave_said(rec['after'])}): measured again in a new session "
+                  f"(round {round_})", flush=True)
 
 
 if __name__ == "__main__":
