@@ -93,7 +93,7 @@ def pytest_runtest_makereport(item, call):
         import support
 
         _record_failure(rep.nodeid, rep.when != "teardown" and _made_realtime_run(item),
-                        getattr(item, "_lvva_after", None), support.steal_spans(item))
+                        getattr(item, "_lvva_after", None), support.fixture_spans(item))
 
 
 @pytest.hookimpl(hookwrapper=True)
@@ -102,14 +102,24 @@ def pytest_fixture_setup(fixturedef, request):  # noqa: ANN001
     that failed on one made a real-time run too (support.failure_record)."""
     import support
 
-    before, start = support.realtime_runs[0], support.run_start[0]
-    support.run_start[0] = None  # the fixture's own runs' steal (support.steal_during)
+    before = support.realtime_runs[0]
+    outer = support.run_start[0], list(support.run_spans)  # a fixture the test body asked for
+    support.runs_begin()  # the fixture's own runs' steal (support.steal_during)
+    key = support.fixture_key(fixturedef, fixturedef.cache_key(request))
+    support.realtime_fixtures.pop(key, None)  # set up anew: its runs, or none
     yield
     if support.realtime_runs[0] > before:
-        key = (fixturedef.baseid, fixturedef.argname)
-        support.realtime_fixtures.add(key)
-        support.fixture_steal[key] = support.steal_since(support.run_start[0])
-    support.run_start[0] = start
+        spans = support.runs_steal()
+        support.realtime_fixtures[key] = (sum(a for a, _ in spans), sum(b for _, b in spans))
+    support.run_start[0], support.run_spans[:] = outer
+
+
+@pytest.hookimpl(tryfirst=True)
+def pytest_runtest_setup(item) -> None:  # noqa: ANN001
+    """No run of the test before counts for this one (helper-45's H1)."""
+    import support
+
+    support.runs_begin()
 
 
 def _made_realtime_run(item) -> bool:  # noqa: ANN001
@@ -117,7 +127,7 @@ def _made_realtime_run(item) -> bool:  # noqa: ANN001
 
     if getattr(item, "_lvva_realtime", False):
         return True
-    return any(k in support.realtime_fixtures for k in support.fixture_keys(item))
+    return any(k in support.realtime_fixtures for k in support.item_fixture_keys(item))
 
 
 _FAILURES: dict = {"file": None, "records": []}  # this session's, written when it ends

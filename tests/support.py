@@ -57,15 +57,23 @@ class StallMonitor:
         probe = Path(__file__).resolve().parents[1] / "tools" / "stall_probe.py"
         # above every node (RT_PRIORITY): what delays it is the machine, never the nodes
         self.probes = [subprocess.Popen([sys.executable, str(probe), "--cpu", str(cpu),
-                                         "--fifo", "70"], stdout=subprocess.PIPE, text=True)
+                                         "--fifo", "70", "--ready"], stdout=subprocess.PIPE,
+                                        text=True)
                        for cpu in sorted(os.sched_getaffinity(0))]
         self.result: dict = {}
 
-    def start(self) -> None:
-        """Count from now (the run's start)."""
+    def start(self, ready_s: float = 20.0) -> None:
+        """Count from now (the run's start), each probe once it counts (at most `ready_s`:
+        under load a probe's imports took longer than a look, which then said nothing)."""
+        import select
         import signal
+        import time
 
+        deadline = time.monotonic() + ready_s
         for p in self.probes:
+            while select.select([p.stdout], [], [], max(0.0, deadline - time.monotonic()))[0]:
+                if p.stdout.readline() in ("ready\n", ""):
+                    break
             p.send_signal(signal.SIGUSR1)
 
     def stop(self) -> dict:
@@ -76,11 +84,13 @@ class StallMonitor:
         for p in self.probes:
             p.terminate()
             out, _ = p.communicate(timeout=30)
-            got.append(json.loads(out) if out.strip() else {"max_s": float("nan"),
-                                                            "over_2ms": 0})
+            last = [x for x in out.splitlines() if x.strip() and x != "ready"][-1:]
+            got.append(json.loads(last[0]) if last else {"max_s": float("nan"),
+                                                         "over_2ms": 0})
         stalls = sorted(s for g in got for s in g.get("stalls", []))
         per_cpu = [sorted(g.pop("stalls", [])) for g in got]
-        self.result = {"max_s": max(g["max_s"] for g in got),
+        worst = [g["max_s"] for g in got]  # a probe that said nothing: nan, whichever CPU
+        self.result = {"max_s": float("nan") if any(w != w for w in worst) else max(worst),
                        "over_2ms": sum(g["over_2ms"] for g in got), "per_cpu": got,
                        "stalls": stalls, "per_cpu_stalls": per_cpu}
         return self.result
@@ -127,10 +137,13 @@ realtime_runs = [0]
 # clock ticks on (the counter steps by one tick, 10 ms: 3 ticks are over 20 ms taken).
 STEAL_WAVE_S_PER_S = 0.010
 STEAL_TICKS_MIN = 3
-# (monotonic s, steal s) at the first real-time run of the current attempt, None before it
+# (monotonic s, steal s) at the start of the real-time run going on (None between runs),
+# and the (span s, steal s) of the current attempt's runs before it: each run from its start
+# (quiet_moment's end) to the next run's quiet wait, or the failure (a wave the wait sat out
+# between two runs is not the runs': helper-45's H5). Cleared at each test's setup and each
+# attempt (conftest.py: a leftover of the test before had excused a fixture's failure: H1).
 run_start: list = [None]
-# (module, fixture name) -> (span s, steal s) of a fixture's real-time runs
-fixture_steal: dict = {}
+run_spans: list = []
 
 
 def host_steal_s() -> float:
@@ -140,6 +153,17 @@ def host_steal_s() -> float:
             return int(f.readline().split()[8]) / os.sysconf("SC_CLK_TCK")
     except (OSError, IndexError, ValueError):
         return float("nan")
+
+
+def runs_begin() -> None:
+    """A test's attempt (or a fixture's setup) starts: no run of its own yet."""
+    run_start[0] = None
+    run_spans.clear()
+
+
+def runs_steal() -> list:
+    """The (span s, steal s) of the current attempt's runs so far (see run_start)."""
+    return [*run_spans, *([steal_since(run_start[0])] if run_start[0] is not None else [])]
 
 
 def steal_since(start: tuple | None) -> tuple[float, float]:
@@ -153,14 +177,23 @@ def steal_since(start: tuple | None) -> tuple[float, float]:
 
 def steal_during(spans: list) -> dict:
     """The host's steal over (span s, steal s) pairs: {"span_s", "steal_s", "s_per_s",
-    "wave"} (no wave without figures: an unreadable counter or no span)."""
+    "wave"} (no wave without figures: an unreadable counter, a counter gone back, no span)."""
+    import math
+
     span = sum(a for a, _ in spans)
     steal = sum(b for _, b in spans)
-    rate = steal / span if span > 0 else float("nan")
-    ticks = steal * os.sysconf("SC_CLK_TCK")
-    wave = bool(rate >= STEAL_WAVE_S_PER_S and ticks >= STEAL_TICKS_MIN - 1e-6)
-    return {"span_s": round(span, 2), "steal_s": round(steal, 3),
-            "s_per_s": round(rate, 4) if rate == rate else None, "wave": wave}
+    ok = (math.isfinite(span) and math.isfinite(steal) and span > 0 and steal >= 0
+          and all(b >= 0 for _, b in spans))
+    rate = steal / span if ok else float("nan")
+    return {"span_s": round(span, 3) if ok else None, "steal_s": round(steal, 3) if ok else None,
+            "s_per_s": round(rate, 4) if ok else None, "wave": ok and is_steal_wave(steal, span)}
+
+
+def is_steal_wave(steal_s: float, span_s: float) -> bool:
+    """Whether `steal_s` of the host's steal over `span_s` of runs is a wave (see above)."""
+    ticks = steal_s * os.sysconf("SC_CLK_TCK")
+    return bool(span_s > 0 and steal_s / span_s >= STEAL_WAVE_S_PER_S
+                and ticks >= STEAL_TICKS_MIN - 1e-6)
 
 
 def machine_now(window_s: float = QUIET_WINDOW_S) -> dict:
@@ -185,30 +218,54 @@ def machine_after(spans: list = ()) -> dict:
     running, looked for before the first window and after the last (a spinner that waited
     for the probes, spun in their window and exited before the look had passed: helper-43).
     `wave` is either's; `probe_wave` the idle probes' alone."""
+    import math
+
     steal = steal_during(list(spans))
     before = lingering_nodes()
     looks = 0
     while looks < (1 if steal["wave"] else AFTER_LOOKS):
         looks += 1
         now = machine_now(AFTER_WINDOW_S)
-        if now["wave"]:
+        worst = now["worst_late_s"]
+        # a probe that said nothing (nan: it died, or SCHED_FIFO was refused) is no wave
+        # after a failure, though no quiet moment before a run (helper-45's H6)
+        probe_wave = bool(now["wave"] and math.isfinite(worst) and now["late_wakeups"] > 0)
+        if probe_wave:
             break
-    return {**now, "probe_wave": now["wave"], "wave": bool(now["wave"] or steal["wave"]),
+    return {**now, "probe_wave": probe_wave, "wave": bool(probe_wave or steal["wave"]),
             "steal": steal, "looks": looks,
             "lingering": sorted({*before, *lingering_nodes()})}
 
 
-def fixture_keys(item) -> list:  # noqa: ANN001
-    """(module, fixture name) of the fixtures a pytest item uses."""
+def fixture_key(fixturedef, cache_key: object) -> tuple:  # noqa: ANN001
+    """One fixture's one set-up: its definition and its parameter (helper-45: the keys of
+    (module, name) had given a parameter's run to the fixture's other parameters, H3)."""
+    return (id(fixturedef), repr(cache_key))
+
+
+def item_fixture_keys(item) -> list:  # noqa: ANN001
+    """fixture_key of each fixture set up for a pytest item: the definition that ran (the
+    closest; an overridden one's runs are not the item's: helper-45's H4), its parameter."""
     defs = getattr(getattr(item, "_fixtureinfo", None), "name2fixturedefs", {})
-    return [(d.baseid, d.argname) for name in getattr(item, "fixturenames", ())
-            for d in defs.get(name, ())]
+    keys = []
+    for name in getattr(item, "fixturenames", ()):
+        if not defs.get(name):
+            continue
+        d = defs[name][-1]
+        cached = getattr(d, "cached_result", None)
+        if cached is not None:
+            keys.append(fixture_key(d, cached[1]))
+    return keys
 
 
-def steal_spans(item) -> list:  # noqa: ANN001
-    """The (span s, steal s) of an item's real-time runs: its own attempt's, its fixtures'."""
-    own = [steal_since(run_start[0])] if run_start[0] is not None else []
-    return own + [fixture_steal[k] for k in fixture_keys(item) if k in fixture_steal]
+# fixture_key -> (span s, steal s) of the fixture set-ups that made real-time runs
+realtime_fixtures: dict = {}
+
+
+def fixture_spans(item) -> list:  # noqa: ANN001
+    """The (span s, steal s) of the real-time runs of an item's fixtures (the runs it judges
+    when it made none of its own)."""
+    return [realtime_fixtures[k] for k in item_fixture_keys(item) if k in realtime_fixtures]
 
 
 def wave_said(after: dict) -> str:
@@ -234,11 +291,14 @@ MEASURED_AGAIN_ENV = "LVVA_MEASURED_AGAIN"
 def quiet_moment() -> dict:
     """Wait for a quiet window of the machine (see QUIET_*), within what is left of the
     session's budget: {"quiet", "windows", "waited_s", "worst_late_s"} (a run's report can
-    carry it, so a failure says what the machine was like just before). The first run of a
-    test's attempt starts the count of the host's steal (run_start)."""
+    carry it, so a failure says what the machine was like just before). The host's steal
+    counts from here for the run (run_start)."""
     import time
 
     realtime_runs[0] += 1
+    if run_start[0] is not None:  # the run before ends where this one's wait begins
+        run_spans.append(steal_since(run_start[0]))
+        run_start[0] = None
     t0, windows = time.monotonic(), 0
     while True:
         now = machine_now()
@@ -248,8 +308,7 @@ def quiet_moment() -> dict:
         if quiet or _quiet_waited[0] + spent >= QUIET_WAIT_S:
             break
     _quiet_waited[0] += spent
-    if run_start[0] is None:
-        run_start[0] = (time.monotonic(), host_steal_s())
+    run_start[0] = (time.monotonic(), host_steal_s())
     return {"quiet": quiet, "windows": windows, "waited_s": round(spent, 2),
             "worst_late_s": now["worst_late_s"]}
 
@@ -282,13 +341,16 @@ def measure_again_after_a_wave(runtest):
         item = getattr(runtest, "__self__", None)
         base = item.funcargs.get("tmp_path") if item is not None else None
         for attempt in range(1, ATTEMPTS + 1):
-            realtime_runs[0], run_start[0] = 0, None
+            realtime_runs[0] = 0
+            runs_begin()
             try:
                 return runtest()
             except (Exception, pytest.fail.Exception) as failed:  # an assertion, a rig's error
                 if not realtime_runs[0] or isinstance(failed, pytest.xfail.Exception):
                     raise
-                after = machine_after(steal_spans(item))
+                # this attempt's own runs only: a fixture's, made once, had excused every
+                # attempt of the test's own quiet runs (helper-45's H2)
+                after = machine_after(runs_steal())
                 if item is not None:  # for the failure's record (failure_record)
                     item._lvva_realtime, item._lvva_after = True, after
                 if (not after["wave"] or after["lingering"] or attempt == ATTEMPTS
@@ -317,8 +379,6 @@ def measure_again_after_a_wave(runtest):
 # failure, so the pass can tell that each was a real-time one in a wave (else it measures
 # nothing again and the stage's failure stands).
 FAILURES_FILE_ENV = "LVVA_FAILURES_FILE"
-# (module, fixture name) of the fixtures that started a real-time run (quiet_moment counts)
-realtime_fixtures: set[tuple[str, str]] = set()
 
 
 def adopt_orphans() -> bool:

@@ -169,12 +169,18 @@ def test_a_failure_with_neither_steal_nor_a_probe_wave_stands_at_once(quiet_prob
     (40.0, 0.100, False),   # 2.5 ms/s over a long run: ten ticks, still no wave
     (0.1, 0.020, False),    # 200 ms/s but two ticks: one tick is any steal at all
     (0.2, 0.030, True),     # three ticks: over 20 ms taken in 0.2 s
-    (0.0, 0.0, False),      # no run
+    (0.0, 0.0, False),      # no run: no figures
+    (4.0, -0.2, False),     # a counter gone back: no figures
+    (4.0, float("nan"), False),
 ])
 def test_the_hosts_steal_is_a_wave_by_its_rate_over_the_runs_and_never_by_one_tick(
         span_s, steal_s, wave):
     got = support.steal_during([(span_s, steal_s)])
-    assert got["wave"] is wave and got["steal_s"] == pytest.approx(steal_s)
+    assert got["wave"] is wave
+    if span_s > 0 and steal_s >= 0:
+        assert got["steal_s"] == pytest.approx(steal_s)
+    else:
+        assert got["steal_s"] is None and got["s_per_s"] is None
 
 
 def test_the_steal_of_a_module_fixtures_runs_counts_with_the_tests_own():
@@ -253,8 +259,8 @@ def test_the_first_failure_is_kept_whole_and_the_second_attempt_gets_a_fresh_fol
 
 # --- the later pass: a new session for the real-time failures that fell in a wave ---------
 
-_WAVE = {"wave": True, "worst_late_s": 0.004, "late_wakeups": 40}
-_QUIET = {"wave": False, "worst_late_s": 0.0003, "late_wakeups": 0}
+_WAVE = {"wave": True, "probe_wave": True, "worst_late_s": 0.004, "late_wakeups": 40}
+_QUIET = {"wave": False, "probe_wave": False, "worst_late_s": 0.0003, "late_wakeups": 0}
 
 
 def _lines(*recs: dict, code: int | None = 1) -> list[str]:
@@ -263,11 +269,12 @@ def _lines(*recs: dict, code: int | None = 1) -> list[str]:
 
 
 def _rt(nodeid: str, after: dict = _WAVE, lingering: tuple = ()) -> dict:
-    return {"nodeid": nodeid, "realtime": True, "after": after, "lingering": list(lingering),
-            "wave": after["wave"] and not lingering}
+    return {"nodeid": nodeid, "realtime": True, "after": {**after, "lingering": list(lingering)},
+            "lingering": list(lingering), "wave": after["wave"] and not lingering}
 
 
 _STOLEN = {"wave": True, "probe_wave": False, "worst_late_s": 0.0004, "late_wakeups": 0,
+           "lingering": [],
            "steal": {"span_s": 4.0, "steal_s": 0.2, "s_per_s": 0.05, "wave": True}}
 
 
@@ -536,3 +543,182 @@ def test_a_bad_setting_of_the_tool_is_one_line_and_exit_2(tmp_path, name, value)
     assert got.returncode == 2 and got.stdout == "", got
     assert got.stderr.strip().splitlines() == [
         f"measure_again: {name}={value!r}: give a finite number >= {0 if 'WAIT' in name else 1}"]
+
+
+# --- helper-45's holes in whose runs a steal is counted: real sessions, the project's
+# conftest, a steal counter and idle probes the tests set (each had been measured again) ---
+_HOLES_CONFTEST = '''
+import importlib.util, sys
+sys.path.insert(0, {tests!r})
+import support
+spec = importlib.util.spec_from_file_location("lvva_conftest", {conftest!r})
+mod = importlib.util.module_from_spec(spec)
+spec.loader.exec_module(mod)
+globals().update({{k: v for k, v in vars(mod).items() if k.startswith("pytest_")}})
+support.FAKE_STEAL = [100.0]
+support.MACHINE_SCRIPT = []  # (wave, steal s taken in that window), one per machine_now
+support.host_steal_s = lambda: support.FAKE_STEAL[0]
+def machine_now(window_s=0.8):
+    wave, taken = support.MACHINE_SCRIPT.pop(0) if support.MACHINE_SCRIPT else (False, 0.0)
+    support.FAKE_STEAL[0] += taken
+    return {{"wave": wave, "worst_late_s": 0.004 if wave else 0.0003,
+            "late_wakeups": 40 if wave else 0}}
+support.machine_now = machine_now
+support.lingering_nodes = lambda: []
+'''
+_HOLES = '''
+import time, pytest, support
+
+ATTEMPTS = {}
+def attempt(name):
+    ATTEMPTS[name] = ATTEMPTS.get(name, 0) + 1
+    return ATTEMPTS[name]
+
+def test_a_run_in_a_wave_passes():
+    support.quiet_moment()
+    support.FAKE_STEAL[0] += 0.5  # the host took 500 ms over this test's run
+
+@pytest.fixture(scope="module")
+def rig_with_bug():
+    support.quiet_moment()  # the module's one run: quiet, no steal
+    time.sleep(0.1)
+    raise AssertionError("a bug in the fixture's run")
+
+def test_b_h1_the_test_befores_steal(rig_with_bug):
+    pass
+
+def test_c_h5_steal_while_waiting_between_runs():
+    bug = attempt("c") == 1
+    support.quiet_moment(); time.sleep(0.1)  # run 1: the bug shows here
+    support.MACHINE_SCRIPT[:] = [(True, 0.03), (False, 0.0)]  # 30 ms taken in the wait
+    support.quiet_moment(); time.sleep(0.1)  # run 2
+    assert not bug, "a bug in run 1"
+
+@pytest.fixture(scope="module")
+def rig_in_wave():
+    support.quiet_moment(); support.FAKE_STEAL[0] += 0.5; time.sleep(0.1)
+
+def test_d_h2_a_fixtures_wave_for_the_tests_own_quiet_run(rig_in_wave):
+    bug = attempt("d") <= 2
+    support.quiet_moment(); time.sleep(0.1)  # its own run: quiet
+    assert not bug, "a bug in the test's own run"
+
+@pytest.fixture(params=["rt", "sim"])
+def mode(request):
+    if request.param == "rt":
+        support.quiet_moment(); support.FAKE_STEAL[0] += 0.5; time.sleep(0.1)
+    return request.param
+
+def test_e_h3_another_parameters_run(mode):
+    assert mode == "rt", "a simulation's plain failure"
+'''
+_OVERRIDDEN = '''
+import time, pytest, support
+
+@pytest.fixture(scope="module")
+def rig():
+    support.quiet_moment(); support.FAKE_STEAL[0] += 0.5; time.sleep(0.1)
+    return "real-time"
+
+def test_one(rig):
+    assert rig == "real-time"
+'''
+_OVERRIDING = '''
+import pytest
+
+@pytest.fixture
+def rig():  # this module's own rig: a simulation
+    return "sim"
+
+def test_two_h4_an_overridden_fixtures_run(rig):
+    assert rig == "real-time", "a simulation's plain failure"
+'''
+
+
+def test_no_run_but_the_failed_tests_own_counts_for_its_steal(tmp_path):
+    tests = tmp_path / "tests"
+    (tests / "sub").mkdir(parents=True)
+    (tests / "conftest.py").write_text(_HOLES_CONFTEST.format(
+        tests=str(_PROJECT_CONFTEST.parent), conftest=str(_PROJECT_CONFTEST)))
+    (tests / "test_holes.py").write_text(_HOLES)
+    (tests / "sub" / "conftest.py").write_text(_OVERRIDDEN.replace("def test_one", "def _no"))
+    (tests / "sub" / "test_one.py").write_text("def test_one(rig):\n    assert rig\n")
+    (tests / "sub" / "test_two.py").write_text(_OVERRIDING)
+    failures = tmp_path / "failures.jsonl"
+    env = {**os.environ, "LVVA_NO_NETNS": "1", "LVVA_FAILURES_FILE": str(failures)}
+    env.pop("CI", None)
+    got = subprocess.run([sys.executable, "-m", "pytest", "-q", "-p", "no:cacheprovider",
+                          "-p", "no:randomly", "--rootdir", str(tmp_path), "tests", "-rA"],
+                         cwd=tmp_path, env=env, capture_output=True, text=True)
+    out = got.stdout + got.stderr
+    assert got.returncode == 1, out
+    recs = {json.loads(x).get("nodeid", "").split("::")[-1]: json.loads(x)
+            for x in failures.read_text().splitlines()}
+    failed = {k for k in recs if k}
+    assert failed == {"test_b_h1_the_test_befores_steal",
+                      "test_c_h5_steal_while_waiting_between_runs",
+                      "test_d_h2_a_fixtures_wave_for_the_tests_own_quiet_run",
+                      "test_e_h3_another_parameters_run[sim]",
+                      "test_two_h4_an_overridden_fixtures_run"}, out
+    for name in failed:
+        assert recs[name]["wave"] is False, (name, recs[name])
+    assert recs["test_b_h1_the_test_befores_steal"]["realtime"] is True  # its fixture's run
+    assert recs["test_e_h3_another_parameters_run[sim]"]["realtime"] is False
+    assert recs["test_two_h4_an_overridden_fixtures_run"]["realtime"] is False
+    assert "measured again" not in out  # no attempt made again inside, either
+    again, why = measure_again.decide(failures.read_text().splitlines())
+    assert again == [] and len(why) == 5, why
+
+
+def test_a_probe_that_said_nothing_is_no_wave_after_a_failure(monkeypatch):
+    """helper-45's H6: a probe that died (or was refused SCHED_FIFO at a desk) gives nan;
+    before a run that is no quiet moment, after a failure it had been a wave."""
+    monkeypatch.setattr(support, "machine_now", lambda window_s=0.8: {
+        "wave": True, "worst_late_s": float("nan"), "late_wakeups": 0})
+    monkeypatch.setattr(support, "lingering_nodes", lambda: [])
+    got = support.machine_after([(5.0, 0.0)])
+    assert got["wave"] is False and got["probe_wave"] is False
+
+
+def test_a_probe_silent_on_any_cpu_gives_nan_whichever_cpu():
+    mon = support.StallMonitor.__new__(support.StallMonitor)
+    for order in ([b"", b'{"max_s": 0.0003, "over_2ms": 0}'],
+                  [b'{"max_s": 0.0003, "over_2ms": 0}', b""]):
+        mon.probes = [subprocess.Popen([sys.executable, "-c",
+                                        f"import sys; sys.stdout.write({o.decode()!r})"],
+                                       stdout=subprocess.PIPE, text=True) for o in order]
+        got = mon.stop()
+        assert got["max_s"] != got["max_s"], order  # nan: max(nan, x) and max(x, nan) differ
+
+
+_SAID = {"wave": True, "probe_wave": False, "worst_late_s": 0.0004, "late_wakeups": 0,
+         "lingering": []}
+
+
+@pytest.mark.parametrize("after", [
+    # helper-45's forged records (cases A-M), each had been measured again or crashed the tool
+    {**_SAID, "steal": {"span_s": 0.0, "steal_s": 0.0, "s_per_s": float("inf"), "wave": True}},
+    {**_SAID, "steal": {"span_s": 4.0, "steal_s": 0.0, "s_per_s": 0.5, "wave": True}},
+    {**_SAID, "steal": {"span_s": -4.0, "steal_s": -0.2, "s_per_s": 0.05, "wave": True}},
+    {**_SAID, "steal": {"span_s": 4.0, "steal_s": 0.0004, "s_per_s": 0.02, "wave": True}},
+    {**_SAID, "steal": {"span_s": 4.0, "steal_s": "0.2", "s_per_s": 0.05, "wave": True}},
+    {**_SAID, "steal": {"span_s": 4.0, "s_per_s": 0.05, "wave": True}},
+    {**_SAID, "steal": {"span_s": 4.0, "steal_s": True, "s_per_s": 0.25, "wave": True}},
+    {**_SAID, "probe_wave": True, "worst_late_s": float("nan"), "late_wakeups": 40},
+    {**_SAID, "probe_wave": True, "worst_late_s": float("inf"), "late_wakeups": 40},
+    {**_SAID, "probe_wave": True, "worst_late_s": 0.002, "late_wakeups": -7},
+    {**_SAID, "probe_wave": True, "worst_late_s": 0.002, "late_wakeups": 0},
+    {**_SAID, "probe_wave": True, "worst_late_s": 0.002, "late_wakeups": 9,
+     "lingering": [4242]},
+    {k: v for k, v in _SAID.items() if k != "probe_wave"} | {"worst_late_s": 0.004,
+                                                             "late_wakeups": 40},
+])
+def test_a_forged_record_whose_figures_do_not_show_its_wave_stands_on_one_line(after,
+                                                                              tmp_path):
+    rec = {"nodeid": "tests/t.py::a", "realtime": True, "wave": True, "after": after,
+           "lingering": []}
+    f = tmp_path / "failures.jsonl"
+    f.write_text("\n".join(_lines(rec)) + "\n")
+    again, why = measure_again.decide(f.read_text().splitlines())
+    assert again == [] and len(why) == 1
+    assert measure_again.main([str(f), "--", "true"]) == 1  # stands: nothing ran, no crash

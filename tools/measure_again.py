@@ -22,6 +22,7 @@ run fails the new session too: it is judged as the first was, by the same tests.
 from __future__ import annotations
 
 import json
+import math
 import os
 import subprocess
 import sys
@@ -85,22 +86,33 @@ def _test_id(nodeid: object) -> bool:
             and nodeid.split("::", 1)[0].endswith(".py") and not any(c in nodeid for c in "\n\0"))
 
 
+def _number(x: object) -> bool:
+    """A finite, non-negative number of a record (never a bool, a string, NaN or inf)."""
+    return type(x) in (int, float) and math.isfinite(x) and x >= 0
+
+
 def _machine(after: object) -> bool:
-    """The machine's figures as support.machine_after writes them, a wave among them: the
-    idle probes' right after (a wake-up over support.QUIET_LATE_S) or the host's steal over
-    the runs (at support.STEAL_WAVE_S_PER_S or more)."""
+    """The machine's figures as support.machine_after writes them, a wave among them and each
+    figure consistent with it (helper-45 forged records whose wave the figures did not show:
+    an infinite rate over no time, a rate its steal and span did not give, NaN wake-ups, a
+    process left running named in the figures only): the idle probes' right after (a
+    wake-up over support.QUIET_LATE_S, at least one listed) or the host's steal over the runs
+    (support.is_steal_wave of its steal and span, the rate they give)."""
     import support
 
     if not (isinstance(after, dict) and after.get("wave") is True
-            and isinstance(after.get("worst_late_s"), float)
-            and type(after.get("late_wakeups")) is int):
+            and after.get("lingering") == [] and _number(after.get("worst_late_s"))
+            and type(after.get("late_wakeups")) is int and after["late_wakeups"] >= 0):
         return False
-    probes = (after.get("probe_wave", True) is True
+    probes = (after.get("probe_wave") is True and after["late_wakeups"] > 0
               and not after["worst_late_s"] < support.QUIET_LATE_S)
-    steal = after.get("steal")
-    stolen = (isinstance(steal, dict) and steal.get("wave") is True
-              and isinstance(steal.get("s_per_s"), float)
-              and steal["s_per_s"] >= support.STEAL_WAVE_S_PER_S)
+    st = after.get("steal")
+    stolen = (isinstance(st, dict) and st.get("wave") is True
+              and all(_number(st.get(k)) for k in ("span_s", "steal_s", "s_per_s"))
+              and st["span_s"] > 0
+              and math.isclose(st["s_per_s"], st["steal_s"] / st["span_s"], rel_tol=0.01,
+                               abs_tol=1e-4)
+              and support.is_steal_wave(st["steal_s"], st["span_s"]))
     return probes or stolen
 
 

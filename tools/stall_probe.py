@@ -17,9 +17,10 @@ from __future__ import annotations
 
 import signal
 
-# held until main() has its handler: a SIGUSR1 (the run's start) that came while the imports
-# below load would otherwise end the probe (its default action)
-signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGUSR1})
+# held until main() has its handlers: a SIGUSR1 (the run's start) or a SIGTERM (its end) that
+# came while the imports below load would otherwise end the probe with nothing said (its
+# default action; under load the imports took longer than a 1.2 s look: helper-45)
+signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGUSR1, signal.SIGTERM})
 
 import argparse  # noqa: E402
 import json  # noqa: E402
@@ -36,6 +37,8 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--cpu", type=int, default=None, help="pin to this CPU")
     parser.add_argument("--fifo", type=int, default=None, help="SCHED_FIFO priority")
+    parser.add_argument("--ready", action="store_true",
+                        help="print a line 'ready' once counting (before the JSON line)")
     args = parser.parse_args()
     if args.cpu is not None:
         os.sched_setaffinity(0, {args.cpu})
@@ -46,7 +49,9 @@ def main() -> None:
     signal.signal(signal.SIGTERM, lambda *_: stop.append(1))
     signal.signal(signal.SIGINT, lambda *_: stop.append(1))
     signal.signal(signal.SIGUSR1, lambda *_: reset.append(1))
-    signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGUSR1})
+    signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGUSR1, signal.SIGTERM})
+    if args.ready:
+        print("ready", flush=True)
     hist = np.zeros(100_001, np.int64)  # 1 µs bins up to 100 ms
     worst, n = 0.0, 0
     stalls: list[tuple[float, float]] = []
@@ -64,7 +69,9 @@ def main() -> None:
         if late > LISTED_LATE_S and len(stalls) < STALLS_KEPT:
             stalls.append((t, late))
     p999 = float(np.searchsorted(np.cumsum(hist), 0.999 * n)) * 1e-6 if n else float("nan")
-    print(json.dumps({"cpu": args.cpu, "n": n, "max_s": worst, "p999_s": p999,
+    # no wake-up counted (stopped before its first): nothing measured, never "0 s late"
+    print(json.dumps({"cpu": args.cpu, "n": n, "max_s": worst if n else float("nan"),
+                      "p999_s": p999,
                       "over_2ms": int(hist[2000:].sum()), "over_5ms": int(hist[5000:].sum()),
                       "stalls": stalls}))
 
