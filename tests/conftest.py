@@ -109,8 +109,7 @@ def pytest_fixture_setup(fixturedef, request):  # noqa: ANN001
     support.realtime_fixtures.pop(key, None)  # set up anew: its runs, or none
     yield
     if support.realtime_runs[0] > before:
-        spans = support.runs_steal()
-        support.realtime_fixtures[key] = (sum(a for a, _ in spans), sum(b for _, b in spans))
+        support.realtime_fixtures[key] = support.runs_steal()
     support.run_start[0], support.run_spans[:] = outer
 
 

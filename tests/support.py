@@ -127,8 +127,8 @@ _quiet_waited = [0.0]
 realtime_runs = [0]
 
 # The host's own count of the CPU time it took from this VM's vCPUs while they had work
-# (/proc/stat, "steal"), over a test's real-time runs: the first run's start (quiet_moment)
-# to its failure, with the runs of the module fixtures it judges. Nothing inside the guest
+# (/proc/stat, "steal"), over a test attempt's own real-time runs (see run_start), or those
+# of the fixture set-up whose run it judges. Nothing inside the guest
 # can raise it (a bug's spin, sleep or 20 MB write stalling in the kernel least of all), so
 # it is a wave a bug cannot fake. On this VM (2026-12-25, 1 s and 5 s windows): the idle
 # machine and a 40 s run of the rejoin tests on a quiet one 0-3 ms of steal a second (summed
@@ -166,12 +166,10 @@ def runs_steal() -> list:
     return [*run_spans, *([steal_since(run_start[0])] if run_start[0] is not None else [])]
 
 
-def steal_since(start: tuple | None) -> tuple[float, float]:
-    """(span s, steal s) from `start` (monotonic s, steal s) to now; (0, 0) with no start."""
+def steal_since(start: tuple) -> tuple[float, float]:
+    """(span s, steal s) from `start` (monotonic s, steal s) to now."""
     import time
 
-    if start is None:
-        return 0.0, 0.0
     return time.monotonic() - start[0], host_steal_s() - start[1]
 
 
@@ -258,14 +256,14 @@ def item_fixture_keys(item) -> list:  # noqa: ANN001
     return keys
 
 
-# fixture_key -> (span s, steal s) of the fixture set-ups that made real-time runs
+# fixture_key -> the (span s, steal s) of its runs, for the fixture set-ups that made any
 realtime_fixtures: dict = {}
 
 
 def fixture_spans(item) -> list:  # noqa: ANN001
     """The (span s, steal s) of the real-time runs of an item's fixtures (the runs it judges
     when it made none of its own)."""
-    return [realtime_fixtures[k] for k in item_fixture_keys(item) if k in realtime_fixtures]
+    return [span for k in item_fixture_keys(item) for span in realtime_fixtures.get(k, ())]
 
 
 def wave_said(after: dict) -> str:

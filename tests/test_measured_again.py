@@ -352,7 +352,8 @@ def test_a_session_that_passed_needs_nothing():
 
 
 _PROJECT_CONFTEST = Path(__file__).resolve().parent / "conftest.py"
-_SESSION = '''
+# a session's conftest.py: the project's hooks, then what the test sets
+_PROJECT_HOOKS = '''
 import importlib.util, os, sys
 sys.path.insert(0, {tests!r})
 import support
@@ -360,6 +361,8 @@ spec = importlib.util.spec_from_file_location("lvva_conftest", {conftest!r})
 mod = importlib.util.module_from_spec(spec)
 spec.loader.exec_module(mod)
 globals().update({{k: v for k, v in vars(mod).items() if k.startswith("pytest_")}})
+'''
+_SESSION = _PROJECT_HOOKS + '''
 def _wave():  # a wave after each attempt before the WAVE_UNTIL-th
     count = os.environ["COUNT"]
     n = int(open(count).read()) if os.path.exists(count) else 0
@@ -547,14 +550,7 @@ def test_a_bad_setting_of_the_tool_is_one_line_and_exit_2(tmp_path, name, value)
 
 # --- helper-45's holes in whose runs a steal is counted: real sessions, the project's
 # conftest, a steal counter and idle probes the tests set (each had been measured again) ---
-_HOLES_CONFTEST = '''
-import importlib.util, sys
-sys.path.insert(0, {tests!r})
-import support
-spec = importlib.util.spec_from_file_location("lvva_conftest", {conftest!r})
-mod = importlib.util.module_from_spec(spec)
-spec.loader.exec_module(mod)
-globals().update({{k: v for k, v in vars(mod).items() if k.startswith("pytest_")}})
+_HOLES_CONFTEST = _PROJECT_HOOKS + '''
 support.FAKE_STEAL = [100.0]
 support.MACHINE_SCRIPT = []  # (wave, steal s taken in that window), one per machine_now
 support.host_steal_s = lambda: support.FAKE_STEAL[0]
