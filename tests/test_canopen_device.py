@@ -211,3 +211,38 @@ def test_the_tuning_sheets_emulator_integers_downloaded_by_sdo_become_the_contro
     got = {"vel_gain_A_s_per_m": c.vel_gain, "vel_integrator_gain_A_per_m": c.vel_int_gain,
            "pos_gain_1_per_s": c.pos_gain, "vel_ff": c.vel_ff, "acc_ff_A_s2_per_m": c.acc_ff}
     assert got == pytest.approx(si, rel=1e-4)  # one raw unit: 1/16384 of Vff is the coarsest
+
+
+def test_a_ticks_command_goes_out_before_the_statusword_tpdos_it_changed(tmp_path):
+    """The command is what the drive's next period waits for: the TPDOs a changed statusword
+    sends (a fault here) follow it in the same tick, not before it (before, they held every
+    trigger's, landing's and fault's answer back by 0.1-0.2 ms of sends)."""
+    from lvvactl.controller import device
+    from lvvactl.hil import assemble
+
+    channel = "co-command-first"
+    setups = assemble.setups_for(load_scenario("exhaust-1khz"))
+    node = assemble.controller_node(can.Bus(interface="virtual", channel=channel), setups,
+                                    lockstep=False, own_process=True)
+    node.watch = assemble.peer_watch(setups, 1.0)
+    node.warm_up()
+    co = device.attach(node, enabled=True)
+    producer = co.producer()
+    producer.boot()
+    producer.operational()
+    valve = setups[0].valve.node
+    with can.Bus(interface="virtual", channel=channel) as sniff:
+        for seq in range(5):
+            node.handle(frames.encode_feedback(valve, seq, 0, 0.0))
+            time.sleep(0.001)
+        _frames(sniff, 0.05)  # what the start sent
+        node.handle(frames.encode_feedback(valve, 5, 0, 0.0,
+                                           frames.DriveStatus.TIMEOUT_DISABLED))
+        got = [m.arbitration_id for m in _frames(sniff, 0.05)]
+    node.bus.shutdown()
+    command = frames.frame_id(frames.FrameKind.COMMAND, valve)
+    tpdos = [i for i in got if i != command and 0x180 <= i - NID < 0x580
+             and (i - NID) % 0x100 == 0x80]
+    assert node.valves[valve].faults == 1  # the drive's fault latched: the statusword moved
+    assert tpdos and command in got, [hex(i) for i in got]
+    assert got.index(command) < got.index(tpdos[0]), [hex(i) for i in got]

@@ -90,6 +90,33 @@ def _can_tool(tool: str, *args: str, cwd: Path, rt: bool = False) -> subprocess.
                             stderr=subprocess.PIPE, text=True, preexec_fn=_sigint_default)
 
 
+# python-can's own player (can.player.main, its command line as given), its imports done
+# before it is told to play (SIGUSR1): started during a real-time run, the interpreter's
+# start-up (imports, their file reads and page faults, ~0.5 s of a CPU) ran beside the loops,
+# and each replay then had 28-497 late commands, 2-40 of them charged to the loops' own CPU
+# (this kernel charges interrupts to the task they land on: no IRQ_TIME_ACCOUNTING)
+_PLAYER_ARMED = """
+import signal, sys
+signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGUSR1})
+import can, can.player, can.interfaces.udp_multicast  # noqa: E401 - all loaded now
+print("armed", flush=True)
+signal.sigwait({signal.SIGUSR1})
+sys.argv = ["can.player", *sys.argv[1:]]
+can.player.main()
+"""
+
+
+def _armed_player(*args: str, cwd: Path) -> subprocess.Popen:
+    """python-can's player under SCHED_FIFO like the nodes, loaded and waiting for SIGUSR1."""
+    p = subprocess.Popen(["chrt", "-f", str(RT_PRIORITY["sequence"]), sys.executable, "-c",
+                          _PLAYER_ARMED, "-i", "udp_multicast", "-c", GROUP, *args], cwd=cwd,
+                         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                         preexec_fn=_sigint_default)
+    line = p.stdout.readline()
+    assert line.strip() == "armed", (line, p.poll(), p.stderr.read() if p.poll() else "")
+    return p
+
+
 def _sigint_default() -> None:
     """python-can's tools stop on Ctrl-C (KeyboardInterrupt), which Python gives only where
     SIGINT is not ignored: a suite started in the background by a shell script ignores it,
@@ -230,9 +257,9 @@ def test_can_logger_records_the_emulator_and_can_player_replays_its_triggers(fir
     player = []
 
     def played(name: str) -> dict:
-        rep = leg_run(d, name, rt, RUN_S + 3.0, None,  # the player starts in 0.5-2 s
-                   started=lambda: player.append(_can_tool("player", "triggers.log", cwd=d,
-                                                           rt=True)))
+        player.append(_armed_player("triggers.log", cwd=d))
+        rep = leg_run(d, name, rt, RUN_S + 1.0, None,  # the log starts ~10 ms in, plus slack
+                      started=lambda: player[-1].send_signal(signal.SIGUSR1))
         player[-1].wait(timeout=60)
         return rep
 

@@ -127,6 +127,7 @@ class Device:
         self.settled_from: int | None = None  # tick since which it is inside 0x6067
         self.follow_out_from: int | None = None  # tick since which it is outside 0x6065
         self.sw_sent: int | None = None
+        self.tpdos_due = False  # the statusword changed this tick: its TPDOs wait
         self.tpdo_due = dict.fromkeys(TPDO_COMMS, 0.0)  # each event-driven TPDO's timer
         self.tpdo_last: dict[int, bytes] = {}  # acyclic synchronous TPDOs: the last sent
         self.rpdo_sync: bytes | None = None  # a synchronous RPDO's data, actuated at SYNC
@@ -1335,9 +1336,21 @@ class CanopenSide:
         sw = dev.statusword()  # each tick: the settling time (0x6068) counts ticks
         if sw != dev.sw_sent and self.nmt_state(dev) is NmtState.OPERATIONAL:
             dev.sw_sent = sw
-            self._tpdos(dev, time.perf_counter())
+            dev.tpdos_due = True  # sent once the tick's command is out (after_command)
         if dev.syncs_waiting:
             self._take_waiting(dev)  # its period starts with the next tick
+
+    def after_command(self, v: ValveController) -> None:
+        """The statusword's event TPDOs of the tick just answered, after its command: the
+        command is what the drive's next period waits for. Sent before it, at every change of
+        the statusword (each trigger, landing and fault), they held the answer back by
+        0.1-0.2 ms of sends (after_step's p99 116 µs, max 214 µs in a real-time run; such
+        answers, at up to 1.0-1.5 ms of their own CPU on a host running at half speed, were
+        the loop's late commands)."""
+        dev = self.devices[v.node]
+        if dev.tpdos_due:
+            dev.tpdos_due = False
+            self._tpdos(dev, time.perf_counter())
 
     def _consumers(self, now: float) -> None:
         """0x1016: a peer heard and then silent beyond its consumer time latches

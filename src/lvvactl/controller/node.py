@@ -76,6 +76,8 @@ class CanopenSide(Protocol):
 
     def after_step(self, v: ValveController) -> None: ...
 
+    def after_command(self, v: ValveController) -> None: ...
+
     def holds(self, v: ValveController) -> bool: ...
 
 FK = frames.FrameKind
@@ -559,6 +561,8 @@ class ControllerNode:
         command = layout(FK.COMMAND, v.node).pack(out_seq % TICK_MOD, i_cmd, 1, drive_reset)
         v.command_data = command.data
         self._send_command(command)
+        if self.co is not None:
+            self.co.after_command(v)  # its TPDOs after the command, not before it
         # real time: a fault is told at once, not up to status_every ticks later (a fault
         # latched in a run's last ticks went unreported); lockstep keeps the in-process
         # loop's timing, where the status comes on its ticks
@@ -638,6 +642,8 @@ class ControllerNode:
                 _, _, latched = self._cascade_period(v, v.last_counts, False)
                 if latched and self.status_every:  # told at once, as in _step
                     self.send(self.status(v, v.tick))
+            if self.co is not None:
+                self.co.after_command(v)  # no command here: its TPDOs all the same
         return sent
 
     @staticmethod
