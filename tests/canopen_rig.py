@@ -19,12 +19,12 @@ from lvvactl.hil import assemble
 from lvvactl.hil.scenario import load_scenario
 
 
-@contextmanager
-def served_controller(channel: str, scenario: str = "exhaust-1khz", interface: str = "virtual"
-                      ) -> Iterator[tuple[ControllerNode, CanopenSide]]:
-    """A real-time controller node of `scenario` on `channel` of `interface` (a virtual
-    channel of its own, or socketcan's vcan0), its devices started in switch-on disabled,
-    booted and OPERATIONAL, served until the block ends."""
+def controller_with_devices(channel: str, scenario: str = "exhaust-1khz",
+                            interface: str = "virtual", enabled: bool = False
+                            ) -> tuple[ControllerNode, CanopenSide, device.Heartbeats]:
+    """A real-time controller node of `scenario` on `channel`, its devices attached (started
+    in operation enabled if `enabled`, else switch-on disabled), booted and OPERATIONAL; not
+    served (the caller hands it its frames)."""
     setups = assemble.setups_for(load_scenario(scenario))
     node = assemble.controller_node(can.Bus(interface=interface, channel=channel), setups,
                                     lockstep=False, own_process=True)
@@ -34,10 +34,20 @@ def served_controller(channel: str, scenario: str = "exhaust-1khz", interface: s
     # there while the test's own ticks ran on, and its check failed (2 runs of 2 after an
     # edit of cascade.py)
     node.warm_up()
-    co = device.attach(node, enabled=False)
+    co = device.attach(node, enabled=enabled)
     producer = co.producer()
     producer.boot()
     producer.operational()
+    return node, co, producer
+
+
+@contextmanager
+def served_controller(channel: str, scenario: str = "exhaust-1khz", interface: str = "virtual"
+                      ) -> Iterator[tuple[ControllerNode, CanopenSide]]:
+    """A real-time controller node of `scenario` on `channel` of `interface` (a virtual
+    channel of its own, or socketcan's vcan0), its devices started in switch-on disabled,
+    booted and OPERATIONAL, served until the block ends."""
+    node, co, producer = controller_with_devices(channel, scenario, interface, enabled=False)
     stop = threading.Event()
 
     def serve() -> None:

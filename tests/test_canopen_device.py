@@ -9,7 +9,7 @@ import time
 import can
 import canopen
 import pytest
-from canopen_rig import served_controller
+from canopen_rig import controller_with_devices, served_controller
 
 from lvvactl.controller import cia402, faults, od_check
 from lvvactl.controller.cia402 import State
@@ -217,20 +217,9 @@ def test_a_ticks_command_goes_out_before_the_statusword_tpdos_it_changed(tmp_pat
     """The command is what the drive's next period waits for: the TPDOs a changed statusword
     sends (a fault here) follow it in the same tick, not before it (before, they held every
     trigger's, landing's and fault's answer back by 0.1-0.2 ms of sends)."""
-    from lvvactl.controller import device
-    from lvvactl.hil import assemble
-
     channel = "co-command-first"
-    setups = assemble.setups_for(load_scenario("exhaust-1khz"))
-    node = assemble.controller_node(can.Bus(interface="virtual", channel=channel), setups,
-                                    lockstep=False, own_process=True)
-    node.watch = assemble.peer_watch(setups, 1.0)
-    node.warm_up()
-    co = device.attach(node, enabled=True)
-    producer = co.producer()
-    producer.boot()
-    producer.operational()
-    valve = setups[0].valve.node
+    node, _, _ = controller_with_devices(channel, enabled=True)
+    valve = next(iter(node.valves))
     with can.Bus(interface="virtual", channel=channel) as sniff:
         for seq in range(5):
             node.handle(frames.encode_feedback(valve, seq, 0, 0.0))
